@@ -1,0 +1,7 @@
+find_package(benchmark REQUIRED)
+file(GLOB VDBLOC_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)
+add_executable(vdbloc_bench ${VDBLOC_BENCH_SOURCES})
+target_include_directories(vdbloc_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/host)
+target_link_libraries(vdbloc_bench PRIVATE vdbloc vdbloc_deps_private benchmark::benchmark benchmark::benchmark_main)
+target_compile_definitions(vdbloc_bench PRIVATE VDBLOC_BENCH_DATA_DIR="${VDBLOC_DATA_DIR}")
+vdbloc_set_warnings(vdbloc_bench)

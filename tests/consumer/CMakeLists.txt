@@ -1,0 +1,5 @@
+cmake_minimum_required(VERSION 3.24)
+project(vdbloc_consumer LANGUAGES CXX)
+find_package(vdbloc REQUIRED)
+add_executable(consumer main.cpp)
+target_link_libraries(consumer PRIVATE vdbloc::vdbloc)

@@ -1,0 +1,21 @@
+# Installs the built vdbloc into a scratch prefix, then configures, builds and runs tests/consumer.
+file(REMOVE_RECURSE ${WORK_DIR})
+execute_process(COMMAND ${CMAKE_COMMAND} --install ${VDBLOC_BINARY_DIR} --prefix ${WORK_DIR}/prefix
+                RESULT_VARIABLE r OUTPUT_QUIET)
+if(NOT r EQUAL 0)
+  message(FATAL_ERROR "install failed: ${r}")
+endif()
+execute_process(COMMAND ${CMAKE_COMMAND} -S ${CONSUMER_SOURCE} -B ${WORK_DIR}/build
+                -DCMAKE_PREFIX_PATH=${WORK_DIR}/prefix -DCMAKE_BUILD_TYPE=Release RESULT_VARIABLE r)
+if(NOT r EQUAL 0)
+  message(FATAL_ERROR "consumer configure failed: ${r}")
+endif()
+execute_process(COMMAND ${CMAKE_COMMAND} --build ${WORK_DIR}/build RESULT_VARIABLE r)
+if(NOT r EQUAL 0)
+  message(FATAL_ERROR "consumer build failed: ${r}")
+endif()
+execute_process(COMMAND ${WORK_DIR}/build/consumer RESULT_VARIABLE r OUTPUT_VARIABLE out)
+if(NOT r EQUAL 0 OR NOT out MATCHES "2.0")
+  message(FATAL_ERROR "consumer run failed: ${r} '${out}'")
+endif()
+message(STATUS "consumer linked vdbloc::vdbloc and printed ${out}")

@@ -1,0 +1,61 @@
+// Shared helpers for the test suite.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+#include <unistd.h>
+
+#include "vdbloc/core/backend.hpp"
+
+namespace vdbloc::test {
+
+/// ../shared/data (or $VDBLOC_DATA_DIR).
+inline std::filesystem::path dataDir() {
+  if (const char* e = std::getenv("VDBLOC_DATA_DIR")) return e;
+  return VDBLOC_TEST_DATA_DIR;
+}
+
+/// True when running under CI (CI=true), where the real data must be present.
+inline bool inCI() {
+  const char* e = std::getenv("CI");
+  return e && std::string(e) == "true";
+}
+
+/// Path of the vdbloc CLI built with the tests.
+inline std::string cliPath() {
+  if (const char* e = std::getenv("VDBLOC_CLI")) return e;
+  return std::string(VDBLOC_BINARY_DIR) + "/tools/vdbloc";
+}
+
+/// A fresh scratch directory under the build tree.
+inline std::filesystem::path scratchDir(const std::string& name) {
+  auto p = std::filesystem::temp_directory_path() / ("vdbloc_test_" + name + "_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(p);
+  std::filesystem::create_directories(p);
+  return p;
+}
+
+}  // namespace vdbloc::test
+
+/// Skips the test (with a clear message) when ../shared/data/<sub> is absent; fails in CI.
+#define VDBLOC_REQUIRE_DATA(sub)                                                                  \
+  do {                                                                                            \
+    const auto _p = ::vdbloc::test::dataDir() / (sub);                                            \
+    if (!std::filesystem::exists(_p)) {                                                           \
+      if (::vdbloc::test::inCI()) FAIL() << "real data missing in CI: " << _p;                    \
+      GTEST_SKIP() << "real data not found at " << _p << " (set VDBLOC_DATA_DIR); skipping";      \
+    }                                                                                             \
+  } while (0)
+
+/// Skips when the Vulkan backend is not built or no Vulkan device (lavapipe counts) answers.
+#define VDBLOC_REQUIRE_VULKAN()                                                                   \
+  do {                                                                                            \
+    const auto _s = ::vdbloc::vulkanStatus(true);                                                 \
+    if (!_s.available) {                                                                          \
+      if (::vdbloc::test::inCI() && _s.compiled) FAIL() << "Vulkan (lavapipe) expected in CI: " << _s.reason; \
+      GTEST_SKIP() << "Vulkan unavailable: " << _s.reason;                                        \
+    }                                                                                             \
+  } while (0)

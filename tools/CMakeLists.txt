@@ -1,0 +1,7 @@
+find_package(CLI11 REQUIRED)
+file(GLOB VDBLOC_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/vdbloc/*.cpp)
+add_executable(vdbloc_cli ${VDBLOC_CLI_SOURCES})
+set_target_properties(vdbloc_cli PROPERTIES OUTPUT_NAME vdbloc)
+target_include_directories(vdbloc_cli PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/vdbloc ${PROJECT_SOURCE_DIR}/host)
+target_link_libraries(vdbloc_cli PRIVATE vdbloc vdbloc_deps_private CLI11::CLI11)
+vdbloc_set_warnings(vdbloc_cli)
