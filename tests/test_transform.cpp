@@ -73,3 +73,27 @@ TEST(TransformVulkan, ParityWithCpuOnLavapipe) {
   for (std::size_t i = 0; i < c.size(); ++i) max_err = std::max(max_err, (cpu.points[i] - vk.points[i]).cwiseAbs().maxCoeff());
   EXPECT_LE(max_err, kTransformParityTolM);
 }
+
+TEST(Backend, AbsentVulkanGivesClearError) {
+  const BackendStatus s = vulkanStatus(true);
+  if (s.available) GTEST_SKIP() << "a Vulkan device is present: " << s.device;
+  try {
+    PointCloud c = randomCloud(4, 2);
+    transformCloud(c, Pose3::Identity(), Backend::Vulkan);
+    FAIL() << "expected BackendUnavailable";
+  } catch (const BackendUnavailable& e) {
+    EXPECT_NE(std::string(e.what()).find("vulkan"), std::string::npos) << e.what();
+    if (!s.compiled) EXPECT_NE(std::string(e.what()).find("built without Vulkan"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Backend, AutoNeverPicksAnAbsentBackend) {
+  const Backend b = resolveBackend(Backend::Auto);
+  if (b == Backend::Cuda) EXPECT_TRUE(cudaStatus().available);
+  if (b == Backend::Vulkan) {
+    EXPECT_TRUE(vulkanStatus(false).available);
+    EXPECT_FALSE(vulkanStatus(false).cpu_device) << "auto must not pick lavapipe";
+  }
+  PointCloud c = randomCloud(16, 4);
+  EXPECT_NO_THROW(transformCloud(c, Pose3::Identity(), Backend::Auto));
+}

@@ -10,7 +10,7 @@ PKGS=(
   libvulkan-dev mesa-vulkan-drivers glslang-tools glslang-dev spirv-tools
   libpcl-dev
   libbz2-dev zlib1g-dev libpng-dev
-  python3 python3-pip
+  python3 python3-pip python3-venv
 )
 missing=()
 for p in "${PKGS[@]}"; do
