@@ -1,0 +1,226 @@
+/// @file localizer.hpp
+/// @brief Map-based LiDAR localization: predict -> extract submap -> register -> gate -> publish,
+/// with failure detection and re-localization by batched virtual scans.
+///
+/// One call of Localizer::process() per scan, in time order:
+/// 1. **predict**: the last published pose moved by the odometry delta (when odometry is given),
+///    else by the constant-velocity model (the last accepted motion per second, times dt).
+/// 2. **submap**: the registration target around the prediction: `raycast` (the de-duplicated map
+///    points a virtual scan from the prediction hits: only what the sensor can see), `radius` (all
+///    map points within submap_radius_m) or `whole` (the whole map, target built once).
+/// 3. **register**: the scan (sensor frame, range-filtered and voxel-downsampled) against the
+///    submap with the configured method, starting at the prediction.
+/// 4. **gate** (in the spirit of Autoware's ndt_scan_matcher): the match is accepted only when it
+///    converged or used enough iterations (optional), its inlier ratio and RMSE are good enough, the
+///    position covariance is small enough, the correction from the prediction is no jump, the
+///    corrections do not oscillate, and it stayed within the time budget (optional rejection).
+/// 5. **publish**: the accepted match (status Ok), or the prediction (status Rejected / Lost) with
+///    an inflated covariance. After `max_consecutive_rejections` rejections, **re-localize**: score
+///    many candidate poses around the last good one by comparing the scan's range image with
+///    batched virtual scans (VirtualScanner::castBatch), refine the best few by registration, and
+///    accept the best one that passes the gate (status Recovered).
+///
+/// Frames: scans are in the LiDAR frame; published poses are T_world_lidar (world = map frame).
+/// Odometry is passed as T_odom_lidar (any fixed odom frame; only deltas are used).
+/// Memory: the localizer keeps only bounded state (current submap, registration target, a fixed
+/// window of corrections); nothing grows with the number of scans.
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "vdbloc/core/point_cloud.hpp"
+#include "vdbloc/core/pose.hpp"
+#include "vdbloc/registration/registration.hpp"
+#include "vdbloc/sensor/sensor_model.hpp"
+
+namespace vdbloc {
+
+class LevelSetMap;
+
+/// Submap (registration target) extraction strategy.
+enum class SubmapMode {
+  Raycast,  ///< map points hit by a virtual scan from the predicted pose (needs a level-set map)
+  Radius,   ///< map points within submap_radius_m of the predicted sensor position
+  Whole,    ///< the whole map (target built once)
+};
+/// Parses "raycast", "radius", "whole" (case-insensitive). Throws InvalidInput.
+SubmapMode parseSubmapMode(std::string_view name);
+const char* toString(SubmapMode m) noexcept;
+
+/// Outcome of one scan.
+enum class LocalizationStatus {
+  Ok,         ///< the match passed the gate; the published pose is the match
+  Rejected,   ///< the match failed the gate; the published pose is the prediction
+  Recovered,  ///< re-localization found a pose that passed the gate
+  Lost,       ///< re-localization failed (or no initial pose could be found); prediction published
+};
+const char* toString(LocalizationStatus s) noexcept;
+
+/// Reasons a match failed the gate (bit flags, several may be set).
+enum GateFlag : std::uint32_t {
+  kGateNone = 0,
+  kGateNotConverged = 1u << 0,    ///< require_converged and the optimiser did not converge
+  kGateInlierRatio = 1u << 1,     ///< inlier_ratio < min_inlier_ratio
+  kGateRmse = 1u << 2,            ///< rmse > max_rmse_m
+  kGateCovariance = 1u << 3,      ///< position standard deviation > max_position_std_m
+  kGateJump = 1u << 4,            ///< correction from the prediction > max_jump_m / max_jump_deg
+  kGateOscillation = 1u << 5,     ///< corrections reversed direction oscillation_count times in a row
+  kGateTimeBudget = 1u << 6,      ///< took longer than time_budget_ms (rejects only if reject_over_budget)
+  kGateTooFewPoints = 1u << 7,    ///< scan or submap had too few points to register
+  kGateDegenerate = 1u << 8,      ///< registration reported a degenerate problem (rejects only if reject_degenerate)
+};
+/// Comma-separated names of the set flags ("inlier_ratio,jump"), "none" when zero.
+std::string gateFlagsToString(std::uint32_t flags);
+
+/// Every tunable of the pipeline. YAML keys are the field names (registration settings under the
+/// key `registration`, as in loadRegistrationSettings). Unknown keys -> ConfigError.
+struct LocalizerConfig {
+  // --- input conditioning ------------------------------------------------------------------
+  double scan_voxel_m = 0.25;         ///< voxel downsampling of the scan before registration [m]
+  double scan_min_range_m = 0.5;      ///< scan points closer than this are dropped (robot body) [m]
+  double scan_max_range_m = 80.0;     ///< scan points farther than this are dropped [m]
+  std::size_t min_scan_points = 50;   ///< fewer points after filtering -> too_few_points
+
+  // --- prediction --------------------------------------------------------------------------
+  bool use_odometry = true;           ///< use the odometry delta when given (else constant velocity)
+  bool constant_velocity = true;      ///< without odometry: extrapolate the last accepted motion
+
+  // --- submap ------------------------------------------------------------------------------
+  SubmapMode submap = SubmapMode::Raycast;  ///< raycast | radius | whole
+  double submap_radius_m = 40.0;      ///< radius crop (and raycast max range cap) [m]
+  double submap_voxel_m = 0.0;        ///< downsampling of the extracted submap (0 = none) [m]
+  double submap_refresh_m = 1.0;      ///< re-extract the submap when the prediction moved this far ... [m]
+  double submap_refresh_deg = 15.0;   ///< ... or turned this much since the last extraction [deg]
+  int raycast_beam_stride = 1;        ///< raycast submap: use every n-th beam of the sensor model
+  int raycast_column_stride = 2;      ///< raycast submap: use every n-th column
+  int raycast_dilate_voxels = 1;      ///< also take map points in voxels this close to a hit voxel
+
+  // --- registration ------------------------------------------------------------------------
+  RegistrationSettings registration = defaultRegistration();  ///< method and its settings
+
+  // --- gate --------------------------------------------------------------------------------
+  bool require_converged = false;     ///< reject matches that hit max_iterations
+  double min_inlier_ratio = 0.5;      ///< reject below this inlier ratio
+  double max_rmse_m = 0.3;            ///< reject above this inlier RMSE [m]
+  double max_position_std_m = 0.3;    ///< reject when sqrt(largest position covariance eigenvalue) exceeds this [m]
+  double max_jump_m = 1.0;            ///< reject a correction (match vs prediction) larger than this [m] ...
+  double max_jump_deg = 10.0;         ///< ... or turning more than this [deg]
+  int oscillation_count = 3;          ///< consecutive direction reversals of the correction that flag oscillation
+  double oscillation_min_m = 0.05;    ///< corrections shorter than this never count as reversals [m]
+  double time_budget_ms = 100.0;      ///< flag matches slower than this (whole step) [ms]
+  bool reject_over_budget = false;    ///< also reject them
+  bool reject_degenerate = false;     ///< reject matches the registration flags as degenerate
+  double rejected_std_growth_m = 0.1; ///< published position std grows by this per rejected scan [m]
+
+  // --- recovery (re-localization) ----------------------------------------------------------
+  int max_consecutive_rejections = 2; ///< re-localize after this many rejected scans in a row
+  double search_radius_m = 2.0;       ///< candidates within this horizontal radius of the last good pose [m]
+  double search_step_m = 0.5;         ///< candidate grid step [m]
+  double search_yaw_range_deg = 30.0; ///< candidate yaw within +/- this of the last good yaw [deg]
+  double search_yaw_step_deg = 10.0;  ///< candidate yaw step [deg]
+  int search_beam_stride = 2;         ///< candidate scoring: every n-th beam of the sensor model
+  int search_column_stride = 8;       ///< candidate scoring: every n-th column
+  double search_range_tolerance_m = 0.3;  ///< a ray agrees when |observed - virtual range| < this [m]
+  int search_refine_top_k = 3;        ///< best candidates refined by registration
+  int search_batch = 64;              ///< poses per castBatch call
+
+  // --- initialization ----------------------------------------------------------------------
+  bool global_search = false;         ///< without an initial pose: search the whole map
+  double global_search_step_m = 2.0;  ///< global grid step [m]
+  double global_search_yaw_step_deg = 30.0;  ///< global yaw step [deg]
+  double global_search_z_m = 0.0;     ///< sensor height for global candidates (world z) [m]
+
+  // --- misc --------------------------------------------------------------------------------
+  Backend backend = Backend::Cpu;     ///< backend of the virtual scanner (batched candidate scoring, raycast submap)
+
+  /// Registration defaults tuned for localization in a prior map (GICP, 1 m correspondences).
+  static RegistrationSettings defaultRegistration();
+};
+
+/// Reads a LocalizerConfig from YAML (keys = field names; enums as strings). Unknown keys or
+/// wrong types -> ConfigError naming the file and the key. Missing file -> IoError.
+LocalizerConfig loadLocalizerConfig(const std::string& yaml_path, const LocalizerConfig& defaults = {});
+/// The config as YAML (every field), loadable by loadLocalizerConfig.
+std::string toYaml(const LocalizerConfig& config);
+
+/// What the localizer publishes for one scan.
+struct LocalizationResult {
+  double stamp = 0.0;                          ///< scan stamp [s]
+  Pose3 T_world_lidar = Pose3::Identity();     ///< published pose
+  Pose3 T_world_lidar_predicted = Pose3::Identity();  ///< the prediction the match started from
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Identity();  ///< twist (t, r), lidar frame
+  LocalizationStatus status = LocalizationStatus::Lost;
+  std::uint32_t gate_flags = kGateNone;        ///< why the (last) match failed the gate
+  bool relocalized = false;                    ///< re-localization ran on this scan
+  int candidates_scored = 0;                   ///< candidate poses scored by virtual scans
+  double fitness = 0.0;                        ///< registration fitness
+  double rmse_m = 0.0;                         ///< registration inlier RMSE [m]
+  double inlier_ratio = 0.0;                   ///< registration inlier ratio
+  std::size_t inliers = 0;                     ///< registration inliers
+  int iterations = 0;                          ///< registration iterations
+  std::size_t scan_points = 0;                 ///< scan points after filtering
+  std::size_t submap_points = 0;               ///< target points
+  /// Milliseconds per stage: predict, preprocess, submap, register, gate, recover, total.
+  std::map<std::string, double> milliseconds;
+};
+
+/// Prior map used by the localizer: the point cloud (radius/whole submaps, map points of raycast
+/// hits) and, optionally, its level set (raycast submaps, re-localization, direct registration).
+struct LocalizationMap {
+  PointCloud points;                          ///< map points, world frame
+  std::shared_ptr<const LevelSetMap> level_set;  ///< optional (nullptr: no raycast, no virtual-scan recovery)
+
+  /// Loads a map: a point cloud file (any readable format) or a .nvdb level-set map (which holds
+  /// its points). With `build_level_set` a level set is built from a point cloud at `voxel_m`.
+  static LocalizationMap load(const std::string& path, bool build_level_set = true, double voxel_m = 0.1);
+  /// Builds from points (level set at voxel_m when build_level_set).
+  static LocalizationMap fromPoints(PointCloud points, bool build_level_set = true, double voxel_m = 0.1);
+};
+
+/// The localization pipeline (see file comment). Not thread-safe; one instance per sensor stream.
+class Localizer {
+public:
+  /// @param sensor the scanning sensor's model (ray pattern for raycast submaps and recovery)
+  /// Throws InvalidInput if the map is empty, or if raycast/recovery needs a level set the map lacks
+  /// (submap raycast without a level set is an error; recovery then falls back to registration-only search).
+  Localizer(std::shared_ptr<const LocalizationMap> map, const SensorModel& sensor, const LocalizerConfig& config = {});
+  ~Localizer();
+  Localizer(Localizer&&) noexcept;
+  Localizer& operator=(Localizer&&) noexcept;
+
+  const LocalizerConfig& config() const noexcept;
+
+  /// Sets the pose of the next scan (T_world_lidar); resets velocity and failure state.
+  void setInitialPose(const Pose3& T_world_lidar);
+  /// True once an initial pose is set or found.
+  bool initialized() const noexcept;
+
+  /// Searches the whole map (grid of global_search_step_m x yaw steps at global_search_z_m) for the
+  /// pose of `scan`, scores candidates with batched virtual scans and refines the best. On success
+  /// sets the initial pose and returns it; returns std::nullopt when no candidate passes the gate.
+  std::optional<Pose3> globalInitialize(const PointCloud& scan_lidar);
+
+  /// Processes one scan (LiDAR frame). `T_odom_lidar` is the odometry pose at the scan (optional).
+  /// Throws InvalidInput when not initialized (no initial pose and no global search success).
+  /// Empty or too sparse scans are not errors: the prediction is published with too_few_points.
+  LocalizationResult process(const PointCloud& scan_lidar, const std::optional<Pose3>& T_odom_lidar = std::nullopt);
+
+  /// Scores candidate poses (T_world_lidar) against a scan with batched virtual scans: the share
+  /// of the scan's range-image rays whose virtual range agrees within search_range_tolerance_m.
+  /// Needs a level set. Exposed for tests and benchmarks.
+  std::vector<double> scoreCandidates(const PointCloud& scan_lidar, const std::vector<Pose3>& candidates) const;
+
+private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace vdbloc
