@@ -1,0 +1,53 @@
+// Internal: the raycast entry points of the GPU backends (kernels/raycast.cu, host/vulkan/raycast_vk.cpp).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "vdbloc/raycast/kernels/raycast_math.hpp"
+
+namespace vdbloc::detail {
+
+/// Host pointers for the per-ray outputs (n_poses * n_rays entries each; null = not wanted).
+struct RayOutputs {
+  std::uint8_t* hit = nullptr;
+  float* range = nullptr;
+  float* p_sensor = nullptr;  ///< float4
+  float* p_map = nullptr;     ///< float4
+  float* normal = nullptr;    ///< float4
+  std::int32_t* map_point = nullptr;
+};
+
+/// One batched cast: every pose with every direction of the table.
+struct RayBatch {
+  const kern::Rigid3f* poses = nullptr;  ///< sensor -> map
+  std::size_t n_poses = 0;
+  const float* dirs = nullptr;           ///< float4 sensor-frame directions
+  std::size_t n_rays = 0;
+  float min_range = 0.f, max_range = 0.f;
+  int mode = kern::kCastShell;
+  kern::CastParams params;
+};
+
+/// A map resident on a GPU backend, with reusable ray/result buffers.
+class RaycastDevice {
+public:
+  virtual ~RaycastDevice() = default;
+  virtual void cast(const RayBatch& b, const RayOutputs& out) = 0;
+  /// Submap: flags the map points hit by the batch (one pose) and returns their indices ascending.
+  virtual std::size_t submap(const RayBatch& b, std::uint32_t* indices, std::size_t* hits) = 0;
+};
+
+#if VDBLOC_WITH_CUDA
+/// Throws BackendUnavailable-style std::runtime_error on CUDA errors.
+std::unique_ptr<RaycastDevice> makeCudaRaycast(const void* grid, std::size_t grid_bytes, const void* igrid,
+                                               std::size_t igrid_bytes, std::size_t n_points);
+#endif
+#if VDBLOC_WITH_VULKAN
+std::unique_ptr<RaycastDevice> makeVulkanRaycast(const void* grid, std::size_t grid_bytes, const void* igrid,
+                                                 std::size_t igrid_bytes, std::size_t n_points);
+#endif
+
+}  // namespace vdbloc::detail

@@ -1,0 +1,301 @@
+// VirtualScanner: dispatch, the CPU (TBB) path, submaps.
+#include "vdbloc/raycast/virtual_scanner.hpp"
+
+#include <tbb/parallel_for.h>
+
+#include <chrono>
+#include <cmath>
+
+#include "map/level_set_map_impl.hpp"
+#include "raycast/raycast_backends.hpp"
+#include "vdbloc/core/errors.hpp"
+#include "vdbloc/core/transform.hpp"
+
+namespace vdbloc {
+
+namespace {
+double msSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+void checkPose(const Pose3& T) {
+  if (!T.matrix().allFinite()) throw InvalidInput("VirtualScanner: pose has non-finite entries");
+}
+
+/// Largest number of rays in one call: results for 2^31 rays would exceed any sane memory budget.
+constexpr std::size_t kMaxRaysPerCall = std::size_t(1) << 31;
+}  // namespace
+
+std::size_t ScanResult::hitCount() const noexcept {
+  std::size_t n = 0;
+  for (auto h : hit) n += h != 0;
+  return n;
+}
+
+PointCloud ScanResult::hitCloud(std::size_t pose, bool in_map_frame, const Pose3& T_world_sensor) const {
+  PointCloud c;
+  c.frame_id = in_map_frame ? "map" : "sensor";
+  if (pose >= num_poses) return c;
+  const Eigen::Matrix3f Rt = T_world_sensor.rotation().cast<float>().transpose();
+  const bool pts = in_map_frame ? !point_map.empty() : !point_sensor.empty();
+  const bool nrm = !normal_map.empty();
+  for (std::size_t r = 0; r < rays_per_pose; ++r) {
+    const std::size_t i = pose * rays_per_pose + r;
+    if (!hit[i]) continue;
+    if (pts) c.points.push_back(in_map_frame ? point_map[i] : point_sensor[i]);
+    else {
+      // ranges only: reconstruct from the pose is not possible without directions; skip points
+      continue;
+    }
+    if (nrm) {
+      Eigen::Vector4f n = normal_map[i];
+      if (!in_map_frame) n.head<3>() = Rt * n.head<3>();
+      c.normals.push_back(n);
+    }
+  }
+  return c;
+}
+
+struct VirtualScanner::Impl {
+  LevelSetMap map;
+  SensorModel sensor;
+  Backend backend = Backend::Cpu;
+  RaycastSettings settings;
+  std::vector<Eigen::Vector4f> dirs;
+  std::unique_ptr<detail::RaycastDevice> device;
+
+  kern::CastParams params() const {
+    kern::CastParams p;
+    p.inv_voxel = float(1.0 / map.voxelSize());
+    p.w_m = float(map.halfThickness());
+    p.refine = settings.refine ? 1 : 0;
+    const auto* g = static_cast<const nanovdb::FloatGrid*>(map.gridData());
+    const auto bb = g->indexBBox();
+    for (int a = 0; a < 3; ++a) {
+      p.bbox_min[a] = bb.min()[a];
+      p.bbox_max[a] = bb.max()[a];
+    }
+    return p;
+  }
+
+  ScanResult run(const std::vector<kern::Rigid3f>& poses, const std::vector<Eigen::Vector4f>& d, float min_r, float max_r) const {
+    const auto t0 = std::chrono::steady_clock::now();
+    ScanResult res;
+    res.backend = backend;
+    res.num_poses = poses.size();
+    res.rays_per_pose = d.size();
+    const std::size_t n = poses.size() * d.size();
+    if (d.size() != 0 && poses.size() > kMaxRaysPerCall / d.size())
+      throw InvalidInput("VirtualScanner: " + std::to_string(poses.size()) + " poses x " + std::to_string(d.size()) +
+                         " rays exceeds the per-call limit of 2^31 rays; split the batch");
+    res.hit.assign(n, 0);
+    res.range_m.assign(n, 0.f);
+    if (settings.want_points) {
+      res.point_sensor.assign(n, Eigen::Vector4f::Zero());
+      res.point_map.assign(n, Eigen::Vector4f::Zero());
+    }
+    if (settings.want_normals) res.normal_map.assign(n, Eigen::Vector4f::Zero());
+    if (settings.want_map_points) res.map_point.assign(n, -1);
+    if (n == 0 || map.empty()) {
+      res.ms = msSince(t0);
+      return res;
+    }
+    detail::RayBatch b;
+    b.poses = poses.data();
+    b.n_poses = poses.size();
+    b.dirs = d.front().data();
+    b.n_rays = d.size();
+    b.min_range = min_r;
+    b.max_range = max_r;
+    b.mode = settings.naive_zero_crossing ? kern::kCastNaive : kern::kCastShell;
+    b.params = params();
+    detail::RayOutputs o;
+    o.hit = res.hit.data();
+    o.range = res.range_m.data();
+    if (settings.want_points) {
+      o.p_sensor = res.point_sensor.front().data();
+      o.p_map = res.point_map.front().data();
+    }
+    if (settings.want_normals) o.normal = res.normal_map.front().data();
+    if (settings.want_map_points) o.map_point = res.map_point.data();
+    if (device) device->cast(b, o);
+    else castCpu(b, o);
+    res.ms = msSince(t0);
+    return res;
+  }
+
+  void castCpu(const detail::RayBatch& b, const detail::RayOutputs& o) const {
+    const auto* grid = static_cast<const nanovdb::FloatGrid*>(map.gridData());
+    const auto* igrid = static_cast<const nanovdb::Int32Grid*>(map.indexGridData());
+    const std::size_t n = b.n_poses * b.n_rays;
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
+      auto acc = grid->getAccessor();
+      auto iacc = igrid->getAccessor();
+      kern::RayOut ro;
+      for (std::size_t i = r.begin(); i != r.end(); ++i) {
+        const std::size_t p = i / b.n_rays, k = i % b.n_rays;
+        kern::castSensorRay(*grid, acc, o.map_point ? &iacc : nullptr, b.params, b.mode, b.poses[p], b.dirs + 4 * k,
+                            b.min_range, b.max_range, ro);
+        o.hit[i] = std::uint8_t(ro.hit);
+        o.range[i] = ro.range;
+        if (o.p_sensor) {
+          float* ps = o.p_sensor + 4 * i;
+          float* pm = o.p_map + 4 * i;
+          for (int a = 0; a < 3; ++a) {
+            ps[a] = ro.p_sensor[a];
+            pm[a] = ro.p_map[a];
+          }
+          ps[3] = pm[3] = ro.hit ? 1.f : 0.f;
+        }
+        if (o.normal)
+          for (int a = 0; a < 3; ++a) o.normal[4 * i + a] = ro.n_map[a];
+        if (o.map_point) o.map_point[i] = ro.map_point;
+      }
+    });
+  }
+};
+
+VirtualScanner::VirtualScanner(LevelSetMap map, SensorModel sensor, Backend backend, RaycastSettings settings)
+    : impl_(std::make_unique<Impl>()) {
+  sensor.validate();
+  impl_->map = std::move(map);
+  impl_->sensor = std::move(sensor);
+  impl_->settings = settings;
+  for (const auto& d : impl_->sensor.directions()) impl_->dirs.emplace_back(d.x(), d.y(), d.z(), 0.f);
+  impl_->backend = resolveBackend(backend);
+  const LevelSetMap& m = impl_->map;
+  if (impl_->backend == Backend::Cuda && !m.empty()) {
+#if VDBLOC_WITH_CUDA
+    try {
+      impl_->device = detail::makeCudaRaycast(m.gridData(), m.gridBytes(), m.indexGridData(), m.indexGridBytes(), m.points().size());
+    } catch (const Error&) {
+      throw;
+    } catch (const std::exception& e) {
+      throw BackendUnavailable(std::string("VirtualScanner: ") + e.what());
+    }
+#endif
+  } else if (impl_->backend == Backend::Vulkan && !m.empty()) {
+#if VDBLOC_WITH_VULKAN
+    impl_->device = detail::makeVulkanRaycast(m.gridData(), m.gridBytes(), m.indexGridData(), m.indexGridBytes(), m.points().size());
+#endif
+  }
+}
+
+VirtualScanner::~VirtualScanner() = default;
+VirtualScanner::VirtualScanner(VirtualScanner&&) noexcept = default;
+VirtualScanner& VirtualScanner::operator=(VirtualScanner&&) noexcept = default;
+
+Backend VirtualScanner::backend() const noexcept { return impl_->backend; }
+const SensorModel& VirtualScanner::sensor() const noexcept { return impl_->sensor; }
+const LevelSetMap& VirtualScanner::map() const noexcept { return impl_->map; }
+const RaycastSettings& VirtualScanner::settings() const noexcept { return impl_->settings; }
+void VirtualScanner::setSettings(const RaycastSettings& s) { impl_->settings = s; }
+
+ScanResult VirtualScanner::cast(const Pose3& T) const { return castBatch({T}); }
+
+ScanResult VirtualScanner::castBatch(const std::vector<Pose3>& T) const {
+  std::vector<kern::Rigid3f> poses;
+  poses.reserve(T.size());
+  for (const auto& p : T) {
+    checkPose(p);
+    poses.push_back(toRigid3f(p));
+  }
+  return impl_->run(poses, impl_->dirs, impl_->sensor.min_range_m, impl_->sensor.max_range_m);
+}
+
+ScanResult VirtualScanner::castRays(const std::vector<Eigen::Vector4f>& origins, const std::vector<Eigen::Vector4f>& directions,
+                                    float min_range_m, float max_range_m) const {
+  if (origins.size() != directions.size())
+    throw InvalidInput("VirtualScanner::castRays: " + std::to_string(origins.size()) + " origins but " +
+                       std::to_string(directions.size()) + " directions");
+  if (!(min_range_m >= 0.f) || !(max_range_m >= min_range_m)) throw InvalidInput("VirtualScanner::castRays: bad range window");
+  // Each ray becomes its own "pose" whose first rotation column is the direction; the direction
+  // table is the single ray (1, 0, 0). Zero or NaN directions give a degenerate column: no hit.
+  std::vector<kern::Rigid3f> poses(origins.size());
+  for (std::size_t i = 0; i < origins.size(); ++i) {
+    kern::Rigid3f& r = poses[i];
+    for (float& x : r.m) x = 0.f;
+    r.m[0] = directions[i].x();
+    r.m[4] = directions[i].y();
+    r.m[8] = directions[i].z();
+    r.m[3] = origins[i].x();
+    r.m[7] = origins[i].y();
+    r.m[11] = origins[i].z();
+  }
+  ScanResult res = impl_->run(poses, {Eigen::Vector4f(1.f, 0.f, 0.f, 0.f)}, min_range_m, max_range_m);
+  res.rays_per_pose = origins.size();
+  res.num_poses = origins.empty() ? 0 : 1;
+  return res;
+}
+
+Submap VirtualScanner::extractSubmap(const Pose3& T) const {
+  checkPose(T);
+  const auto t0 = std::chrono::steady_clock::now();
+  Submap s;
+  s.backend = impl_->backend;
+  s.rays = impl_->dirs.size();
+  const LevelSetMap& m = impl_->map;
+  if (m.empty() || impl_->dirs.empty()) {
+    s.ms = msSince(t0);
+    return s;
+  }
+  if (impl_->device) {
+    const kern::Rigid3f R = toRigid3f(T);
+    detail::RayBatch b;
+    b.poses = &R;
+    b.n_poses = 1;
+    b.dirs = impl_->dirs.front().data();
+    b.n_rays = impl_->dirs.size();
+    b.min_range = impl_->sensor.min_range_m;
+    b.max_range = impl_->sensor.max_range_m;
+    b.params = impl_->params();
+    s.indices.resize(m.points().size());
+    const std::size_t k = impl_->device->submap(b, s.indices.data(), &s.hits);
+    s.indices.resize(k);
+  } else {
+    const kern::Rigid3f R = toRigid3f(T);
+    std::vector<std::int32_t> mp(impl_->dirs.size(), -1);
+    std::vector<std::uint8_t> hit(impl_->dirs.size(), 0);
+    std::vector<float> range(impl_->dirs.size(), 0.f);
+    detail::RayBatch b;
+    b.poses = &R;
+    b.n_poses = 1;
+    b.dirs = impl_->dirs.front().data();
+    b.n_rays = impl_->dirs.size();
+    b.min_range = impl_->sensor.min_range_m;
+    b.max_range = impl_->sensor.max_range_m;
+    b.params = impl_->params();
+    b.params.refine = 1;
+    detail::RayOutputs o;
+    o.hit = hit.data();
+    o.range = range.data();
+    o.map_point = mp.data();
+    impl_->castCpu(b, o);
+    std::vector<std::uint8_t> flag(m.points().size(), 0);
+    for (std::size_t i = 0; i < mp.size(); ++i) {
+      s.hits += hit[i];
+      if (hit[i] && mp[i] >= 0) flag[std::size_t(mp[i])] = 1;
+    }
+    for (std::size_t i = 0; i < flag.size(); ++i)
+      if (flag[i]) s.indices.push_back(std::uint32_t(i));
+  }
+  std::vector<std::size_t> idx(s.indices.begin(), s.indices.end());
+  s.cloud = m.points().select(idx);
+  s.cloud.frame_id = "map";
+  s.ms = msSince(t0);
+  return s;
+}
+
+Submap radiusCropSubmap(const LevelSetMap& map, const Pose3& T, float radius_m) {
+  checkPose(T);
+  const auto t0 = std::chrono::steady_clock::now();
+  Submap s;
+  s.indices = map.radiusCrop(T.translation().cast<float>(), radius_m);
+  std::vector<std::size_t> idx(s.indices.begin(), s.indices.end());
+  s.cloud = map.points().select(idx);
+  s.cloud.frame_id = "map";
+  s.ms = msSince(t0);
+  return s;
+}
+
+}  // namespace vdbloc

@@ -1,0 +1,244 @@
+/// @file raycast_math.hpp
+/// @brief Per-ray math of the virtual scanner, written once for the CPU (TBB) and CUDA paths:
+/// ray setup in index space, HDDA march through the narrow band, sub-voxel refinement of the
+/// shell crossing (trilinear interpolation + bracketing + Illinois regula falsi), normal from the
+/// trilinear gradient, and the step of w from the shell back to the surface.
+/// GLSL twin: shaders/raycast.comp (held to this by tests/test_raycast_vulkan.cpp).
+#pragma once
+
+#include <nanovdb/NanoVDB.h>
+#include <nanovdb/util/HDDA.h>
+#include <nanovdb/util/Ray.h>
+
+#include "vdbloc/core/hostdev.hpp"
+#include "vdbloc/core/kernels/transform_math.hpp"
+#include "vdbloc/map/kernels/level_set_math.hpp"
+
+namespace vdbloc::kern {
+
+/// Constants of one cast, shared by all rays (also the layout of the GLSL push constants' head).
+struct CastParams {
+  float inv_voxel = 20.f;   ///< index units per metre
+  float w_m = 0.05f;        ///< shell half thickness [m]
+  float min_cos = 0.25f;    ///< incidence cosine floor for the shell correction (caps it at w / min_cos)
+  int refine = 1;           ///< 1: sub-voxel refinement + correction; 0: voxel-level hit (entry of the
+                            ///< first negative voxel), normal still from the gradient
+  int bbox_min[3] = {0, 0, 0};  ///< index bbox of active voxels (inclusive)
+  int bbox_max[3] = {0, 0, 0};
+  int pad = 0;
+};
+
+/// Number of bracketing steps (0.5 voxel each) searched forward from 2 voxels before the voxel-level
+/// candidate, and of regula-falsi iterations. Exposed so the GLSL twin uses the same counts.
+constexpr int kBracketSteps = 8;
+constexpr int kFalsiIters = 5;
+constexpr float kBracketBack = 2.0f;   ///< [index units]
+constexpr float kBracketStep = 0.5f;   ///< [index units]
+
+/// Clips the index-space ray o + t d (|d| = 1) to the box [lo, hi + 1]. Returns false if empty.
+VDBLOC_HOSTDEV VDBLOC_INLINE bool clipToBox(const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, const int* lo,
+                                            const int* hi, float& t0, float& t1) {
+  for (int a = 0; a < 3; ++a) {
+    const float l = float(lo[a]) - 1.0f, h = float(hi[a]) + 2.0f;  // one voxel margin for trilinear
+    if (d[a] != 0.0f) {
+      const float inv = 1.0f / d[a];
+      float ta = (l - o[a]) * inv, tb = (h - o[a]) * inv;
+      if (ta > tb) {
+        const float s = ta;
+        ta = tb;
+        tb = s;
+      }
+      t0 = ta > t0 ? ta : t0;
+      t1 = tb < t1 ? tb : t1;
+    } else if (o[a] < l || o[a] > h) {
+      return false;
+    }
+  }
+  return t0 <= t1;
+}
+
+/// phi along the index-space ray at time t.
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE float phiAt(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t) {
+  return sampleTrilinear(acc, o + d * t, nullptr);
+}
+
+/// Refines a voxel-level candidate at index time tc (the ray entered a voxel whose sample is < 0)
+/// to the trilinear phi = 0 crossing. Returns false if the interpolated field shows no crossing
+/// near tc (the march then continues). t_lo bounds the backward search.
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d,
+                                                 float tc, float t_lo, float& t_out) {
+  float ta = tc - kBracketBack;
+  ta = ta > t_lo ? ta : t_lo;
+  float fa = phiAt(acc, o, d, ta);
+  if (fa < 0.0f) {  // already inside at the start of the bracket: the crossing is at/behind t_lo
+    t_out = ta;
+    return ta <= t_lo + 1e-4f;  // ray starts inside the shell: accept only at the origin clip
+  }
+  float tb = ta, fb = fa;
+  bool found = false;
+  for (int s = 0; s < kBracketSteps; ++s) {
+    tb = ta + kBracketStep;
+    fb = phiAt(acc, o, d, tb);
+    if (fb < 0.0f) {
+      found = true;
+      break;
+    }
+    ta = tb;
+    fa = fb;
+  }
+  if (!found) return false;
+  // Illinois regula falsi on [ta, tb], fa >= 0 > fb.
+  int side = 0;
+  for (int it = 0; it < kFalsiIters; ++it) {
+    const float tm = (fa * tb - fb * ta) / (fa - fb);
+    const float fm = phiAt(acc, o, d, tm);
+    if (fm >= 0.0f) {
+      ta = tm;
+      fa = fm;
+      if (side == -1) fb *= 0.5f;
+      side = -1;
+    } else {
+      tb = tm;
+      fb = fm;
+      if (side == 1) fa *= 0.5f;
+      side = 1;
+    }
+  }
+  t_out = (fa * tb - fb * ta) / (fa - fb);
+  return true;
+}
+
+/// Casts one ray. o_w: origin [m]; d_w: direction (normalised here; zero/NaN never hits);
+/// [tmin_m, tmax_m]: range window. On a hit returns true with t_m = range along the unit ray [m]
+/// and n = unit normal (map frame) facing the ray origin.
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o_w,
+                                          nanovdb::Vec3f d_w, float tmin_m, float tmax_m, float& t_m,
+                                          nanovdb::Vec3f& n) {
+  const float len = d_w.length();
+  if (!(len > 1e-6f) || !(len < 1e30f)) return false;  // zero, NaN or inf direction
+  d_w = d_w * (1.0f / len);
+  if (!(o_w[0] == o_w[0]) || !(o_w[1] == o_w[1]) || !(o_w[2] == o_w[2])) return false;
+  const nanovdb::Vec3f o = o_w * P.inv_voxel;  // index space; |d| = 1 so index t = metres * inv_voxel
+  const nanovdb::Vec3f& d = d_w;
+  // March from the origin (a surface closer than tmin_m blocks the ray, as on a real sensor).
+  float t0 = 0.0f, t1 = tmax_m * P.inv_voxel;
+  if (!(t1 >= 0.0f)) return false;
+  const float t_first = t0;
+  if (!clipToBox(o, d, P.bbox_min, P.bbox_max, t0, t1)) return false;
+
+  using RayT = nanovdb::Ray<float>;
+  const RayT ray(o, d, t0, t1);
+  nanovdb::Coord ijk = nanovdb::RoundDown<nanovdb::Coord>(ray(t0));
+  nanovdb::HDDA<RayT, nanovdb::Coord> hdda(ray, acc.getDim(ijk, ray));
+  bool armed = t0 > t_first + 1e-4f;  // entered the box from outside: nothing behind us
+  float tc = 0.0f;
+  bool cand = false;
+  while (true) {
+    if (hdda.dim() == 1) {
+      const float v = acc.getValue(hdda.voxel());
+      if (v < 0.0f) {
+        if (armed) {
+          tc = hdda.time();
+          if (!P.refine) {
+            cand = true;
+            break;
+          }
+          float tw;
+          if (refineCrossing(acc, o, d, tc, t0, tw)) {
+            tc = tw;
+            cand = true;
+            break;
+          }
+        }
+      } else {
+        armed = true;
+      }
+    } else {
+      armed = true;
+    }
+    if (!hdda.step()) break;
+    ijk = nanovdb::RoundDown<nanovdb::Coord>(ray(hdda.time() + 1.0001f));
+    hdda.update(ray, acc.getDim(ijk, ray));
+  }
+  if (!cand) return false;
+  nanovdb::Vec3f g;
+  sampleTrilinear(acc, o + d * tc, &g);
+  const float gl = g.length();
+  n = gl > 0.0f ? g * (1.0f / gl) : -d;
+  float c = -n.dot(d);  // incidence cosine; > 0 when the shell faces the origin
+  if (c < 0.0f) {
+    n = -n;
+    c = -c;
+  }
+  float t = tc;
+  if (P.refine) t += P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
+  t_m = t / P.inv_voxel;
+  return t_m >= tmin_m && t_m <= tmax_m;
+}
+
+/// The naive baseline: plain nanovdb::ZeroCrossing (voxel-quantised, no normal) on the same grid.
+template <typename GridT, typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool castRayNaive(const GridT& grid, AccT& acc, const nanovdb::Vec3f& o_w,
+                                               const nanovdb::Vec3f& d_w, float& t_m) {
+  nanovdb::Ray<float> iRay = nanovdb::Ray<float>(o_w, d_w).worldToIndexF(grid);
+  nanovdb::Coord ijk;
+  float v = 0.f, t = 0.f;
+  if (!nanovdb::ZeroCrossing(iRay, acc, ijk, v, t)) return false;
+  t_m = t / grid.worldToIndexDirF(d_w).length();
+  return true;
+}
+
+/// Method of a cast: the refined (or voxel-level, per CastParams::refine) march, or the naive baseline.
+enum CastMode : int { kCastShell = 0, kCastNaive = 1 };
+
+/// Everything one sensor ray produces.
+struct RayOut {
+  float range = 0.f;        ///< [m] along the unit ray; 0 when no hit
+  int map_point = -1;       ///< nearest map point of the hit voxel, -1 when none
+  int hit = 0;
+  float p_sensor[3] = {0.f, 0.f, 0.f};
+  float p_map[3] = {0.f, 0.f, 0.f};
+  float n_map[3] = {0.f, 0.f, 0.f};
+};
+
+/// One ray of a sensor at pose T (sensor -> map): direction dir_s (sensor frame, xyz), range window.
+/// iacc may be null (no map-point lookup).
+template <typename GridT, typename AccT, typename IAccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, const IAccT* iacc, const CastParams& P,
+                                                int mode, const Rigid3f& T, const float* dir_s, float min_r,
+                                                float max_r, RayOut& out) {
+  out = RayOut();
+  const nanovdb::Vec3f o(T.m[3], T.m[7], T.m[11]);
+  const nanovdb::Vec3f d(T.m[0] * dir_s[0] + T.m[1] * dir_s[1] + T.m[2] * dir_s[2],
+                         T.m[4] * dir_s[0] + T.m[5] * dir_s[1] + T.m[6] * dir_s[2],
+                         T.m[8] * dir_s[0] + T.m[9] * dir_s[1] + T.m[10] * dir_s[2]);
+  float t = 0.f;
+  nanovdb::Vec3f n(0.f);
+  bool hit;
+  if (mode == kCastNaive) {
+    const float len = d.length();
+    hit = len > 1e-6f && len < 1e30f && castRayNaive(grid, acc, o, d * (1.0f / len), t) && t >= min_r && t <= max_r;
+  } else {
+    hit = castRay(acc, P, o, d, min_r, max_r, t, n);
+  }
+  if (!hit) return;
+  const float sl = nanovdb::Vec3f(dir_s[0], dir_s[1], dir_s[2]).length();  // sensor-frame direction length
+  const float ts = t / sl;
+  out.hit = 1;
+  out.range = t;
+  for (int a = 0; a < 3; ++a) out.p_sensor[a] = dir_s[a] * ts;
+  const float dl = d.length();
+  for (int a = 0; a < 3; ++a) out.p_map[a] = o[a] + d[a] * (t / dl);
+  out.n_map[0] = n[0];
+  out.n_map[1] = n[1];
+  out.n_map[2] = n[2];
+  if (iacc) {
+    const nanovdb::Vec3f q(out.p_map[0] * P.inv_voxel + 0.5f, out.p_map[1] * P.inv_voxel + 0.5f, out.p_map[2] * P.inv_voxel + 0.5f);
+    out.map_point = iacc->getValue(nanovdb::RoundDown<nanovdb::Coord>(q));
+  }
+}
+
+}  // namespace vdbloc::kern
