@@ -15,6 +15,7 @@
 
 #include "mapping/voxel_hash.hpp"
 #include "vdbloc/core/errors.hpp"
+#include "vdbloc/io/atomic_file.hpp"
 
 namespace vdbloc {
 namespace {
@@ -447,7 +448,7 @@ struct MergedPlane {
 };
 
 void makePatches(const MergedPlane& mp, int plane_id, const std::vector<Eigen::Vector3f>& P, const HoughPlaneSettings& s,
-                 std::vector<PlanarPatch>& out) {
+                 std::vector<PlanarPatch>& out, std::vector<std::uint32_t>& covered) {
   const Eigen::Vector3d n = mp.n;
   Eigen::Vector3d u = std::abs(n.z()) < 0.9 ? Eigen::Vector3d::UnitZ().cross(n) : Eigen::Vector3d::UnitX().cross(n);
   u.normalize();
@@ -476,8 +477,9 @@ void makePatches(const MergedPlane& mp, int plane_id, const std::vector<Eigen::V
     ++count[static_cast<std::size_t>(cell_of[i])];
   }
   // closing (dilate, erode) with a 3x3 element fills one-cell gaps between scan lines
-  std::vector<char> occ(count.size()), dil(count.size(), 0), clo(count.size(), 0);
+  std::vector<char> occ(count.size()), dil(count.size(), 0);
   for (std::size_t i = 0; i < count.size(); ++i) occ[i] = count[i] > 0;
+  std::vector<char> clo = occ;  // border cells (rounding) keep their own occupancy
   for (int y = 1; y + 1 < H; ++y)
     for (int x = 1; x + 1 < W; ++x) {
       bool any = false;
@@ -564,6 +566,7 @@ void makePatches(const MergedPlane& mp, int plane_id, const std::vector<Eigen::V
       sq += r * r;
     }
     pp.num_points = comp_pts[ci].size();
+    for (auto i : comp_pts[ci]) covered.push_back(mp.inliers[i]);
     pp.centroid /= static_cast<double>(pp.num_points);
     pp.rms_m = std::sqrt(sq / static_cast<double>(pp.num_points));
     out.push_back(std::move(pp));
@@ -727,17 +730,18 @@ PlaneMap extractPlanes(const PointCloud& cloud, const HoughPlaneSettings& s) {
   // ---- patches --------------------------------------------------------------------------
   t = Clock::now();
   std::vector<std::vector<PlanarPatch>> pp(merged.size());
+  std::vector<std::vector<std::uint32_t>> covered(merged.size());
   arena.execute([&] {
     tbb::parallel_for(std::size_t(0), merged.size(), [&](std::size_t i) {
-      if (merged[i].inliers.size() >= 3) makePatches(merged[i], static_cast<int>(i), P, s, pp[i]);
+      if (merged[i].inliers.size() >= 3) makePatches(merged[i], static_cast<int>(i), P, s, pp[i], covered[i]);
     });
   });
+  std::vector<char> explained(P.size(), 0);
+  for (const auto& c : covered)
+    for (auto k : c) explained[k] = 1;
+  map.explained_points = static_cast<std::size_t>(std::count(explained.begin(), explained.end(), 1));
   for (auto& v : pp)
-    for (auto& p : v) {
-      map.explained_points += p.num_points;
-      map.patches.push_back(std::move(p));
-    }
-  map.explained_points = std::min(map.explained_points, map.voxel_points);
+    for (auto& p : v) map.patches.push_back(std::move(p));
   map.milliseconds["patches"] = msSince(t);
   map.milliseconds["total"] = msSince(t_total);
   return map;
@@ -745,23 +749,6 @@ PlaneMap extractPlanes(const PointCloud& cloud, const HoughPlaneSettings& s) {
 
 // ---- export ---------------------------------------------------------------------------------
 namespace {
-void writeAtomic(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f) throw IoError(path, "cannot open for writing");
-    f << text;
-    f.flush();
-    if (!f) {
-      std::remove(tmp.c_str());
-      throw IoError(path, "write failed");
-    }
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw IoError(path, "rename failed");
-  }
-}
 std::array<int, 3> patchColour(int i) {
   std::mt19937 r(static_cast<unsigned>(i) * 2654435761u + 1u);
   std::uniform_int_distribution<int> u(40, 230);
@@ -793,7 +780,7 @@ void writePlanesPly(const std::string& path, const PlaneMap& map) {
       o << "3 " << base + t[0] << ' ' << base + t[1] << ' ' << base + t[2] << ' ' << k << '\n';
     base += map.patches[k].polygon.size();
   }
-  writeAtomic(path, o.str());
+  writeFileAtomic(path, o.str());
 }
 
 void writePlanesObj(const std::string& path, const PlaneMap& map) {
@@ -811,7 +798,7 @@ void writePlanesObj(const std::string& path, const PlaneMap& map) {
     o << ' ' << base << '\n';
     base += p.polygon.size();
   }
-  writeAtomic(path, o.str());
+  writeFileAtomic(path, o.str());
 }
 
 void writePlanes(const std::string& path, const PlaneMap& map) {

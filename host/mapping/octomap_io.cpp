@@ -123,3 +123,19 @@ PointCloud readOctomapBinary(const std::string& path, bool expand_pruned, Octoma
 }
 
 }  // namespace vdbloc
+
+#include "vdbloc/io/point_cloud_io.hpp"
+
+namespace vdbloc {
+PointCloud readMapCloud(const std::string& path) {
+  auto ends = [&](const std::string& e) {
+    return path.size() >= e.size() &&
+           std::equal(e.rbegin(), e.rend(), path.rbegin(), [](char a, char b) { return std::tolower(a) == std::tolower(b); });
+  };
+  if (ends(".bt")) return readOctomapBinary(path, true);
+  ReadOptions o;
+  o.non_finite = NonFinitePolicy::Drop;
+  o.read_attributes = false;
+  return readPointCloud(path, o);
+}
+}  // namespace vdbloc

@@ -32,3 +32,9 @@ struct OctomapInfo {
 PointCloud readOctomapBinary(const std::string& path, bool expand_pruned = true, OctomapInfo* info = nullptr);
 
 }  // namespace vdbloc
+
+namespace vdbloc {
+/// Reads a map cloud by extension: .bt (OctoMap, occupied leaves) or any point-cloud format of
+/// vdbloc/io (non-finite points dropped). Throws IoError.
+PointCloud readMapCloud(const std::string& path);
+}  // namespace vdbloc
