@@ -1,0 +1,122 @@
+// `vdbloc info` and `vdbloc convert` end to end (the CLI built with the tests), and the
+// info-handler registry that other subcommands extend.
+#include <nlohmann/json.hpp>
+
+#include <array>
+#include <cstdio>
+#include <fstream>
+
+#include "test_support.hpp"
+#include "../tools/vdbloc/info_handlers.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+struct CliRun {
+  int rc;
+  std::string out, err;
+};
+
+CliRun runCli(const std::string& args, const fs::path& dir) {
+  if (!fs::exists(vdbloc::test::cliPath())) {
+    ADD_FAILURE() << "CLI not built at " << vdbloc::test::cliPath() << " (build vdbloc_cli or set VDBLOC_CLI)";
+    return {-1, {}, {}};
+  }
+  const std::string errf = (dir / "stderr.txt").string();
+  const std::string cmd = vdbloc::test::cliPath() + " " + args + " 2>" + errf;
+  CliRun r{0, {}, {}};
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (!p) return {-1, {}, "popen failed"};
+  std::array<char, 4096> buf;
+  std::size_t k;
+  while ((k = std::fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), k);
+  const int st = ::pclose(p);
+  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  std::ifstream e(errf);
+  r.err.assign(std::istreambuf_iterator<char>(e), {});
+  return r;
+}
+
+std::size_t lineCount(const std::string& s) { return static_cast<std::size_t>(std::count(s.begin(), s.end(), '\n')); }
+}  // namespace
+
+TEST(CliInfo, RealFilesJson) {
+  VDBLOC_REQUIRE_DATA("room_scans");
+  VDBLOC_REQUIRE_DATA("balm_seq");
+  const auto dir = vdbloc::test::scratchDir("cli_info");
+  CliRun r = runCli("info --json " + (vdbloc::test::dataDir() / "room_scans/room_scan1.pcd").string(), dir);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["kind"], "point_cloud");
+  EXPECT_EQ(j["points"], 112586);  // tools/read_reference_values.py
+  EXPECT_EQ(j["encoding"], "binary_compressed");
+  EXPECT_EQ(j["fields"].size(), 3u);
+  EXPECT_FLOAT_EQ(j["bounds"]["min"][0].get<float>(), -13.799779891967773f);
+  r = runCli("info --json " + (vdbloc::test::dataDir() / "balm_seq/poses.txt").string(), dir);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["kind"], "trajectory");
+  EXPECT_EQ(j["format"], "balm");
+  EXPECT_EQ(j["poses"], 90);
+  EXPECT_NEAR(j["path_length_m"].get<double>(), 30.056985, 1e-5);
+  EXPECT_NEAR(j["duration_s"].get<double>(), 1630577803.069484 - 1630577758.569490, 1e-5);
+  fs::remove_all(dir);
+}
+
+TEST(CliInfo, BadInputOneLineExit1) {
+  const auto dir = vdbloc::test::scratchDir("cli_bad");
+  std::ofstream(dir / "t.pcd") << "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 10\nPOINTS 10\nDATA binary\nabc";
+  std::ofstream(dir / "x.weird") << "hello";
+  for (const std::string f : {"t.pcd", "x.weird", "missing.ply"}) {
+    const CliRun r = runCli("info " + (dir / f).string(), dir);
+    EXPECT_EQ(r.rc, 1) << f;
+    EXPECT_TRUE(r.out.empty()) << f;
+    EXPECT_EQ(lineCount(r.err), 1u) << r.err;
+    EXPECT_EQ(r.err.rfind("vdbloc: error: ", 0), 0u) << r.err;
+    EXPECT_NE(r.err.find(f), std::string::npos) << r.err;
+  }
+  fs::remove_all(dir);
+}
+
+TEST(CliConvert, CloudAndTrajectory) {
+  const auto dir = vdbloc::test::scratchDir("cli_convert");
+  {
+    std::ofstream f(dir / "a.xyz");
+    for (int i = 0; i < 100; ++i) f << 0.01 * i << " " << -0.5 * i << " 1.5 " << i << "\n";
+  }
+  CliRun r = runCli("convert -q " + (dir / "a.xyz").string() + " " + (dir / "a.pcd").string() +
+                     " --encoding binary_compressed", dir);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  r = runCli("info --json " + (dir / "a.pcd").string(), dir);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["points"], 100);
+  EXPECT_EQ(j["encoding"], "binary_compressed");
+  EXPECT_EQ(j["attributes"].size(), 4u);
+  // Trajectory: TUM -> KITTI.
+  std::ofstream(dir / "t.tum") << "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n2 1 1 0 0 0 0.7071068 0.7071068\n";
+  r = runCli("convert -q " + (dir / "t.tum").string() + " " + (dir / "t.kitti").string(), dir);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  r = runCli("info --json " + (dir / "t.kitti").string(), dir);
+  j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["poses"], 3);
+  EXPECT_NEAR(j["path_length_m"].get<double>(), 2.0, 1e-9);
+  // Bad encoding for the target format: one line, exit 1, no output file.
+  r = runCli("convert " + (dir / "a.xyz").string() + " " + (dir / "b.ply").string() + " --encoding binary_compressed", dir);
+  EXPECT_EQ(r.rc, 1);
+  EXPECT_EQ(lineCount(r.err), 1u) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "b.ply"));
+  fs::remove_all(dir);
+}
+
+TEST(CliInfo, HandlerRegistry) {
+  auto& reg = vdbloc::cli::infoHandlers();
+  const std::size_t before = reg.size();
+  int calls = 0;
+  vdbloc::cli::registerInfoHandler("NVDBX", [&](const std::string&, bool) { ++calls; return true; });
+  ASSERT_EQ(reg.size(), before + 1);
+  EXPECT_EQ(reg.back().first, ".nvdbx");  // normalised: lower case, leading dot
+  EXPECT_TRUE(reg.back().second("m.nvdbx", false));
+  EXPECT_EQ(calls, 1);
+  reg.pop_back();
+}
