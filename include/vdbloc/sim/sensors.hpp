@@ -24,15 +24,16 @@ using ProgressFn = std::function<void(double)>;
 
 /// Terrestrial laser scanner survey parameters.
 struct SurveySettings {
-  double azimuth_step_deg = 0.2;     ///< horizontal angular step [deg]
-  double elevation_step_deg = 0.2;   ///< vertical angular step [deg]
+  double azimuth_step_deg = 0.3;     ///< horizontal angular step [deg] (5 cm spacing at 10 m)
+  double elevation_step_deg = 0.3;   ///< vertical angular step [deg]
   double elevation_min_deg = -55.0;  ///< lowest beam (the tripod blocks below) [deg]
   double elevation_max_deg = 90.0;   ///< highest beam [deg]
   double min_range_m = 0.6;          ///< returns closer than this are dropped [m]
   double max_range_m = 80.0;         ///< [m]
   double range_noise_sigma_m = 0.002;///< Gaussian range noise [m]
   double max_incidence_deg = 85.0;   ///< grazing returns beyond this incidence angle are lost [deg]
-  double voxel_m = 0.03;             ///< the merged survey is thinned to one point per voxel of this edge [m]
+  double voxel_m = 0.05;             ///< the merged survey is thinned to one point per voxel of this edge [m]
+                                     ///< (0.05 keeps the default map near 2 M points; 0 = no thinning)
 };
 
 /// One station: points in the world frame (x y z, intensity in [0, 255]), unthinned.
