@@ -83,13 +83,17 @@ TEST(Backend, AbsentVulkanGivesClearError) {
     FAIL() << "expected BackendUnavailable";
   } catch (const BackendUnavailable& e) {
     EXPECT_NE(std::string(e.what()).find("vulkan"), std::string::npos) << e.what();
-    if (!s.compiled) EXPECT_NE(std::string(e.what()).find("built without Vulkan"), std::string::npos) << e.what();
+    if (!s.compiled) {
+      EXPECT_NE(std::string(e.what()).find("built without Vulkan"), std::string::npos) << e.what();
+    }
   }
 }
 
 TEST(Backend, AutoNeverPicksAnAbsentBackend) {
   const Backend b = resolveBackend(Backend::Auto);
-  if (b == Backend::Cuda) EXPECT_TRUE(cudaStatus().available);
+  if (b == Backend::Cuda) {
+    EXPECT_TRUE(cudaStatus().available);
+  }
   if (b == Backend::Vulkan) {
     EXPECT_TRUE(vulkanStatus(false).available);
     EXPECT_FALSE(vulkanStatus(false).cpu_device) << "auto must not pick lavapipe";
