@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz`: every CUDA test, the Vulkan tests
+# on the NVIDIA Vulkan driver, and the GPU benchmarks with their CPU baselines, in one call.
+# Results land in $OUT (logs + JSON). Usage there: bash tools/gpu_run.sh [bench-filter]
+set -uo pipefail
+export LD_LIBRARY_PATH=$PWD/gpu/lib PATH=$PWD/gpu/bin:$PATH
+export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+export VDBLOC_DATA_DIR=$PWD/gpu/extra
+OUT=${OUT:-/tmp/out}
+mkdir -p "$OUT"
+{
+  nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv
+  nproc
+  vdbloc backends
+} 2>&1 | tee "$OUT/machine.txt"
+echo "== CUDA tests (label cuda)"
+vdbloc_gpu_tests --gtest_output=json:"$OUT/gpu_tests.json" 2>&1 | tail -40 | tee "$OUT/gpu_tests.log"
+echo "== Vulkan-on-GPU tests"
+vdbloc_tests --gtest_filter='*Vulkan*' 2>&1 | tail -25 | tee "$OUT/vulkan_tests.log"
+echo "== benchmarks"
+vdbloc_bench --benchmark_filter="${1:-.}" --benchmark_min_time=0.2 --benchmark_out="$OUT/bench.json" \
+  --benchmark_out_format=json 2>&1 | grep -v '^\*\*\*WARNING' | tail -80 | tee "$OUT/bench.log"
