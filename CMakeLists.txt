@@ -22,6 +22,16 @@ option(VDBLOC_BUILD_TOOLS "Build the vdbloc command-line program" ON)
 set(VDBLOC_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared/data" CACHE PATH
     "Real recorded data used by tests and benchmarks (tests skip when it is absent)")
 
+get_filename_component(VDBLOC_DATA_DIR "${VDBLOC_DATA_DIR}" REALPATH)
+
+# ccache, when installed, shares object files between build trees (and CI re-runs).
+find_program(VDBLOC_CCACHE ccache)
+if(VDBLOC_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  set(CMAKE_C_COMPILER_LAUNCHER ${VDBLOC_CCACHE})
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${VDBLOC_CCACHE})
+  set(CMAKE_CUDA_COMPILER_LAUNCHER ${VDBLOC_CCACHE})
+endif()
+
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(VdblocDependencies)
 include(VdblocCompilerOptions)
@@ -64,7 +74,6 @@ if(VDBLOC_WITH_CUDA)
   target_link_libraries(vdbloc PRIVATE vdbloc_cuda CUDA::cudart_static)
   target_compile_definitions(vdbloc PUBLIC VDBLOC_WITH_CUDA=1)
 endif()
-target_compile_definitions(vdbloc PRIVATE VDBLOC_DEFAULT_DATA_DIR="${VDBLOC_DATA_DIR}")
 
 # ---------------------------------------------------------------------------------------------
 if(VDBLOC_BUILD_TOOLS)

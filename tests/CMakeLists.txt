@@ -7,8 +7,10 @@ file(GLOB VDBLOC_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test
 add_executable(vdbloc_tests ${VDBLOC_TEST_SOURCES})
 target_include_directories(vdbloc_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/host)
 target_link_libraries(vdbloc_tests PRIVATE vdbloc vdbloc_deps_private GTest::gtest GTest::gtest_main GTest::gmock)
-target_compile_definitions(vdbloc_tests PRIVATE VDBLOC_TEST_DATA_DIR="${VDBLOC_DATA_DIR}"
-  VDBLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}" VDBLOC_BINARY_DIR="${PROJECT_BINARY_DIR}")
+# Build-tree paths go into test_paths.cpp only, so that the other test objects are identical
+# across build trees (ccache hits).
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/test_paths.cpp PROPERTIES COMPILE_DEFINITIONS
+  "VDBLOC_TEST_DATA_DIR=\"${VDBLOC_DATA_DIR}\";VDBLOC_SOURCE_DIR=\"${PROJECT_SOURCE_DIR}\";VDBLOC_BINARY_DIR=\"${PROJECT_BINARY_DIR}\"")
 vdbloc_set_warnings(vdbloc_tests)
 gtest_discover_tests(vdbloc_tests DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
   PROPERTIES LABELS cpu ENVIRONMENT "VDBLOC_CLI=$<TARGET_FILE:vdbloc_cli>")
@@ -16,10 +18,9 @@ gtest_discover_tests(vdbloc_tests DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
 if(VDBLOC_WITH_CUDA)
   file(GLOB VDBLOC_GPU_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/gpu/test_*.cpp)
   if(VDBLOC_GPU_TEST_SOURCES)
-    add_executable(vdbloc_gpu_tests ${VDBLOC_GPU_TEST_SOURCES})
+    add_executable(vdbloc_gpu_tests ${VDBLOC_GPU_TEST_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/test_paths.cpp)
     target_include_directories(vdbloc_gpu_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/host)
     target_link_libraries(vdbloc_gpu_tests PRIVATE vdbloc vdbloc_deps_private GTest::gtest GTest::gtest_main)
-    target_compile_definitions(vdbloc_gpu_tests PRIVATE VDBLOC_TEST_DATA_DIR="${VDBLOC_DATA_DIR}")
     gtest_discover_tests(vdbloc_gpu_tests DISCOVERY_MODE PRE_TEST PROPERTIES LABELS cuda)
   endif()
 endif()

@@ -12,10 +12,15 @@
 
 namespace vdbloc::test {
 
+// Defined in test_paths.cpp (the only test object that carries build-tree paths).
+const char* configuredDataDir();
+const char* configuredBinaryDir();
+const char* configuredSourceDir();
+
 /// ../shared/data (or $VDBLOC_DATA_DIR).
 inline std::filesystem::path dataDir() {
   if (const char* e = std::getenv("VDBLOC_DATA_DIR")) return e;
-  return VDBLOC_TEST_DATA_DIR;
+  return configuredDataDir();
 }
 
 /// True when running under CI (CI=true), where the real data must be present.
@@ -27,7 +32,7 @@ inline bool inCI() {
 /// Path of the vdbloc CLI built with the tests.
 inline std::string cliPath() {
   if (const char* e = std::getenv("VDBLOC_CLI")) return e;
-  return std::string(VDBLOC_BINARY_DIR) + "/tools/vdbloc";
+  return std::string(configuredBinaryDir()) + "/tools/vdbloc";
 }
 
 /// A fresh scratch directory under the build tree.

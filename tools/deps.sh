@@ -3,7 +3,7 @@
 # Usage: tools/deps.sh [--with-pcl-full]   (sourced by demo.sh and test.sh)
 set -euo pipefail
 PKGS=(
-  build-essential cmake pkg-config ninja-build
+  build-essential cmake pkg-config ninja-build ccache
   libeigen3-dev libtbb-dev libyaml-cpp-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libnanovdb-dev libopenvdb-dev libboost-iostreams-dev libblosc-dev
