@@ -4,7 +4,7 @@
 set -euo pipefail
 PKGS=(
   build-essential cmake pkg-config ninja-build ccache
-  libeigen3-dev libtbb-dev libyaml-cpp-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev
+  libeigen3-dev libnanoflann-dev libtbb-dev libyaml-cpp-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libnanovdb-dev libopenvdb-dev libboost-iostreams-dev libblosc-dev
   libvulkan-dev mesa-vulkan-drivers glslang-tools glslang-dev spirv-tools
