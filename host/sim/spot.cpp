@@ -33,17 +33,19 @@ SpotMotion::SpotMotion(const std::vector<Eigen::Vector3d>& path, const SpotSetti
     if (p.empty() || (q - p.back()).head<2>().norm() > 1e-6) p.push_back(q);
   if (p.size() < 2) throw InvalidInput("SpotMotion: the path has no length");
   const std::size_t m = p.size();
-  // smoothed surface height (moving average over +-0.3 m of path)
+  // smoothed surface height: symmetric moving average over +-k points (about +-0.3 m of path);
+  // symmetric in the point count so that a ramp stays an exact ramp
   std::vector<double> s2(m, 0.0);
   for (std::size_t i = 1; i < m; ++i) s2[i] = s2[i - 1] + (p[i] - p[i - 1]).head<2>().norm();
   z_.resize(m);
   {
-    std::size_t lo = 0, hi = 0;
-    double sum = 0;
+    const double spacing = s2.back() / static_cast<double>(m - 1);
+    const std::size_t k = std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(0.3 / std::max(spacing, 1e-3))));
     for (std::size_t i = 0; i < m; ++i) {
-      while (hi < m && s2[hi] <= s2[i] + 0.3) sum += p[hi++].z();
-      while (s2[lo] < s2[i] - 0.3) sum -= p[lo++].z();
-      z_[i] = sum / static_cast<double>(hi - lo);
+      const std::size_t h = std::min({k, i, m - 1 - i});
+      double sum = 0;
+      for (std::size_t j = i - h; j <= i + h; ++j) sum += p[j].z();
+      z_[i] = sum / static_cast<double>(2 * h + 1);
     }
   }
   // yaw from central differences over +-0.25 m, unwrapped

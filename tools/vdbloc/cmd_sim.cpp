@@ -34,8 +34,8 @@ void setup(CLI::App& app) {
                                  "LiDAR scans along a Spot walk, leg odometry and ground truth (docs/sim.md)");
   cmd->add_option("--out", a->out, "Output folder (created; must not exist unless --force)")->required();
   cmd->add_option("--seed", a->seed, "Seed of the site, noise, gait and odometry drift")->capture_default_str();
-  cmd->add_option("--scans", a->scans, "Number of scans (0 = the whole route)")->capture_default_str()->check(CLI::NonNegativeNumber);
-  cmd->add_option("--stride", a->stride, "Keep every K-th sensor frame (1 = the sensor rate)")->capture_default_str()->check(CLI::Range(1, 1000));
+  cmd->add_option("--scans", a->scans, "Number of scans (0 = the whole route)")->capture_default_str();
+  cmd->add_option("--stride", a->stride, "Keep every K-th sensor frame (1 = the sensor rate)")->capture_default_str();
   cmd->add_option("--sensor", a->sensor, "LiDAR: vlp16, os0-128, os1-64 or a sensor YAML file")->capture_default_str();
   cmd->add_flag("--changes", a->changes, "Moved/removed/new boxes and walking people at scan time (not in the map)");
   cmd->add_flag("--distortion", a->distortion, "Simulate motion distortion within each sweep (off by default)");
