@@ -122,6 +122,7 @@ struct DegeneracyReport {
   std::vector<Eigen::Matrix<double, 6, 1>> weak_directions;  ///< eigenvectors below the threshold (unit, scaled coords)
   double condition_ratio = 0.0;   ///< smallest / largest eigenvalue over the free DOFs
   double rotation_scale_m = 1.0;  ///< L
+  int num_free = 6;               ///< free DOFs; eigenvalues[0..num_free) are valid, the rest 0
   bool degenerate = false;        ///< some free direction is below degeneracy_ratio
 };
 

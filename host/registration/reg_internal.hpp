@@ -1,0 +1,51 @@
+// Internal: target/source structures of the registration module (voxel Gaussians, covariances)
+// shared by the CPU path and the GPU dispatch code.
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/StdVector>
+#include <cstdint>
+#include <vector>
+
+#include "registration/kdtree.hpp"
+#include "vdbloc/registration/kernels/registration_math.hpp"
+
+namespace vdbloc::reg {
+
+/// Open-addressing voxel table (see kern::VoxelTableView).
+struct VoxelTable {
+  std::vector<int> keys;    // 4 per slot
+  std::vector<int> values;  // 1 per slot
+  unsigned mask = 0;
+  void build(const std::vector<Eigen::Vector3i>& coords);  // values = index into coords
+  kern::VoxelTableView view() const { return {keys.data(), values.data(), mask}; }
+  int find(int i, int j, int k) const { return kern::voxelLookup(view(), i, j, k); }
+};
+
+/// NDT voxel Gaussians at one resolution. Storage is GPU-ready: means float4 (xyz, count),
+/// inverse covariances as 3 float4 rows (xyz used).
+struct NdtLevel {
+  double resolution = 1.0;
+  double d1 = 0.0, d2 = 0.0;
+  std::vector<Eigen::Vector3i> coords;
+  std::vector<Eigen::Vector4f> means;
+  std::vector<Eigen::Vector4f> icov_rows;  // 3 per voxel
+  std::vector<Eigen::Matrix3d> icov;       // double copy for the CPU path
+  std::vector<Eigen::Vector3d> mean_d;
+  VoxelTable table;
+};
+
+/// Builds NDT voxels: Gaussians of the points of each voxel with >= min_points, covariance
+/// eigenvalues clamped to >= min_eigen_ratio * largest (PCL's regularisation).
+NdtLevel buildNdtLevel(const std::vector<Eigen::Vector4f>& pts, double resolution, int min_points,
+                       double min_eigen_ratio, double outlier_ratio);
+
+/// Per-point covariance from k neighbours (kd-tree over the same points). With plane
+/// regularisation, eigenvalues are replaced by (eps, 1, 1) (GICP); normals = smallest eigenvector.
+void estimateCovariances(const std::vector<Eigen::Vector4f>& pts, const KdTree& tree, int k, double eps,
+                         std::vector<Eigen::Matrix3d>* covs, std::vector<Eigen::Vector3d>* normals);
+
+/// Neighbour offsets for NDT voxel scoring (1, 7 or 27).
+int ndtNeighborOffsets(int mode, int (*off)[3]);
+
+}  // namespace vdbloc::reg

@@ -1,0 +1,627 @@
+#include "vdbloc/registration/registration.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <mutex>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+#include <tbb/task_arena.h>
+
+#include "registration/reg_gpu.hpp"
+#include "registration/reg_internal.hpp"
+#include "vdbloc/core/errors.hpp"
+
+namespace vdbloc {
+
+// ---------------------------------------------------------------------------------------------
+// names
+
+namespace {
+std::string lower(std::string_view s) {
+  std::string o(s);
+  for (auto& c : o) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return o;
+}
+using Clock = std::chrono::steady_clock;
+double msSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+}  // namespace
+
+RegistrationMethod parseRegistrationMethod(std::string_view name) {
+  const std::string n = lower(name);
+  if (n == "icp" || n == "icp-point" || n == "point-to-point") return RegistrationMethod::Icp;
+  if (n == "icp-plane" || n == "point-to-plane" || n == "icp_plane") return RegistrationMethod::IcpPlane;
+  if (n == "gicp") return RegistrationMethod::Gicp;
+  if (n == "ndt") return RegistrationMethod::Ndt;
+  if (n == "direct") return RegistrationMethod::Direct;
+  throw InvalidInput("unknown registration method '" + std::string(name) +
+                     "' (expected icp|icp-plane|gicp|ndt|direct)");
+}
+
+const char* toString(RegistrationMethod m) noexcept {
+  switch (m) {
+    case RegistrationMethod::Icp: return "icp";
+    case RegistrationMethod::IcpPlane: return "icp-plane";
+    case RegistrationMethod::Gicp: return "gicp";
+    case RegistrationMethod::Ndt: return "ndt";
+    case RegistrationMethod::Direct: return "direct";
+  }
+  return "?";
+}
+
+RobustKernel parseRobustKernel(std::string_view name) {
+  const std::string n = lower(name);
+  if (n == "none") return RobustKernel::None;
+  if (n == "huber") return RobustKernel::Huber;
+  if (n == "cauchy") return RobustKernel::Cauchy;
+  if (n == "tukey") return RobustKernel::Tukey;
+  throw InvalidInput("unknown robust kernel '" + std::string(name) + "' (expected none|huber|cauchy|tukey)");
+}
+
+const char* toString(RobustKernel k) noexcept {
+  switch (k) {
+    case RobustKernel::None: return "none";
+    case RobustKernel::Huber: return "huber";
+    case RobustKernel::Cauchy: return "cauchy";
+    case RobustKernel::Tukey: return "tukey";
+  }
+  return "?";
+}
+
+// ---------------------------------------------------------------------------------------------
+// implementation
+
+namespace reg {
+
+using Vec3 = Eigen::Vector3d;
+using Mat3 = Eigen::Matrix3d;
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+using Sys = kern::LinearSystem<double>;
+
+/// T (+) delta = (R Exp(phi), t + R rho): the parameterisation of kernels/registration_math.hpp.
+Pose3 retract(const Pose3& T, const Vec6& d) {
+  Pose3 out = T;
+  const Vec3 phi = d.tail<3>();
+  const double th = phi.norm();
+  Mat3 dR = Mat3::Identity();
+  if (th > 1e-15) dR = Eigen::AngleAxisd(th, phi / th).toRotationMatrix();
+  out.translation() = T.translation() + T.linear() * d.head<3>();
+  out.linear() = T.linear() * dR;
+  // keep the rotation orthonormal over many updates
+  const Eigen::Quaterniond q(out.linear());
+  out.linear() = q.normalized().toRotationMatrix();
+  return out;
+}
+
+void checkCloud(const PointCloud& c, const char* what, std::size_t min_points) {
+  if (c.empty()) throw InvalidInput(std::string("registration: ") + what + " cloud is empty");
+  const std::size_t bad = c.firstNonFinite();
+  if (bad != c.size())
+    throw InvalidInput(std::string("registration: ") + what + " point " + std::to_string(bad) + " is not finite");
+  if (c.size() < min_points)
+    throw InvalidInput(std::string("registration: ") + what + " cloud has " + std::to_string(c.size()) +
+                       " points, need at least " + std::to_string(min_points));
+}
+
+template <typename F>
+Sys reduce(std::size_t n, const F& per_point) {
+  return tbb::parallel_reduce(
+      tbb::blocked_range<std::size_t>(0, n, 128), Sys(),
+      [&](const tbb::blocked_range<std::size_t>& r, Sys acc) {
+        for (std::size_t i = r.begin(); i != r.end(); ++i) per_point(i, acc);
+        return acc;
+      },
+      [](Sys a, const Sys& b) {
+        a.add(b);
+        return a;
+      });
+}
+
+}  // namespace reg
+
+struct Registration::Impl {
+  RegistrationSettings s;
+  // target
+  bool has_cloud = false;
+  std::vector<Eigen::Vector4f> tgt;
+  reg::KdTree tree;
+  std::vector<Eigen::Matrix3d> tgt_cov;
+  std::vector<Eigen::Vector3d> tgt_normal;
+  std::vector<reg::NdtLevel> ndt;
+  std::shared_ptr<const DistanceField> field;
+  double target_ms = 0.0;
+  // what the target structures were built for
+  RegistrationMethod built_for = RegistrationMethod::Gicp;
+  bool built = false;
+  std::vector<double> built_res;
+  mutable std::shared_ptr<reg::GpuTarget> gpu;  // lazily uploaded target (GPU backends)
+  mutable std::mutex gpu_mutex;
+
+  std::vector<double> resolutions() const {
+    if (!s.ndt_resolutions_m.empty()) return s.ndt_resolutions_m;
+    return {s.ndt_resolution_m};
+  }
+  void buildTarget();
+  RegistrationResult alignImpl(const PointCloud& source, const Pose3& T_init) const;
+};
+
+void Registration::Impl::buildTarget() {
+  const auto t0 = Clock::now();
+  gpu.reset();
+  tgt_cov.clear();
+  tgt_normal.clear();
+  ndt.clear();
+  const auto m = s.method;
+  if (m == RegistrationMethod::Icp || m == RegistrationMethod::IcpPlane || m == RegistrationMethod::Gicp) {
+    tree.build(tgt.data(), tgt.size());
+    if (m == RegistrationMethod::Gicp)
+      reg::estimateCovariances(tgt, tree, s.num_neighbors, s.gicp_plane_epsilon, &tgt_cov, nullptr);
+    if (m == RegistrationMethod::IcpPlane) reg::estimateCovariances(tgt, tree, s.num_neighbors, 0.0, nullptr, &tgt_normal);
+  } else if (m == RegistrationMethod::Ndt) {
+    for (double res : resolutions()) {
+      if (!(res > 0.0)) throw InvalidInput("registration: NDT resolution must be > 0");
+      ndt.push_back(reg::buildNdtLevel(tgt, res, std::max(3, s.ndt_min_points_per_voxel),
+                                       s.ndt_covariance_min_eigen_ratio, s.ndt_outlier_ratio));
+      if (ndt.back().coords.size() < 3)
+        throw InvalidInput("registration: NDT target has " + std::to_string(ndt.back().coords.size()) +
+                           " voxels with >= " + std::to_string(s.ndt_min_points_per_voxel) +
+                           " points at resolution " + std::to_string(res) + " m (need at least 3)");
+    }
+  }
+  built = true;
+  built_for = m;
+  built_res = resolutions();
+  target_ms = msSince(t0);
+}
+
+Registration::Registration(const RegistrationSettings& settings) : impl_(std::make_unique<Impl>()) {
+  impl_->s = settings;
+}
+Registration::~Registration() = default;
+Registration::Registration(Registration&&) noexcept = default;
+Registration& Registration::operator=(Registration&&) noexcept = default;
+
+const RegistrationSettings& Registration::settings() const noexcept { return impl_->s; }
+
+void Registration::setSettings(const RegistrationSettings& settings) {
+  const RegistrationSettings old = impl_->s;
+  impl_->s = settings;
+  const bool target_changed = old.method != settings.method || old.num_neighbors != settings.num_neighbors ||
+                              old.gicp_plane_epsilon != settings.gicp_plane_epsilon ||
+                              impl_->resolutions() != impl_->built_res ||
+                              old.ndt_min_points_per_voxel != settings.ndt_min_points_per_voxel ||
+                              old.ndt_covariance_min_eigen_ratio != settings.ndt_covariance_min_eigen_ratio ||
+                              old.ndt_outlier_ratio != settings.ndt_outlier_ratio;
+  if (target_changed && impl_->has_cloud) impl_->buildTarget();
+  if (old.backend != settings.backend) impl_->gpu.reset();
+}
+
+void Registration::setTarget(const PointCloud& target) {
+  const auto m = impl_->s.method;
+  std::size_t need = 5;
+  if (m == RegistrationMethod::Gicp || m == RegistrationMethod::IcpPlane)
+    need = static_cast<std::size_t>(std::max(5, impl_->s.num_neighbors + 1));
+  reg::checkCloud(target, "target", need);
+  impl_->tgt = target.points;
+  impl_->has_cloud = true;
+  impl_->buildTarget();
+}
+
+void Registration::setTarget(std::shared_ptr<const DistanceField> field) {
+  if (!field) throw InvalidInput("registration: null distance field");
+  impl_->field = std::move(field);
+}
+
+bool Registration::hasTarget() const noexcept {
+  return impl_->s.method == RegistrationMethod::Direct ? static_cast<bool>(impl_->field) : impl_->has_cloud;
+}
+
+double Registration::targetBuildMilliseconds() const noexcept { return impl_->target_ms; }
+
+RegistrationResult Registration::align(const PointCloud& source, const Pose3& T_init) const {
+  return impl_->alignImpl(source, T_init);
+}
+
+RegistrationResult registerPointClouds(const PointCloud& source, const PointCloud& target,
+                                       const RegistrationSettings& settings, const Pose3& T_init) {
+  Registration r(settings);
+  r.setTarget(target);
+  RegistrationResult res = r.align(source, T_init);
+  res.milliseconds["target"] = r.targetBuildMilliseconds();
+  res.milliseconds["total"] += r.targetBuildMilliseconds();
+  return res;
+}
+
+// ---------------------------------------------------------------------------------------------
+// the optimiser
+
+namespace {
+using namespace reg;
+
+struct Problem {
+  const RegistrationSettings* s = nullptr;
+  /// Evaluates cost, gradient and Hessian at T (fresh correspondences for ICP-like methods).
+  std::function<Sys(const Pose3&, bool)> eval;
+};
+
+/// Solves for the step restricted to the free DOFs: (H + damping) delta = -b.
+bool solveStep(const Mat6& H, const Vec6& b, const DofMask& dof, double lambda_rel, Vec6& delta) {
+  int idx[6], n = 0;
+  for (int i = 0; i < 6; ++i)
+    if (dof.free[static_cast<std::size_t>(i)]) idx[n++] = i;
+  Eigen::MatrixXd Hr(n, n);
+  Eigen::VectorXd br(n);
+  double dmax = 0.0;
+  for (int i = 0; i < n; ++i) dmax = std::max(dmax, std::abs(H(idx[i], idx[i])));
+  for (int i = 0; i < n; ++i) {
+    br(i) = b(idx[i]);
+    for (int j = 0; j < n; ++j) Hr(i, j) = H(idx[i], idx[j]);
+  }
+  // ensure positive definiteness (Newton on the NDT score may see an indefinite Hessian)
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Hr);
+  const double lmin = es.eigenvalues()(0);
+  double shift = lambda_rel * std::max(dmax, 1e-12);
+  if (lmin < shift) shift = std::max(shift, -lmin + shift);
+  Hr.diagonal().array() += shift;
+  const Eigen::VectorXd d = Hr.ldlt().solve(-br);
+  if (!d.allFinite()) return false;
+  delta.setZero();
+  for (int i = 0; i < n; ++i) delta(idx[i]) = d(i);
+  return true;
+}
+
+bool smallStep(const Vec6& d, const RegistrationSettings& s) {
+  return d.head<3>().norm() < s.translation_eps_m && d.tail<3>().norm() < s.rotation_eps_rad;
+}
+
+/// Gauss-Newton with fresh correspondences every iteration (ICP, point-to-plane, GICP).
+Pose3 gaussNewton(const Problem& P, Pose3 T, int& iterations, bool& converged, Sys& last) {
+  const auto& s = *P.s;
+  for (int it = 0; it < s.max_iterations; ++it) {
+    const Sys sys = P.eval(T, true);
+    last = sys;
+    iterations = it + 1;
+    if (sys.inliers < 6) break;
+    Vec6 d;
+    if (!solveStep(sys.H, sys.b, s.dof, s.lm_initial_lambda, d)) break;
+    T = retract(T, d);
+    if (smallStep(d, s)) {
+      converged = true;
+      break;
+    }
+  }
+  return T;
+}
+
+/// Levenberg-Marquardt on a fixed cost (NDT, direct): a step is taken only when the cost drops.
+Pose3 levenbergMarquardt(const Problem& P, Pose3 T, int& iterations, bool& converged, double max_step_m, Sys& sys) {
+  const auto& s = *P.s;
+  sys = P.eval(T, true);
+  double lambda = s.lm_initial_lambda;
+  for (int it = 0; it < s.max_iterations; ++it) {
+    iterations += 1;
+    if (sys.inliers < 6) return T;
+    bool accepted = false;
+    Vec6 d = Vec6::Zero();
+    for (int inner = 0; inner < std::max(1, s.lm_max_inner_iterations); ++inner) {
+      if (!solveStep(sys.H, sys.b, s.dof, lambda, d)) {
+        lambda *= 10.0;
+        continue;
+      }
+      const double tn = d.head<3>().norm();
+      if (max_step_m > 0.0 && tn > max_step_m) d *= max_step_m / tn;
+      const Pose3 T2 = retract(T, d);
+      const Sys sys2 = P.eval(T2, true);
+      if (sys2.inliers >= 6 && sys2.e <= sys.e) {
+        T = T2;
+        sys = sys2;
+        lambda = std::max(lambda * 0.1, 1e-9);
+        accepted = true;
+        break;
+      }
+      lambda *= 10.0;
+      if (smallStep(d, s)) break;  // even tiny steps do not decrease: at a minimum
+    }
+    if (!accepted || smallStep(d, s)) {
+      converged = true;
+      return T;
+    }
+  }
+  return T;
+}
+
+void fillReport(RegistrationResult& res, const Sys& sys, const Mat6& H_gn, double r2_gn, long m_gn,
+                const RegistrationSettings& s, double rot_scale) {
+  res.H = sys.H;
+  res.b = sys.b;
+  res.fitness = sys.e;
+  res.num_inliers = static_cast<std::size_t>(std::max<long>(0, sys.inliers));
+  res.inlier_ratio = res.num_source_points ? double(res.num_inliers) / double(res.num_source_points) : 0.0;
+  res.rmse = sys.inliers > 0 ? std::sqrt(sys.r2_euclid / double(sys.inliers)) : 0.0;
+  // covariance and degeneracy over the free DOFs
+  int idx[6], n = 0;
+  for (int i = 0; i < 6; ++i)
+    if (s.dof.free[static_cast<std::size_t>(i)]) idx[n++] = i;
+  Eigen::MatrixXd Hr(n, n), Hs(n, n);
+  Eigen::VectorXd scale(n);
+  for (int i = 0; i < n; ++i) scale(i) = idx[i] < 3 ? 1.0 : 1.0 / rot_scale;
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) {
+      Hr(i, j) = H_gn(idx[i], idx[j]);
+      Hs(i, j) = Hr(i, j) * scale(i) * scale(j);
+    }
+  const double dof_left = double(m_gn - n);
+  const double sigma2 = dof_left > 0 ? r2_gn / dof_left : 0.0;
+  res.covariance.setZero();
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Hs);
+  DegeneracyReport& D = res.degeneracy;
+  D.rotation_scale_m = rot_scale;
+  D.num_free = n;
+  D.eigenvalues.setZero();
+  D.eigenvectors.setZero();
+  D.weak_directions.clear();
+  if (es.info() == Eigen::Success && n > 0) {
+    const double lmax = std::max(es.eigenvalues()(n - 1), 0.0);
+    D.condition_ratio = lmax > 0 ? std::max(es.eigenvalues()(0), 0.0) / lmax : 0.0;
+    for (int i = 0; i < n; ++i) {
+      D.eigenvalues(i) = es.eigenvalues()(i);
+      Vec6 v = Vec6::Zero();
+      for (int j = 0; j < n; ++j) v(idx[j]) = es.eigenvectors()(j, i);
+      D.eigenvectors.col(i) = v;
+      if (!(es.eigenvalues()(i) > s.degeneracy_ratio * lmax)) D.weak_directions.push_back(v);
+    }
+    D.degenerate = !D.weak_directions.empty();
+    // covariance = sigma^2 H^-1 (pseudo-inverse over the well-conditioned part when degenerate)
+    Eigen::MatrixXd Ci = Eigen::MatrixXd::Zero(n, n);
+    for (int i = 0; i < n; ++i) {
+      const double l = es.eigenvalues()(i);
+      if (l > 1e-12 * std::max(lmax, 1e-300))
+        Ci += es.eigenvectors().col(i) * es.eigenvectors().col(i).transpose() / l;
+    }
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; j < n; ++j) res.covariance(idx[i], idx[j]) = sigma2 * Ci(i, j) * scale(i) * scale(j);
+  } else {
+    D.degenerate = true;
+  }
+}
+
+}  // namespace
+
+RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const Pose3& T_init) const {
+  const auto t_total = Clock::now();
+  RegistrationResult res;
+  res.method = s.method;
+  res.T_target_source = T_init;
+  if (!T_init.matrix().allFinite()) throw InvalidInput("registration: initial guess is not finite");
+  reg::checkCloud(source, "source", s.method == RegistrationMethod::Gicp ? 5 : 3);
+  const auto m = s.method;
+  if (m == RegistrationMethod::Direct) {
+    if (!field) throw InvalidInput("registration: method 'direct' needs a distance-field target (level set)");
+  } else if (!has_cloud) {
+    throw InvalidInput(std::string("registration: method '") + toString(m) + "' needs a point-cloud target");
+  }
+  if (!built || built_for != m) {
+    // settings changed the method after the target was set: rebuild (mutable use of a const object)
+    const_cast<Impl*>(this)->buildTarget();
+  }
+  res.num_source_points = source.size();
+  const Backend backend = (m == RegistrationMethod::Ndt || m == RegistrationMethod::Icp ||
+                           m == RegistrationMethod::Gicp || m == RegistrationMethod::IcpPlane)
+                              ? resolveBackend(s.backend)
+                              : Backend::Cpu;
+  res.backend = backend;
+
+  tbb::task_arena arena(s.num_threads > 0 ? s.num_threads : tbb::task_arena::automatic);
+  arena.execute([&] {
+    const std::size_t n = source.size();
+    const auto& src = source.points;
+    // rotation scale for the degeneracy report: RMS distance of the source from its origin
+    double rr = 0.0;
+    for (const auto& p : src) rr += p.head<3>().cast<double>().squaredNorm();
+    const double rot_scale = std::max(std::sqrt(rr / double(n)), 1e-3);
+
+    // ---- source-side structures
+    const auto t_src = Clock::now();
+    std::vector<Eigen::Matrix3d> src_cov;
+    if (m == RegistrationMethod::Gicp) {
+      KdTree st;
+      st.build(src.data(), n);
+      estimateCovariances(src, st, std::min<int>(s.num_neighbors, static_cast<int>(n)), s.gicp_plane_epsilon,
+                          &src_cov, nullptr);
+    }
+    res.milliseconds["source"] = msSince(t_src);
+
+    const int robust = static_cast<int>(s.robust_kernel);
+    const double scale = s.robust_scale;
+    const float max_d2 = static_cast<float>(s.max_correspondence_distance_m * s.max_correspondence_distance_m);
+    std::shared_ptr<GpuTarget> g;
+    if (backend != Backend::Cpu) {
+      std::lock_guard<std::mutex> lk(gpu_mutex);
+      if (!gpu) gpu = makeGpuTarget(backend, GpuTargetData{&tgt, &ndt, s.max_correspondence_distance_m});
+      g = gpu;
+    }
+
+    Problem P;
+    P.s = &s;
+    const NdtLevel* level = nullptr;
+    // correspondence search: CPU kd-tree or GPU voxel hash
+    auto corrCpu = [&](const Pose3& T, std::vector<int>& corr) {
+      corr.resize(n);
+      const Eigen::Matrix3f Rf = T.linear().cast<float>();
+      const Eigen::Vector3f tf = T.translation().cast<float>();
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i != r.end(); ++i) {
+          const Eigen::Vector3f q = Rf * src[i].head<3>() + tf;
+          float d2;
+          corr[i] = tree.nearest(q, max_d2, &d2);
+        }
+      });
+    };
+    std::vector<int> corr(n, -1);
+    double corr_ms = 0.0, lin_ms = 0.0;
+    auto correspondences = [&](const Pose3& T) {
+      const auto t0 = Clock::now();
+      if (g) gpuCorrespondences(*g, src, T, s.max_correspondence_distance_m, corr);
+      else corrCpu(T, corr);
+      corr_ms += msSince(t0);
+    };
+
+    switch (m) {
+      case RegistrationMethod::Icp:
+        P.eval = [&](const Pose3& T, bool) {
+          if (g) correspondences(T);
+          const auto t0 = Clock::now();
+          const Mat3 R = T.linear();
+          const Vec3 t = T.translation();
+          const Eigen::Matrix3f Rf = R.cast<float>();
+          const Eigen::Vector3f tf = t.cast<float>();
+          Sys sys = reduce(n, [&](std::size_t i, Sys& acc) {
+            if (!g) {  // CPU: nearest neighbour fused into the reduction
+              float d2;
+              corr[i] = tree.nearest(Rf * src[i].head<3>() + tf, max_d2, &d2);
+            }
+            if (corr[i] < 0) return;
+            kern::linearizePointToPoint<double>(R, t, src[i].head<3>().cast<double>(),
+                                                tgt[static_cast<std::size_t>(corr[i])].head<3>().cast<double>(),
+                                                robust, scale, acc);
+          });
+          lin_ms += msSince(t0);
+          return sys;
+        };
+        break;
+      case RegistrationMethod::IcpPlane:
+        P.eval = [&](const Pose3& T, bool) {
+          if (g) correspondences(T);
+          const auto t0 = Clock::now();
+          const Mat3 R = T.linear();
+          const Vec3 t = T.translation();
+          const Eigen::Matrix3f Rf = R.cast<float>();
+          const Eigen::Vector3f tf = t.cast<float>();
+          Sys sys = reduce(n, [&](std::size_t i, Sys& acc) {
+            if (!g) {  // CPU: nearest neighbour fused into the reduction
+              float d2;
+              corr[i] = tree.nearest(Rf * src[i].head<3>() + tf, max_d2, &d2);
+            }
+            if (corr[i] < 0) return;
+            const std::size_t j = static_cast<std::size_t>(corr[i]);
+            kern::linearizePointToPlane<double>(R, t, src[i].head<3>().cast<double>(), tgt[j].head<3>().cast<double>(),
+                                                tgt_normal[j], robust, scale, acc);
+          });
+          lin_ms += msSince(t0);
+          return sys;
+        };
+        break;
+      case RegistrationMethod::Gicp:
+        P.eval = [&](const Pose3& T, bool) {
+          if (g) correspondences(T);
+          const auto t0 = Clock::now();
+          const Mat3 R = T.linear();
+          const Vec3 t = T.translation();
+          const Eigen::Matrix3f Rf = R.cast<float>();
+          const Eigen::Vector3f tf = t.cast<float>();
+          Sys sys = reduce(n, [&](std::size_t i, Sys& acc) {
+            if (!g) {  // CPU: nearest neighbour fused into the reduction
+              float d2;
+              corr[i] = tree.nearest(Rf * src[i].head<3>() + tf, max_d2, &d2);
+            }
+            if (corr[i] < 0) return;
+            const std::size_t j = static_cast<std::size_t>(corr[i]);
+            kern::linearizeGicp<double>(R, t, src[i].head<3>().cast<double>(), src_cov[i],
+                                        tgt[j].head<3>().cast<double>(), tgt_cov[j], robust, scale, acc);
+          });
+          lin_ms += msSince(t0);
+          return sys;
+        };
+        break;
+      case RegistrationMethod::Ndt:
+        P.eval = [&](const Pose3& T, bool hess) {
+          const auto t0 = Clock::now();
+          Sys sys = g ? gpuNdtLinearize(*g, static_cast<int>(level - ndt.data()), src, T, s, hess)
+                      : ndtLinearizeCpu(*level, src, T, static_cast<int>(s.ndt_neighbors), hess);
+          lin_ms += msSince(t0);
+          return sys;
+        };
+        break;
+      case RegistrationMethod::Direct:
+        P.eval = [&](const Pose3& T, bool) {
+          const auto t0 = Clock::now();
+          const Mat3 R = T.linear();
+          const Eigen::Matrix3f Rf = R.cast<float>();
+          const Eigen::Vector3f tf = T.translation().cast<float>();
+          const float dmax = static_cast<float>(s.direct_max_distance_m);
+          const double outlier_cost = kern::robustCost<double>(robust, double(dmax) * dmax, scale);
+          Sys sys = reduce(n, [&](std::size_t i, Sys& acc) {
+            const Eigen::Vector3f q = Rf * src[i].head<3>() + tf;
+            float d;
+            Eigen::Vector3f gr;
+            if (!field->sample(q, d, gr) || !(std::abs(d) <= dmax) || !gr.allFinite()) {
+              acc.e += outlier_cost;  // keeps costs comparable while the inlier set changes
+              return;
+            }
+            kern::linearizeDistance<double>(R, src[i].head<3>().cast<double>(), double(d), gr.cast<double>(), robust,
+                                            scale, acc);
+          });
+          lin_ms += msSince(t0);
+          return sys;
+        };
+        break;
+    }
+
+    // ---- optimise
+    const auto t_opt = Clock::now();
+    Pose3 T = T_init;
+    bool converged = false;
+    int iterations = 0;
+    Sys fin;
+    if (m == RegistrationMethod::Ndt) {
+      for (std::size_t li = 0; li < ndt.size(); ++li) {
+        level = &ndt[li];
+        converged = false;
+        T = levenbergMarquardt(P, T, iterations, converged, 0.5 * level->resolution, fin);
+      }
+    } else if (m == RegistrationMethod::Direct) {
+      T = levenbergMarquardt(P, T, iterations, converged, 0.0, fin);
+    } else {
+      T = gaussNewton(P, T, iterations, converged, fin);
+    }
+    res.milliseconds["optimize"] = msSince(t_opt);
+
+    // ---- final report at T (the LM system is at T; GN's last one is one sub-eps step before)
+    const auto t_rep = Clock::now();
+    if (m != RegistrationMethod::Ndt && m != RegistrationMethod::Direct && !converged) fin = P.eval(T, true);
+    Mat6 H_gn = fin.H;
+    double r2 = fin.r2;
+    long mres = fin.inliers;
+    if (m == RegistrationMethod::Icp || m == RegistrationMethod::Gicp) mres = 3 * fin.inliers;
+    if (m == RegistrationMethod::Ndt) {
+      const Sys gn = ndtGaussNewtonCpu(*level, src, T);
+      H_gn = gn.H;
+      r2 = gn.r2;
+      mres = 3 * gn.inliers;
+    }
+    res.T_target_source = T;
+    res.converged = converged;
+    res.iterations = iterations;
+    fillReport(res, fin, H_gn, r2, mres, s, rot_scale);
+    if (m == RegistrationMethod::Ndt) {
+      // inliers: points whose containing voxel holds a Gaussian
+      res.num_inliers = ndtInlierCount(*level, src, T);
+      res.inlier_ratio = double(res.num_inliers) / double(n);
+    }
+    res.milliseconds["report"] = msSince(t_rep);
+    if (g && m != RegistrationMethod::Ndt) res.milliseconds["correspondences"] = corr_ms;
+    res.milliseconds["linearize"] = lin_ms;
+  });
+  res.milliseconds["total"] = msSince(t_total);
+  return res;
+}
+
+}  // namespace vdbloc

@@ -1,0 +1,254 @@
+/// @file registration_math.hpp
+/// @brief Per-point registration factors shared verbatim by the CPU (double) and CUDA (float)
+/// paths: robust kernels, point Jacobians, ICP / point-to-plane / GICP / NDT / direct
+/// linearisation. GLSL twins: shaders/ndt_score.comp, shaders/reg_corr.comp.
+///
+/// Parameterisation: T (+) delta = (R Exp(phi), t + R rho) with delta = (rho, phi) in the source
+/// frame (right perturbation on SO(3) x R^3). For a source point p the transformed point is
+/// q = R p + t and dq/d(rho, phi) = [R, -R [p]x]; the only second derivatives are
+/// d2q/dphi_i dphi_j = R (E_i E_j + E_j E_i) p / 2 with E_i = [e_i]x.
+#pragma once
+
+#include <Eigen/Core>
+#include <cmath>
+
+#include "vdbloc/core/hostdev.hpp"
+
+namespace vdbloc::kern {
+
+/// Robust kernel ids (same values as vdbloc::RobustKernel).
+enum RobustId : int { kRobustNone = 0, kRobustHuber = 1, kRobustCauchy = 2, kRobustTukey = 3 };
+
+/// IRLS weight w(r) = rho'(r) / r for a residual of squared norm r2 and kernel width c.
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE S robustWeight(int kind, S r2, S c) {
+  const S c2 = c * c;
+  switch (kind) {
+    case kRobustHuber: {
+      const S r = sqrt(r2);
+      return r <= c ? S(1) : c / r;
+    }
+    case kRobustCauchy: return S(1) / (S(1) + r2 / c2);
+    case kRobustTukey: {
+      if (r2 >= c2) return S(0);
+      const S u = S(1) - r2 / c2;
+      return u * u;
+    }
+    default: return S(1);
+  }
+}
+
+/// Robust cost rho(r) (equals r^2/2 for kind None).
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE S robustCost(int kind, S r2, S c) {
+  const S c2 = c * c;
+  switch (kind) {
+    case kRobustHuber: {
+      const S r = sqrt(r2);
+      return r <= c ? S(0.5) * r2 : c * (r - S(0.5) * c);
+    }
+    case kRobustCauchy: return S(0.5) * c2 * log(S(1) + r2 / c2);
+    case kRobustTukey: {
+      if (r2 >= c2) return c2 / S(6);
+      const S u = S(1) - r2 / c2;
+      return c2 / S(6) * (S(1) - u * u * u);
+    }
+    default: return S(0.5) * r2;
+  }
+}
+
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE Eigen::Matrix<S, 3, 3> hat3(const Eigen::Matrix<S, 3, 1>& v) {
+  Eigen::Matrix<S, 3, 3> m;
+  m << S(0), -v.z(), v.y(), v.z(), S(0), -v.x(), -v.y(), v.x(), S(0);
+  return m;
+}
+
+/// dq/d(rho, phi) = [R, -R [p]x] (3x6).
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE Eigen::Matrix<S, 3, 6> pointJacobian(const Eigen::Matrix<S, 3, 3>& R,
+                                                                  const Eigen::Matrix<S, 3, 1>& p) {
+  Eigen::Matrix<S, 3, 6> J;
+  J.template block<3, 3>(0, 0) = R;
+  J.template block<3, 3>(0, 3) = -R * hat3<S>(p);
+  return J;
+}
+
+/// Accumulated normal equations of a cost: H (6x6), b (gradient, 6), e (cost), inliers.
+template <typename S>
+struct LinearSystem {
+  Eigen::Matrix<S, 6, 6> H = Eigen::Matrix<S, 6, 6>::Zero();
+  Eigen::Matrix<S, 6, 1> b = Eigen::Matrix<S, 6, 1>::Zero();
+  S e = S(0);         ///< cost
+  S r2 = S(0);        ///< sum of squared (unweighted) residuals over inliers (covariance scale)
+  S r2_euclid = S(0); ///< sum of squared Euclidean residuals [m^2] (rmse)
+  long inliers = 0;
+  VDBLOC_HOSTDEV void add(const LinearSystem& o) {
+    H += o.H;
+    b += o.b;
+    e += o.e;
+    r2 += o.r2;
+    r2_euclid += o.r2_euclid;
+    inliers += o.inliers;
+  }
+};
+
+/// Point-to-point ICP: residual r = q - target (3). Adds w J^T J, w J^T r, rho(|r|).
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE void linearizePointToPoint(const Eigen::Matrix<S, 3, 3>& R, const Eigen::Matrix<S, 3, 1>& t,
+                                                        const Eigen::Matrix<S, 3, 1>& p,
+                                                        const Eigen::Matrix<S, 3, 1>& target, int robust, S scale,
+                                                        LinearSystem<S>& sys) {
+  const Eigen::Matrix<S, 3, 1> r = R * p + t - target;
+  const S r2 = r.squaredNorm();
+  const S w = robustWeight<S>(robust, r2, scale);
+  const Eigen::Matrix<S, 3, 6> J = pointJacobian<S>(R, p);
+  sys.H += w * J.transpose() * J;
+  sys.b += w * J.transpose() * r;
+  sys.e += robustCost<S>(robust, r2, scale);
+  sys.r2 += r2;
+  sys.r2_euclid += r2;
+  sys.inliers += 1;
+}
+
+/// Point-to-plane ICP: residual r = n^T (q - target) (1).
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE void linearizePointToPlane(const Eigen::Matrix<S, 3, 3>& R, const Eigen::Matrix<S, 3, 1>& t,
+                                                        const Eigen::Matrix<S, 3, 1>& p,
+                                                        const Eigen::Matrix<S, 3, 1>& target,
+                                                        const Eigen::Matrix<S, 3, 1>& normal, int robust, S scale,
+                                                        LinearSystem<S>& sys) {
+  const Eigen::Matrix<S, 3, 1> d = R * p + t - target;
+  const S r = normal.dot(d);
+  const S w = robustWeight<S>(robust, r * r, scale);
+  const Eigen::Matrix<S, 1, 6> J = normal.transpose() * pointJacobian<S>(R, p);
+  sys.H += w * J.transpose() * J;
+  sys.b += w * J.transpose() * r;
+  sys.e += robustCost<S>(robust, r * r, scale);
+  sys.r2 += r * r;
+  sys.r2_euclid += d.squaredNorm();
+  sys.inliers += 1;
+}
+
+/// GICP: residual r = q - target, weight M = (C_t + R C_s R^T)^-1; cost rho(r^T M r).
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE void linearizeGicp(const Eigen::Matrix<S, 3, 3>& R, const Eigen::Matrix<S, 3, 1>& t,
+                                                const Eigen::Matrix<S, 3, 1>& p, const Eigen::Matrix<S, 3, 3>& cov_s,
+                                                const Eigen::Matrix<S, 3, 1>& target,
+                                                const Eigen::Matrix<S, 3, 3>& cov_t, int robust, S scale,
+                                                LinearSystem<S>& sys) {
+  const Eigen::Matrix<S, 3, 1> r = R * p + t - target;
+  const Eigen::Matrix<S, 3, 3> C = cov_t + R * cov_s * R.transpose();
+  const Eigen::Matrix<S, 3, 3> M = C.inverse();
+  const S m2 = r.dot(M * r);
+  const S w = robustWeight<S>(robust, m2, scale);
+  const Eigen::Matrix<S, 3, 6> J = pointJacobian<S>(R, p);
+  const Eigen::Matrix<S, 6, 3> JtM = J.transpose() * M;
+  sys.H += w * JtM * J;
+  sys.b += w * JtM * r;
+  sys.e += robustCost<S>(robust, m2, scale);
+  sys.r2 += m2;
+  sys.r2_euclid += r.squaredNorm();
+  sys.inliers += 1;
+}
+
+/// Magnusson's NDT constants for a voxel size and outlier ratio (as PCL computes them).
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE void ndtConstants(S resolution, S outlier_ratio, S& d1, S& d2) {
+  const S c1 = S(10) * (S(1) - outlier_ratio);
+  const S c2 = outlier_ratio / (resolution * resolution * resolution);
+  const S d3 = -log(c2);
+  d1 = -log(c1 + c2) - d3;
+  d2 = S(-2) * log((-log(c1 * exp(S(-0.5)) + c2) - d3) / d1);
+}
+
+/// NDT point-to-distribution term, cost f = d1 exp(-d2/2 x^T Si x), x = q - mean (d1 < 0, so
+/// f is the negative PCL score). Adds f, its gradient and (if want_hessian) its exact Hessian
+/// w.r.t. delta; also the Gauss-Newton pieces for the covariance (r2 += x^T Si x).
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE void linearizeNdt(const Eigen::Matrix<S, 3, 3>& R, const Eigen::Matrix<S, 3, 1>& t,
+                                               const Eigen::Matrix<S, 3, 1>& p, const Eigen::Matrix<S, 3, 1>& mean,
+                                               const Eigen::Matrix<S, 3, 3>& icov, S d1, S d2, bool want_hessian,
+                                               LinearSystem<S>& sys) {
+  const Eigen::Matrix<S, 3, 1> x = R * p + t - mean;
+  const Eigen::Matrix<S, 3, 1> Six = icov * x;
+  const S m = x.dot(Six);
+  const S ex = exp(-d2 * m * S(0.5));
+  const S f = d1 * ex;
+  sys.e += f;
+  sys.r2 += m;
+  sys.r2_euclid += x.squaredNorm();
+  sys.inliers += 1;
+  const S c = -d1 * d2 * ex;  // > 0
+  if (!(c > S(0))) return;    // underflow: no contribution
+  const Eigen::Matrix<S, 3, 6> J = pointJacobian<S>(R, p);
+  const Eigen::Matrix<S, 6, 1> a = J.transpose() * Six;  // x^T Si J_i
+  sys.b += c * a;
+  if (!want_hessian) return;
+  Eigen::Matrix<S, 6, 6> Hp = J.transpose() * icov * J - d2 * a * a.transpose();
+  // second-order term x^T Si d2q/dphi_i dphi_j: d2q = R (E_i E_j + E_j E_i) p / 2
+  const Eigen::Matrix<S, 3, 1> u = R.transpose() * Six;  // so x^T Si R v = u^T v
+  // E_i E_j p = e_i x (e_j x p); symmetric part: (e_i (e_j.p) + e_j (e_i.p))/2 - delta_ij p ... use
+  // e_i x (e_j x p) = e_j (e_i . p) - p (e_i . e_j)
+  for (int i = 0; i < 3; ++i) {
+    for (int j = i; j < 3; ++j) {
+      // (E_i E_j + E_j E_i) p / 2 = (e_j p_i + e_i p_j) / 2 - delta_ij p
+      S v = S(0.5) * (u[j] * p[i] + u[i] * p[j]);
+      if (i == j) v -= u.dot(p);
+      Hp(3 + i, 3 + j) += v;
+      if (i != j) Hp(3 + j, 3 + i) += v;
+    }
+  }
+  sys.H += c * Hp;
+}
+
+/// Direct method: residual r = d(q) from a distance field with gradient g at q.
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE void linearizeDistance(const Eigen::Matrix<S, 3, 3>& R, const Eigen::Matrix<S, 3, 1>& p,
+                                                    S distance, const Eigen::Matrix<S, 3, 1>& gradient, int robust,
+                                                    S scale, LinearSystem<S>& sys) {
+  const S r2 = distance * distance;
+  const S w = robustWeight<S>(robust, r2, scale);
+  const Eigen::Matrix<S, 1, 6> J = gradient.transpose() * pointJacobian<S>(R, p);
+  sys.H += w * J.transpose() * J;
+  sys.b += w * J.transpose() * distance;
+  sys.e += robustCost<S>(robust, r2, scale);
+  sys.r2 += r2;
+  sys.r2_euclid += r2;
+  sys.inliers += 1;
+}
+
+/// Integer voxel coordinate of p for voxel size 1/inv_res.
+VDBLOC_HOSTDEV VDBLOC_INLINE void voxelCoord(float x, float y, float z, float inv_res, int& i, int& j, int& k) {
+  i = static_cast<int>(floorf(x * inv_res));
+  j = static_cast<int>(floorf(y * inv_res));
+  k = static_cast<int>(floorf(z * inv_res));
+}
+
+/// Spatial hash of a voxel coordinate (the Teschner et al. primes), same in GLSL.
+VDBLOC_HOSTDEV VDBLOC_INLINE unsigned voxelHash(int i, int j, int k) {
+  return (static_cast<unsigned>(i) * 73856093u) ^ (static_cast<unsigned>(j) * 19349669u) ^
+         (static_cast<unsigned>(k) * 83492791u);
+}
+
+/// Open-addressing voxel table (linear probing): keys are (i, j, k, valid) int4, values int.
+/// capacity is a power of two; empty slots have key.w == 0. Shared by CPU, CUDA and GLSL.
+struct VoxelTableView {
+  const int* keys;    ///< 4 ints per slot
+  const int* values;  ///< 1 int per slot
+  unsigned mask;      ///< capacity - 1
+};
+
+/// Index stored for voxel (i, j, k) or -1.
+VDBLOC_HOSTDEV VDBLOC_INLINE int voxelLookup(const VoxelTableView& tab, int i, int j, int k) {
+  unsigned h = voxelHash(i, j, k) & tab.mask;
+  for (unsigned probe = 0; probe <= tab.mask; ++probe) {
+    const int* key = tab.keys + 4 * h;
+    if (key[3] == 0) return -1;
+    if (key[0] == i && key[1] == j && key[2] == k) return tab.values[h];
+    h = (h + 1) & tab.mask;
+  }
+  return -1;
+}
+
+}  // namespace vdbloc::kern
