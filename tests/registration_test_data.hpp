@@ -77,6 +77,10 @@ inline std::pair<double, double> poseError(const Pose3& a, const Pose3& b) {
   return {d.translation().norm(), rotationAngle(d) * 180.0 / M_PI};
 }
 
+/// Offset of the synthetic room (its box is centre kRoomOffset + (0, 0, 1.5), half extent (5, 4, 1.5)).
+inline const Eigen::Vector3f kRoomOffset(0.37f, 0.21f, 0.13f);
+inline Eigen::Vector3f roomCenter() { return kRoomOffset + Eigen::Vector3f(0, 0, 1.5f); }
+
 /// Indoor-like synthetic scene: the inside of a box room with two pillars and a table, points
 /// sampled on the surfaces with spacing ~step (deterministic for a seed).
 inline PointCloud syntheticRoom(unsigned seed, double step = 0.1, double noise = 0.0) {
@@ -103,10 +107,12 @@ inline PointCloud syntheticRoom(unsigned seed, double step = 0.1, double noise =
     quad(lo, Y, Z);
     quad(lo + X, Y, Z);
   };
-  box({-5, -4, 0}, {5, 4, 3});            // room (floor, ceiling, walls)
-  box({1.0, 1.0, 0}, {1.5, 1.6, 3});      // pillar
-  box({-3.0, -2.5, 0}, {-2.2, -2.1, 3});  // pillar
-  box({-1.0, 1.5, 0.0}, {0.5, 2.3, 0.8}); // table block
+  // walls off the integer grid (an NDT voxel boundary on a wall is an artificial worst case)
+  const Eigen::Vector3d o = kRoomOffset.cast<double>();
+  box(o + Eigen::Vector3d(-5, -4, 0), o + Eigen::Vector3d(5, 4, 3));            // room (floor, ceiling, walls)
+  box(o + Eigen::Vector3d(1.0, 1.0, 0), o + Eigen::Vector3d(1.5, 1.6, 3));      // pillar
+  box(o + Eigen::Vector3d(-3.0, -2.5, 0), o + Eigen::Vector3d(-2.2, -2.1, 3));  // pillar
+  box(o + Eigen::Vector3d(-1.0, 1.5, 0.0), o + Eigen::Vector3d(0.5, 2.3, 0.8)); // table block
   return c;
 }
 

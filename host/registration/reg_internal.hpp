@@ -32,6 +32,7 @@ struct NdtLevel {
   std::vector<Eigen::Vector4f> icov_rows;  // 3 per voxel
   std::vector<Eigen::Matrix3d> icov;       // double copy for the CPU path
   std::vector<Eigen::Vector3d> mean_d;
+  std::vector<Eigen::Vector3d> normal;     // smallest-eigenvalue direction (degeneracy report)
   VoxelTable table;
 };
 

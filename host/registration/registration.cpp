@@ -8,6 +8,8 @@
 #include <cmath>
 #include <functional>
 #include <mutex>
+#include <cstdio>
+#include <cstdlib>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
@@ -162,9 +164,9 @@ void Registration::Impl::buildTarget() {
   const auto m = s.method;
   if (m == RegistrationMethod::Icp || m == RegistrationMethod::IcpPlane || m == RegistrationMethod::Gicp) {
     tree.build(tgt.data(), tgt.size());
-    if (m == RegistrationMethod::Gicp)
-      reg::estimateCovariances(tgt, tree, s.num_neighbors, s.gicp_plane_epsilon, &tgt_cov, nullptr);
-    if (m == RegistrationMethod::IcpPlane) reg::estimateCovariances(tgt, tree, s.num_neighbors, 0.0, nullptr, &tgt_normal);
+    // normals for every ICP-like method: point-to-plane uses them, all use them for the degeneracy report
+    reg::estimateCovariances(tgt, tree, s.num_neighbors, s.gicp_plane_epsilon,
+                             m == RegistrationMethod::Gicp ? &tgt_cov : nullptr, &tgt_normal);
   } else if (m == RegistrationMethod::Ndt) {
     for (double res : resolutions()) {
       if (!(res > 0.0)) throw InvalidInput("registration: NDT resolution must be > 0");
@@ -265,13 +267,15 @@ bool solveStep(const Mat6& H, const Vec6& b, const DofMask& dof, double lambda_r
     br(i) = b(idx[i]);
     for (int j = 0; j < n; ++j) Hr(i, j) = H(idx[i], idx[j]);
   }
-  // ensure positive definiteness (Newton on the NDT score may see an indefinite Hessian)
+  // Newton on the NDT score may see an indefinite Hessian: use |eigenvalues| (saddle-free
+  // Newton), floored relative to the largest, plus the LM damping
   Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Hr);
-  const double lmin = es.eigenvalues()(0);
-  double shift = lambda_rel * std::max(dmax, 1e-12);
-  if (lmin < shift) shift = std::max(shift, -lmin + shift);
-  Hr.diagonal().array() += shift;
-  const Eigen::VectorXd d = Hr.ldlt().solve(-br);
+  if (es.info() != Eigen::Success) return false;
+  Eigen::VectorXd ev = es.eigenvalues().cwiseAbs();
+  const double emax = std::max(ev.maxCoeff(), 1e-300);
+  const double damp = lambda_rel * std::max(dmax, 1e-12);
+  for (int i = 0; i < n; ++i) ev(i) = std::max(ev(i), 1e-9 * emax) + damp;
+  const Eigen::VectorXd d = es.eigenvectors() * (ev.cwiseInverse().asDiagonal() * (es.eigenvectors().transpose() * -br));
   if (!d.allFinite()) return false;
   delta.setZero();
   for (int i = 0; i < n; ++i) delta(idx[i]) = d(i);
@@ -301,6 +305,9 @@ Pose3 gaussNewton(const Problem& P, Pose3 T, int& iterations, bool& converged, S
   return T;
 }
 
+/// Largest rotation of one NDT step (like PCL's step-length bound, a trust region).
+constexpr double kMaxRotationStepRad = 0.1;
+
 /// Levenberg-Marquardt on a fixed cost (NDT, direct): a step is taken only when the cost drops.
 Pose3 levenbergMarquardt(const Problem& P, Pose3 T, int& iterations, bool& converged, double max_step_m, Sys& sys) {
   const auto& s = *P.s;
@@ -311,26 +318,37 @@ Pose3 levenbergMarquardt(const Problem& P, Pose3 T, int& iterations, bool& conve
     if (sys.inliers < 6) return T;
     bool accepted = false;
     Vec6 d = Vec6::Zero();
+    double used_lambda = lambda;
     for (int inner = 0; inner < std::max(1, s.lm_max_inner_iterations); ++inner) {
+      used_lambda = lambda;
       if (!solveStep(sys.H, sys.b, s.dof, lambda, d)) {
         lambda *= 10.0;
         continue;
       }
-      const double tn = d.head<3>().norm();
+      const double tn = d.head<3>().norm(), rn = d.tail<3>().norm();
       if (max_step_m > 0.0 && tn > max_step_m) d *= max_step_m / tn;
+      if (max_step_m > 0.0 && rn > kMaxRotationStepRad) d *= kMaxRotationStepRad / rn;
       const Pose3 T2 = retract(T, d);
       const Sys sys2 = P.eval(T2, true);
+      if (std::getenv("VDBLOC_REG_DEBUG"))
+        std::fprintf(stderr, "it %d inner %d e %.6f -> %.6f |b| %.3e lambda %.1e |dt| %.4f |dr| %.5f inl %ld\n", it, inner,
+                     sys.e, sys2.e, sys.b.norm(), lambda, d.head<3>().norm(), d.tail<3>().norm(), sys2.inliers);
       if (sys2.inliers >= 6 && sys2.e <= sys.e) {
         T = T2;
         sys = sys2;
-        lambda = std::max(lambda * 0.1, 1e-9);
+        lambda = std::max(lambda * 0.1, s.lm_initial_lambda);
         accepted = true;
         break;
       }
       lambda *= 10.0;
-      if (smallStep(d, s)) break;  // even tiny steps do not decrease: at a minimum
     }
-    if (!accepted || smallStep(d, s)) {
+    // no decrease even with heavy damping: a (local) minimum
+    if (!accepted) {
+      converged = true;
+      return T;
+    }
+    // a small step only means convergence when it was not shrunk by damping
+    if (smallStep(d, s) && used_lambda <= 10.0 * s.lm_initial_lambda) {
       converged = true;
       return T;
     }
@@ -339,7 +357,7 @@ Pose3 levenbergMarquardt(const Problem& P, Pose3 T, int& iterations, bool& conve
 }
 
 void fillReport(RegistrationResult& res, const Sys& sys, const Mat6& H_gn, double r2_gn, long m_gn,
-                const RegistrationSettings& s, double rot_scale) {
+                const Mat6& H_geo, const RegistrationSettings& s, double rot_scale) {
   res.H = sys.H;
   res.b = sys.b;
   res.fitness = sys.e;
@@ -356,18 +374,17 @@ void fillReport(RegistrationResult& res, const Sys& sys, const Mat6& H_gn, doubl
   for (int i = 0; i < n; ++i)
     for (int j = 0; j < n; ++j) {
       Hr(i, j) = H_gn(idx[i], idx[j]);
-      Hs(i, j) = Hr(i, j) * scale(i) * scale(j);
+      Hs(i, j) = H_geo(idx[i], idx[j]) * scale(i) * scale(j);
     }
-  const double dof_left = double(m_gn - n);
-  const double sigma2 = dof_left > 0 ? r2_gn / dof_left : 0.0;
-  res.covariance.setZero();
-  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Hs);
+  // degeneracy: eigen-decomposition of the scaled geometric information
   DegeneracyReport& D = res.degeneracy;
   D.rotation_scale_m = rot_scale;
   D.num_free = n;
   D.eigenvalues.setZero();
   D.eigenvectors.setZero();
   D.weak_directions.clear();
+  D.degenerate = true;
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Hs);
   if (es.info() == Eigen::Success && n > 0) {
     const double lmax = std::max(es.eigenvalues()(n - 1), 0.0);
     D.condition_ratio = lmax > 0 ? std::max(es.eigenvalues()(0), 0.0) / lmax : 0.0;
@@ -379,17 +396,21 @@ void fillReport(RegistrationResult& res, const Sys& sys, const Mat6& H_gn, doubl
       if (!(es.eigenvalues()(i) > s.degeneracy_ratio * lmax)) D.weak_directions.push_back(v);
     }
     D.degenerate = !D.weak_directions.empty();
-    // covariance = sigma^2 H^-1 (pseudo-inverse over the well-conditioned part when degenerate)
+  }
+  // covariance = sigma^2 H^-1 over the free DOFs (pseudo-inverse of the numerically flat part)
+  const double dof_left = double(m_gn - n);
+  const double sigma2 = dof_left > 0 ? r2_gn / dof_left : 0.0;
+  res.covariance.setZero();
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> ec(Hr);
+  if (ec.info() == Eigen::Success && n > 0) {
+    const double lmax = std::max(ec.eigenvalues()(n - 1), 0.0);
     Eigen::MatrixXd Ci = Eigen::MatrixXd::Zero(n, n);
     for (int i = 0; i < n; ++i) {
-      const double l = es.eigenvalues()(i);
-      if (l > 1e-12 * std::max(lmax, 1e-300))
-        Ci += es.eigenvectors().col(i) * es.eigenvectors().col(i).transpose() / l;
+      const double l = ec.eigenvalues()(i);
+      if (l > 1e-12 * std::max(lmax, 1e-300)) Ci += ec.eigenvectors().col(i) * ec.eigenvectors().col(i).transpose() / l;
     }
     for (int i = 0; i < n; ++i)
-      for (int j = 0; j < n; ++j) res.covariance(idx[i], idx[j]) = sigma2 * Ci(i, j) * scale(i) * scale(j);
-  } else {
-    D.degenerate = true;
+      for (int j = 0; j < n; ++j) res.covariance(idx[i], idx[j]) = sigma2 * Ci(i, j);
   }
 }
 
@@ -607,10 +628,37 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
       r2 = gn.r2;
       mres = 3 * gn.inliers;
     }
+    // geometric (point-to-plane) information for the degeneracy report: independent of the
+    // method's weighting (GICP/NDT regularisation would otherwise hide flat directions)
+    const Mat3 Rd = T.linear();
+    const Eigen::Matrix3f Rf = Rd.cast<float>();
+    const Eigen::Vector3f tf = T.translation().cast<float>();
+    const Sys geo = reduce(n, [&](std::size_t i, Sys& acc) {
+      Vec3 nrm;
+      const Eigen::Vector3f q = Rf * src[i].head<3>() + tf;
+      if (m == RegistrationMethod::Ndt) {
+        int vi, vj, vk;
+        kern::voxelCoord(q.x(), q.y(), q.z(), float(1.0 / level->resolution), vi, vj, vk);
+        const int v = level->table.find(vi, vj, vk);
+        if (v < 0) return;
+        nrm = level->normal[static_cast<std::size_t>(v)];
+      } else if (m == RegistrationMethod::Direct) {
+        float d;
+        Eigen::Vector3f gr;
+        if (!field->sample(q, d, gr) || !(std::abs(d) <= s.direct_max_distance_m) || !gr.allFinite()) return;
+        nrm = gr.cast<double>();
+      } else {
+        if (corr[i] < 0) return;
+        nrm = tgt_normal[static_cast<std::size_t>(corr[i])];
+      }
+      const Eigen::Matrix<double, 1, 6> J = nrm.transpose() * kern::pointJacobian<double>(Rd, src[i].head<3>().cast<double>());
+      acc.H += J.transpose() * J;
+      acc.inliers += 1;
+    });
     res.T_target_source = T;
     res.converged = converged;
     res.iterations = iterations;
-    fillReport(res, fin, H_gn, r2, mres, s, rot_scale);
+    fillReport(res, fin, H_gn, r2, mres, geo.H, s, rot_scale);
     if (m == RegistrationMethod::Ndt) {
       // inliers: points whose containing voxel holds a Gaussian
       res.num_inliers = ndtInlierCount(*level, src, T);

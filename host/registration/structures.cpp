@@ -71,6 +71,7 @@ NdtLevel buildNdtLevel(const std::vector<Eigen::Vector4f>& pts, double resolutio
         L.coords.emplace_back(items[s].i, items[s].j, items[s].k);
         L.mean_d.push_back(mu);
         L.icov.push_back(Ci);
+        L.normal.push_back(V.col(0));
         L.means.emplace_back(static_cast<float>(mu.x()), static_cast<float>(mu.y()), static_cast<float>(mu.z()),
                              static_cast<float>(cnt));
         for (int r = 0; r < 3; ++r)

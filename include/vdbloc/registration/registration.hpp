@@ -114,7 +114,10 @@ struct RegistrationSettings {
   double degeneracy_ratio = 1e-3;
 };
 
-/// Weak directions of the problem: eigen-decomposition of the Hessian with the rotation block
+/// Weak directions of the problem: eigen-decomposition of the geometric (point-to-plane)
+/// information sum (n^T J)^T (n^T J) over the inliers (n = target normal, voxel normal or field
+/// gradient; independent of the method weighting, which for GICP/NDT would hide flat directions),
+/// with the rotation block
 /// scaled by `rotation_scale_m` (H_s = S H S, S = diag(1,1,1,1/L,1/L,1/L)).
 struct DegeneracyReport {
   Eigen::Matrix<double, 6, 1> eigenvalues = Eigen::Matrix<double, 6, 1>::Zero();  ///< ascending

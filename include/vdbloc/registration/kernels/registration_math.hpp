@@ -179,8 +179,10 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void linearizeNdt(const Eigen::Matrix<S, 3, 3>& R, 
   sys.r2 += m;
   sys.r2_euclid += x.squaredNorm();
   sys.inliers += 1;
+  // contributions below e^-18 (1.5e-8) of the peak are dropped from the derivatives: they change
+  // nothing measurable and skipping them makes the 7/27-voxel neighbourhoods cheap
+  if (d2 * m * S(0.5) > S(18)) return;
   const S c = -d1 * d2 * ex;  // > 0
-  if (!(c > S(0))) return;    // underflow: no contribution
   const Eigen::Matrix<S, 3, 6> J = pointJacobian<S>(R, p);
   const Eigen::Matrix<S, 6, 1> a = J.transpose() * Six;  // x^T Si J_i
   sys.b += c * a;
