@@ -1,0 +1,116 @@
+/// @file knn.hpp
+/// @brief KNN scan-matching localization against reference "local maps" recorded at known nodes,
+/// and the planar simulator used to reproduce its room experiment.
+///
+/// Stage 1: keep beams whose angles match between scan and reference (angle grid of the reference),
+///   polar to Cartesian, range filter [min_range_m, max_range_m].
+/// Stage 2: per-beam distance to each reference local map (mean point of the repeated reference
+///   scans per beam): Euclidean |d|, Manhattan |dx| + |dy|, or Mahalanobis |d| / sigma_beam with the
+///   per-beam range standard deviation of the repeated reference scans.
+/// Stage 3: mean over the matched beams per local map; the smallest wins. Match accuracy = share of
+///   matched beams closer than `inlier_m`; below `accuracy_threshold` the scan is rotated in
+///   `rotation_step_deg` steps (up to `rotation_search_deg`) and the best rotation kept.
+/// Stage 4 (original): (x, y) = node position + mean displacement of the matched beam pairs.
+/// Stage 4 (refined): 2D point-to-point ICP (x, y, theta) of the scan against the matched node's
+///   reference points, started from the original stage 4.
+#pragma once
+
+#include <cstdint>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "vdbloc/sensor/sensor_model.hpp"
+#include "vdbloc/twod/pose2.hpp"
+
+namespace vdbloc::twod {
+
+enum class KnnMetric { Euclidean, Mahalanobis, Manhattan };
+const char* toString(KnnMetric m);
+KnnMetric knnMetricFromString(const std::string& s);
+
+/// One scan as ranges on a regular angle grid (invalid returns: NaN or <= 0).
+struct RangeScan {
+  double angle_min_rad = 0.0;
+  double angle_increment_rad = M_PI / 180.0;
+  std::vector<float> ranges;
+};
+
+/// Reference node: pose (heading is the frame of its local map) and the statistics of its scans.
+struct KnnNode {
+  Pose2 pose;                       ///< T_map_node
+  double angle_min_rad = 0.0, angle_increment_rad = M_PI / 180.0;
+  std::vector<float> mean_range;    ///< per beam, NaN when never valid
+  std::vector<float> std_range;     ///< per beam range std [m]
+  std::vector<float> px, py;        ///< mean endpoint per beam in the node frame (NaN invalid)
+};
+
+struct KnnSettings {
+  double min_range_m = 0.15;        ///< stage 1 range filter
+  double max_range_m = 6.0;
+  double inlier_m = 0.10;           ///< stage 3 accuracy: beam counted as matching below this
+  double accuracy_threshold = 0.90; ///< stage 3
+  double rotation_step_deg = 2.0;   ///< stage 3 rotation search step
+  double rotation_search_deg = 180.0;///< +- search span
+  double min_std_m = 0.005;         ///< Mahalanobis: floor of the per-beam std
+  int icp_iterations = 30;          ///< refined stage 4
+  double icp_max_corr_m = 0.5;
+  int min_matched_beams = 20;
+  static KnnSettings fromYaml(const std::string& path);
+};
+
+struct KnnResult {
+  int node = -1;                    ///< matched node
+  double score = 0.0;               ///< stage 3 mean distance
+  double accuracy = 0.0;            ///< share of inlier beams at the chosen rotation
+  double rotation_rad = 0.0;        ///< stage 3 rotation (scan relative to node)
+  int matched_beams = 0;
+  Pose2 pose_original;              ///< stage 4 original (theta = node heading + rotation)
+  Pose2 pose_refined;               ///< stage 4 refined (ICP)
+  bool icp_converged = false;
+};
+
+class KnnLocalizer {
+public:
+  explicit KnnLocalizer(KnnSettings s = {}) : s_(s) {}
+  /// Builds a node from repeated scans taken at `pose` (all on the same angle grid).
+  static KnnNode buildNode(const Pose2& pose, const std::vector<RangeScan>& scans);
+  void addNode(KnnNode n) { nodes_.push_back(std::move(n)); }
+  const std::vector<KnnNode>& nodes() const { return nodes_; }
+  KnnResult localize(const RangeScan& scan, KnnMetric metric) const;
+  const KnnSettings& settings() const { return s_; }
+  /// Saves / loads the reference set (JSON) atomically.
+  void save(const std::string& path) const;
+  static KnnLocalizer load(const std::string& path, KnnSettings s = {});
+
+private:
+  KnnSettings s_;
+  std::vector<KnnNode> nodes_;
+};
+
+// ---------------------------------------------------------------------------------------------
+/// A planar world of line segments (walls, furniture) for simulation.
+struct Segment2 {
+  double x0, y0, x1, y1;
+};
+struct World2 {
+  std::vector<Segment2> segments;
+  void addBox(double xmin, double ymin, double xmax, double ymax);
+  /// The KNN seed room: 4 m x 12 m (x along the 12 m side), origin at a corner, some furniture.
+  static World2 knnRoom();
+  /// First intersection distance along a ray, or +inf.
+  double cast(double x, double y, double angle) const;
+};
+
+/// Realistic planar scanner noise: Gaussian range noise sigma = sigma0 + sigma_rel * range,
+/// angular jitter, dropouts, max-range cut (returns beyond max range are invalid, NaN).
+struct ScanNoise {
+  double sigma0_m = 0.005;          ///< RPLidar preset range noise
+  double sigma_rel = 0.005;         ///< + 0.5 % of range (RPLidar A1/A2: < 1 % of range)
+  double angle_jitter_deg = 0.1;
+  double dropout_prob = 0.01;
+};
+RangeScan simulateScan(const World2& world, const Pose2& T_world_sensor, const SensorModel& sensor,
+                       const ScanNoise& noise, std::mt19937_64& rng);
+
+}  // namespace vdbloc::twod
