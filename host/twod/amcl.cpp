@@ -696,6 +696,7 @@ AmclRunResult runAmcl(std::shared_ptr<const OccupancyGrid> map, const CarmenLog&
   // odometry for scans without a pose: latest ODOM at or before the stamp
   std::size_t oi = 0;
   double tsum = 0;
+  std::size_t conv_count = 0;
   for (std::size_t k = 0; k < n; ++k) {
     const auto& sc = log.scans[k];
     Pose2 odom;
@@ -719,12 +720,12 @@ AmclRunResult runAmcl(std::shared_ptr<const OccupancyGrid> map, const CarmenLog&
         res.converged_scan = static_cast<int>(k);
         res.converged_stamp = sc.stamp;
       }
-    } else {
-      res.converged_scan = -1;
+      ++conv_count;
     }
     if (progress) progress(k + 1, n, ctx);
   }
   res.mean_update_ms = res.filter_updates > 0 ? tsum / res.filter_updates : 0.0;
+  res.converged_share = res.converged_scan >= 0 ? static_cast<double>(conv_count) / static_cast<double>(n - static_cast<std::size_t>(res.converged_scan)) : 0.0;
   return res;
 }
 

@@ -400,6 +400,28 @@ std::vector<Relation> relationsFromReference(const CarmenLog& full, const Carmen
   return out;
 }
 
+RelationErrors referenceRelationErrors(const std::vector<StampedPose2>& est, const CarmenLog& ref,
+                                       const std::vector<int>& match, int from) {
+  std::vector<double> tr, rot;
+  int prev_k = -1;
+  for (std::size_t k = 0; k < match.size() && k < ref.scans.size(); ++k) {
+    const int j = match[k];
+    if (j < 0 || static_cast<std::size_t>(j) >= est.size()) continue;
+    if (prev_k >= 0) {
+      const int i = match[static_cast<std::size_t>(prev_k)];
+      if (i >= from) {
+        const Pose2 d_gt = between(ref.scans[static_cast<std::size_t>(prev_k)].laser_pose, ref.scans[k].laser_pose);
+        const Pose2 d_est = between(est[static_cast<std::size_t>(i)].pose, est[static_cast<std::size_t>(j)].pose);
+        const Pose2 e = between(d_gt, d_est);
+        tr.push_back(std::hypot(e.x, e.y));
+        rot.push_back(std::abs(e.theta) * 180.0 / M_PI);
+      }
+    }
+    prev_k = static_cast<int>(k);
+  }
+  return summarize(std::move(tr), std::move(rot));
+}
+
 RelationErrors absoluteErrors(const std::vector<StampedPose2>& est, const CarmenLog& ref, const std::vector<int>& match,
                               int from) {
   std::vector<double> tr, rot;

@@ -71,7 +71,7 @@ void run(const Opts& o) {
 
   nlohmann::json j{{"map", o.map}, {"log", o.log}, {"scans", res.trajectory.size()},
                    {"filter_updates", res.filter_updates}, {"mean_update_ms", res.mean_update_ms},
-                   {"converged", res.converged_scan >= 0}, {"converged_scan", res.converged_scan},
+                   {"converged", res.converged_scan >= 0}, {"converged_scan", res.converged_scan}, {"converged_share", res.converged_share},
                    {"converged_stamp", res.converged_stamp},
                    {"converged_after_s", res.converged_scan >= 0 ? res.converged_stamp - res.trajectory.front().stamp : -1.0},
                    {"laser_model", s.laser_model}, {"refine_estimate", s.refine_estimate}};
@@ -93,19 +93,15 @@ void run(const Opts& o) {
     j["reference"] = o.reference;
     j["reference_scans_matched"] = matched;
     j["reference_scans"] = ref.scans.size();
-    const auto rr = relationsFromReference(log, ref, match, 1);
-    const auto e = scoreRelations(res.trajectory, rr);
+    const auto e = referenceRelationErrors(res.trajectory, ref, match, 0);
     nlohmann::json rj = errJson(e, "rpe_");
-    const auto a = absoluteErrors(res.trajectory, ref, match, std::max(0, res.converged_scan));
+    const int from = std::max(0, res.converged_scan);
+    const auto a = absoluteErrors(res.trajectory, ref, match, from);
     rj.update({{"ate_trans_mean_m", a.trans_mean_m}, {"ate_trans_std_m", a.trans_std_m},
                {"ate_rot_mean_deg", a.rot_mean_deg}, {"ate_rot_std_deg", a.rot_std_deg},
-               {"ate_n", a.n}, {"ate_from_scan", std::max(0, res.converged_scan)}});
-    if (res.converged_scan >= 0) {
-      std::vector<Relation> post;
-      for (const auto& r : rr)
-        if (r.t_i >= res.converged_stamp) post.push_back(r);
-      rj["after_convergence"] = errJson(scoreRelations(res.trajectory, post), "rpe_");
-    }
+               {"ate_n", a.n}, {"ate_from_scan", from}});
+    if (res.converged_scan >= 0)
+      rj["after_convergence"] = errJson(referenceRelationErrors(res.trajectory, ref, match, from), "rpe_");
     if (o.relations.empty()) {  // the reference relations are the headline numbers
       j.update(errJson(e, ""));
     }

@@ -43,7 +43,7 @@ struct AmclSettings {
   double update_min_d = 0.2;             ///< translation that triggers a filter update [m]
   double update_min_a_deg = 30.0;        ///< rotation that triggers a filter update [deg]
   int resample_interval = 1;             ///< resample every n-th filter update
-  double recovery_alpha_slow = 0.001;    ///< a_slow (0 disables recovery)
+  double recovery_alpha_slow = 0.0;      ///< a_slow (0 disables recovery, as ROS amcl's default)
   double recovery_alpha_fast = 0.1;      ///< a_fast
   // --- odometry motion model (Probabilistic Robotics Table 5.6)
   double alpha1 = 0.2;                   ///< rotation noise from rotation
@@ -64,7 +64,7 @@ struct AmclSettings {
   double laser_likelihood_max_dist = 2.0;///< likelihood field cap [m]
   double z_semi = 0.3;                   ///< mixture weight of semi-occupied endpoints
   double sigma_semi = 0.3;               ///< [m]
-  double beam_weight_exponent = 1.0;     ///< log-likelihood multiplier (< 1 tempers overconfident beams)
+  double beam_weight_exponent = 0.1;     ///< log-likelihood multiplier (< 1 tempers overconfident beams)
   // --- laser mounting (base frame), CARMEN FLASER poses are already laser poses: keep 0
   double laser_x = 0.0, laser_y = 0.0, laser_yaw = 0.0;
   // --- initial state
@@ -155,7 +155,8 @@ struct AmclRunResult {
   std::vector<StampedPose2> trajectory;
   std::vector<Eigen::Matrix3d> covariances;
   std::vector<AmclUpdateInfo> updates;   ///< per scan
-  int converged_scan = -1;               ///< first scan from which the filter stayed converged
+  int converged_scan = -1;               ///< first scan at which the filter reported convergence
+  double converged_share = 0.0;          ///< share of the scans from converged_scan on that report convergence
   double converged_stamp = 0.0;
   double mean_update_ms = 0.0;           ///< mean time of the updates that ran the filter
   int filter_updates = 0;

@@ -112,6 +112,12 @@ std::vector<int> matchScansByRanges(const CarmenLog& full, const CarmenLog& subs
 std::vector<Relation> relationsFromReference(const CarmenLog& full, const CarmenLog& reference,
                                              const std::vector<int>& match, int step = 1);
 
+/// Relative errors between consecutive matched reference scans, by scan index (robust to the
+/// duplicate stamps of some raw logs): est[match[k]]^-1 est[match[k+1]] against the reference delta.
+/// Pairs whose first scan index is < from are ignored.
+RelationErrors referenceRelationErrors(const std::vector<StampedPose2>& est, const CarmenLog& reference,
+                                       const std::vector<int>& match, int from = 0);
+
 /// Absolute errors of `est` (one pose per `full` scan, same order) against the reference poses of
 /// the matched scans (same frame: maps rendered from the corrected poses). Scans with index < from
 /// are ignored.
