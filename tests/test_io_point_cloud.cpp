@@ -385,6 +385,28 @@ TEST_F(IoBadInput, PcdWrongHeaderCounts) {
   }
 }
 
+TEST_F(IoBadInput, HugeCountsInSmallFilesDoNotAllocate) {
+  // pcl::PCDReader throws std::bad_alloc on WIDTH 4e9 (docs/io.md); we check sizes first.
+  const std::string hdr = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 4000000000\n"
+                          "HEIGHT 1\nPOINTS 4000000000\nDATA ";
+  std::string q = write("h1.pcd", hdr + "ascii\n1 2 3\n");
+  expectIoError([&] { readPointCloud(q); }, q, "cannot hold");
+  q = write("h2.pcd", hdr + "binary\n123456789012");
+  expectIoError([&] { readPointCloud(q); }, q, "truncated");
+  // binary_compressed claiming 48e9 bytes does not fit the 32-bit size; 3e9 from 100 bytes is refused.
+  std::string z = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 250000000\nHEIGHT 1\n"
+                  "POINTS 250000000\nDATA binary_compressed\n";
+  const std::uint32_t cs = 100, us = 3000000000u;
+  z.append(reinterpret_cast<const char*>(&cs), 4);
+  z.append(reinterpret_cast<const char*>(&us), 4);
+  z.append(100, '\0');
+  q = write("h3.pcd", z);
+  expectIoError([&] { readPointCloud(q); }, q, "cannot hold");
+  q = write("h4.ply", "ply\nformat ascii 1.0\nelement vertex 4000000000\nproperty float x\nproperty float y\n"
+                     "property float z\nend_header\n1 2 3\n");
+  expectIoError([&] { readPointCloud(q); }, q, "cannot hold");
+}
+
 TEST_F(IoBadInput, CorruptLzf) {
   const std::string p = writeCloud("z.pcd", CloudEncoding::BinaryCompressed, 2000);
   std::string full = slurp(p);
@@ -507,7 +529,7 @@ TEST_F(IoBadInput, MalformedPlyHeader) {
                      "property float z\nproperty float16 w\nend_header\n");
   expectIoError([&] { readPointCloud(q); }, q, "unknown type 'float16'");
   q = write("e.ply", "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\n"
-                     "end_header\n1 2 3\n4 5\n");
+                     "end_header\n10 20 30\n40 50\n");
   expectIoError([&] { readPointCloud(q); }, q, "too few");
   // Faces after vertices (ascii) and a list-property element before them (binary) are handled.
   q = write("f.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"

@@ -202,6 +202,11 @@ PointCloud readPcd(const std::string& path, const std::string& bytes, const Read
       throw IoError(path, "truncated: binary_compressed data declares " + std::to_string(csize) +
                               " compressed bytes, the file holds " + std::to_string(avail - 8));
     if (expected > 0 && csize == 0) throw IoError(path, "binary_compressed: compressed size is 0 for a non-empty cloud");
+    // LZF expands at most 264 bytes per 3-byte back-reference: a larger claim is corrupt (and
+    // would allocate gigabytes from a small file).
+    if (expected > 100ull * csize + 64)
+      throw IoError(path, "binary_compressed: " + std::to_string(csize) + " compressed bytes cannot hold " +
+                              std::to_string(expected) + " bytes (LZF ratio is at most ~88:1): corrupt header");
     if (header_only) return c;
     std::vector<unsigned char> raw(static_cast<std::size_t>(expected));
     if (expected > 0) {
@@ -226,6 +231,10 @@ PointCloud readPcd(const std::string& path, const std::string& bytes, const Read
         ++per_line;
       }
     }
+    // Each value takes at least 2 characters ("0 "): bound the count before allocating.
+    if (per_line > 0 && n > (avail + 1) / (2 * per_line))
+      throw IoError(path, "truncated: " + std::to_string(avail) + " bytes of ascii data cannot hold the header's " +
+                              std::to_string(n) + " points");
     if (!header_only) allocate(c, n, r, o.read_attributes);
     LineReader lr{std::string_view(bytes).substr(h.data_offset)};
     std::string_view line;

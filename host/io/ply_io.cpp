@@ -150,6 +150,10 @@ PointCloud readPly(const std::string& path, const std::string& bytes, const Read
   const std::string_view data = std::string_view(bytes).substr(h.data_offset);
 
   if (h.format == PlyFormat::Ascii) {
+    // Each vertex line takes at least 2 characters per property: bound the count before allocating.
+    if (!ve.props.empty() && n > (data.size() + 1) / (2 * ve.props.size()))
+      throw IoError(path, "truncated: " + std::to_string(data.size()) + " bytes of ascii data cannot hold " +
+                              std::to_string(n) + " vertices");
     LineReader lr{data};
     std::string_view line;
     for (std::size_t e = 0; e <= static_cast<std::size_t>(h.vertex); ++e) {
