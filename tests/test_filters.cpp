@@ -94,20 +94,26 @@ TEST(Filters, VoxelDownsampleMatchesReference) {
 }
 
 TEST(Filters, VoxelDownsampleFarStrayPointsPclOverflows) {
-  // 10k points in a 2 m box plus four stray points 400 km away in x and y. At 0.1 m leaves the
-  // grid spans 8e6 voxels in x and y: beyond the 21-bit packed key (our 64-bit tuple path) and
-  // beyond PCL VoxelGrid's 32-bit index (8e6 * 8e6 * 5), so PCL warns and returns the input
-  // unfiltered. (With spans whose product also overflows int64, PCL's own check wraps and it
-  // filters with a wrapped index instead.)
+  // 10k points in a 2 m box plus stray points 400 km away. At 0.1 m leaves the grid spans 8e6
+  // voxels in x and y: beyond PCL VoxelGrid's 32-bit index (8e6 * 8e6 * 5), so PCL warns and
+  // returns the input unfiltered. (With spans whose product also overflows int64, PCL's own check
+  // wraps and it filters with a wrapped index instead.)
   PointCloud c = randomCloud(10000, 1.f, 2, false);
   for (float s : {-4e5f, 4e5f}) {
     c.push_back(Eigen::Vector3f(s, 0.f, 0.f));
     c.push_back(Eigen::Vector3f(0.f, s, 0.f));
   }
-  for (double l : {0.01, 0.1, 0.5}) {  // tuple, tuple, packed path
-    const PointCloud d = voxelDownsample(c, l);
-    expectMatchesReference(c, d, l);
-    if (l >= 0.1) { EXPECT_LT(d.size(), c.size() / 4); }
+  // With strays in z too, 1 cm voxels need 27 + 27 + 27 bits: more than one 63-bit key, so our
+  // 64-bit tuple path runs; at 0.5 m (21 + 21 + 21 bits) and 0.1 m the packed radix path runs.
+  PointCloud c3 = c;
+  c3.push_back(Eigen::Vector3f(0.f, 0.f, 4e5f));
+  c3.push_back(Eigen::Vector3f(0.f, 0.f, -4e5f));
+  for (double l : {0.01, 0.1, 0.5}) {
+    for (const PointCloud* in : {&c, &c3}) {
+      const PointCloud d = voxelDownsample(*in, l);
+      expectMatchesReference(*in, d, l);
+      if (l >= 0.1) { EXPECT_LT(d.size(), in->size() / 4); }
+    }
   }
   pcl::PointCloud<pcl::PointXYZ>::Ptr pc(new pcl::PointCloud<pcl::PointXYZ>);
   for (const auto& p : c.points) pc->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
@@ -200,4 +206,34 @@ TEST(Filters, RangeNanBoxRadius) {
   EXPECT_THROW(cropBox(c, {1.f, 0.f, 0.f}, {0.f, 1.f, 1.f}), InvalidInput);
   const PointCloud rc = radiusCrop(c, {8.f, 0.f, 0.f}, 1.0);
   EXPECT_EQ(rc.size(), 3u);  // 7, 8, 9
+}
+
+TEST(Filters, VoxelDownsampleAgreesWithPclOnRealScans) {
+  // Where PCL's index does not overflow, both keep one point per occupied voxel: the counts agree
+  // and every centroid matches PCL's to float rounding (PCL sums in float: kPclCentroidTol).
+  VDBLOC_REQUIRE_DATA("kitti_pair");
+  constexpr float kPclCentroidTol = 1e-4f;  // [m] float accumulation over up to ~100 points
+  const PointCloud c = readPointCloud((test::dataDir() / "kitti_pair/source.ply").string());
+  pcl::PointCloud<pcl::PointXYZ>::Ptr pc(new pcl::PointCloud<pcl::PointXYZ>);
+  for (const auto& p : c.points) pc->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+  pcl::VoxelGrid<pcl::PointXYZ> vg;
+  vg.setInputCloud(pc);
+  vg.setLeafSize(0.25f, 0.25f, 0.25f);
+  pcl::PointCloud<pcl::PointXYZ> out;
+  vg.filter(out);
+  const PointCloud d = voxelDownsample(c, 0.25);
+  ASSERT_EQ(d.size(), out.size());
+  // Both are sorted by voxel, but in different axis orders: match through the voxel key.
+  std::map<Key, Eigen::Vector3f> ours;
+  for (const auto& p : d.points)
+    ours[{static_cast<long long>(std::floor(p.x() / 0.25)), static_cast<long long>(std::floor(p.y() / 0.25)),
+          static_cast<long long>(std::floor(p.z() / 0.25))}] = p.head<3>();
+  std::size_t matched = 0;
+  for (const auto& q : out) {
+    const Key k{static_cast<long long>(std::floor(q.x / 0.25)), static_cast<long long>(std::floor(q.y / 0.25)),
+                static_cast<long long>(std::floor(q.z / 0.25))};
+    auto it = ours.find(k);
+    if (it != ours.end() && (it->second - q.getVector3fMap()).cwiseAbs().maxCoeff() < kPclCentroidTol) ++matched;
+  }
+  EXPECT_EQ(matched, out.size());
 }

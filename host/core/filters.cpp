@@ -94,9 +94,10 @@ PointCloud voxelDownsample(const PointCloud& cloud, double leaf_m, const VoxelDo
   out.frame_id = cloud.frame_id;
   if (order.empty()) return out;
 
-  // 2. Sort by voxel (x, then y, then z index; ties by point index). When every axis spans fewer
-  //    than 2^21 voxels the coordinates are packed into one 64-bit key (x in the high bits, so the
-  //    order is the same lexicographic order); otherwise the 3 x 64-bit tuple is compared.
+  // 2. Sort by voxel (x, then y, then z index; ties by point index). When the three axis spans
+  //    fit together in 63 bits they are packed into one key (x in the high bits, so numeric order
+  //    is the lexicographic order) and sorted by a stable LSD radix sort (11-bit digits, only as
+  //    many passes as the key has bits); otherwise the 3 x 64-bit tuples are compared.
   Coord mn{std::numeric_limits<std::int64_t>::max(), std::numeric_limits<std::int64_t>::max(),
            std::numeric_limits<std::int64_t>::max()};
   Coord mx{std::numeric_limits<std::int64_t>::min(), std::numeric_limits<std::int64_t>::min(),
@@ -106,24 +107,44 @@ PointCloud voxelDownsample(const PointCloud& cloud, double leaf_m, const VoxelDo
     mn = {std::min(mn.x, c.x), std::min(mn.y, c.y), std::min(mn.z, c.z)};
     mx = {std::max(mx.x, c.x), std::max(mx.y, c.y), std::max(mx.z, c.z)};
   }
-  constexpr std::uint64_t k21 = (std::uint64_t(1) << 21) - 1;
-  // Differences are computed in unsigned arithmetic: |coord| < 2^62, so mx - mn < 2^63 fits.
+  // Differences in unsigned arithmetic: |coord| < 2^62, so mx - mn < 2^63 fits.
   auto span = [](std::int64_t a, std::int64_t b) { return static_cast<std::uint64_t>(b) - static_cast<std::uint64_t>(a); };
-  const bool packed = span(mn.x, mx.x) <= k21 && span(mn.y, mx.y) <= k21 && span(mn.z, mx.z) <= k21;
-  auto sameVoxel = [&](std::size_t a, std::size_t b) {
-    return coord[a].x == coord[b].x && coord[a].y == coord[b].y && coord[a].z == coord[b].z;
-  };
+  auto bitsFor = [](std::uint64_t v) { int b = 0; while (b < 64 && (v >> b) != 0) ++b; return b; };
+  const int bx = bitsFor(span(mn.x, mx.x)), by = bitsFor(span(mn.y, mx.y)), bz = bitsFor(span(mn.z, mx.z));
+  const bool packed = bx + by + bz <= 63 && order.size() <= std::numeric_limits<std::uint32_t>::max();
+  std::vector<std::size_t> start;  // first sorted position of each voxel, then order.size()
+  start.reserve(order.size() / 4 + 2);
   if (packed) {
-    std::vector<std::pair<std::uint64_t, std::size_t>> keyed(order.size());
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, order.size(), 4096), [&](const auto& r) {
+    const std::size_t m = order.size();
+    std::vector<std::uint64_t> key(m), key2(m);
+    std::vector<std::uint32_t> idx(m), idx2(m);
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 4096), [&](const auto& r) {
       for (std::size_t k = r.begin(); k != r.end(); ++k) {
         const Coord& c = coord[order[k]];
-        const std::uint64_t key = (span(mn.x, c.x) << 42) | (span(mn.y, c.y) << 21) | span(mn.z, c.z);
-        keyed[k] = {key, order[k]};
+        key[k] = (span(mn.x, c.x) << (by + bz)) | (span(mn.y, c.y) << bz) | span(mn.z, c.z);
+        idx[k] = static_cast<std::uint32_t>(order[k]);
       }
     });
-    tbb::parallel_sort(keyed.begin(), keyed.end());
-    for (std::size_t k = 0; k < keyed.size(); ++k) order[k] = keyed[k].second;
+    constexpr int kDigit = 11;
+    constexpr std::size_t kBuckets = std::size_t(1) << kDigit;
+    std::vector<std::size_t> hist(kBuckets);
+    for (int shift = 0; shift < bx + by + bz; shift += kDigit) {
+      std::fill(hist.begin(), hist.end(), 0);
+      for (std::size_t k = 0; k < m; ++k) ++hist[(key[k] >> shift) & (kBuckets - 1)];
+      std::size_t sum = 0;
+      for (auto& h : hist) { const std::size_t c = h; h = sum; sum += c; }
+      for (std::size_t k = 0; k < m; ++k) {
+        const std::size_t dst = hist[(key[k] >> shift) & (kBuckets - 1)]++;
+        key2[dst] = key[k];
+        idx2[dst] = idx[k];
+      }
+      key.swap(key2);
+      idx.swap(idx2);
+    }
+    for (std::size_t k = 0; k < m; ++k) {
+      order[k] = idx[k];
+      if (k == 0 || key[k] != key[k - 1]) start.push_back(k);
+    }
   } else {
     tbb::parallel_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
       const Coord &ca = coord[a], &cb = coord[b];
@@ -132,13 +153,15 @@ PointCloud voxelDownsample(const PointCloud& cloud, double leaf_m, const VoxelDo
       if (ca.z != cb.z) return ca.z < cb.z;
       return a < b;
     });
+    for (std::size_t k = 0; k < order.size(); ++k) {
+      const std::size_t a = order[k];
+      if (k == 0 || coord[a].x != coord[order[k - 1]].x || coord[a].y != coord[order[k - 1]].y ||
+          coord[a].z != coord[order[k - 1]].z)
+        start.push_back(k);
+    }
   }
-  // 3. Voxel runs, then one output point per run (parallel over runs).
-  std::vector<std::size_t> start;
-  start.reserve(order.size() / 4 + 1);
-  for (std::size_t k = 0; k < order.size(); ++k)
-    if (k == 0 || !sameVoxel(order[k - 1], order[k])) start.push_back(k);
   start.push_back(order.size());
+  // 3. One output point per voxel run (parallel over runs).
   std::vector<std::size_t> runs;
   runs.reserve(start.size());
   for (std::size_t r = 0; r + 1 < start.size(); ++r)
