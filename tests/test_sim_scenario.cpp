@@ -377,5 +377,39 @@ TEST(SimCli, HelpErrorsAndJson) {
   r = runCli("sim --out " + (dir / "ok").string() + " --scans 2 --no-progress", dir);
   EXPECT_EQ(r.rc, 1);
   EXPECT_NE(r.err.find("--force"), std::string::npos);
+  // --config with a dataset's scenario.yaml regenerates the same data
+  r = runCli("sim --config " + (dir / "ok" / "scenario.yaml").string() + " --out " + (dir / "again").string() + " --no-progress", dir);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_EQ(slurp(dir / "ok" / "map.pcd"), slurp(dir / "again" / "map.pcd"));
+  EXPECT_EQ(slurp(dir / "ok" / "scans" / "000001.pcd"), slurp(dir / "again" / "scans" / "000001.pcd"));
+  EXPECT_EQ(slurp(dir / "ok" / "groundtruth.tum"), slurp(dir / "again" / "groundtruth.tum"));
   fs::remove_all(dir);
+}
+
+TEST_F(SimDataset, ScenarioYamlRoundTrips) {
+  const fs::path ds = *dir_ / "ds";
+  const ScenarioSettings want = smallSettings(11);
+  const ScenarioSettings got = loadScenarioSettings((ds / "scenario.yaml").string());
+  EXPECT_EQ(got.seed, want.seed);
+  EXPECT_EQ(got.scans, want.scans);
+  EXPECT_EQ(got.stride, want.stride);
+  EXPECT_EQ(got.sensor, want.sensor);
+  EXPECT_EQ(got.survey.voxel_m, want.survey.voxel_m);
+  EXPECT_EQ(got.survey.azimuth_step_deg, want.survey.azimuth_step_deg);
+  EXPECT_EQ(got.site.stair_steps, want.site.stair_steps);
+  EXPECT_NEAR(got.odometry.yaw_drift_deg_per_m, want.odometry.yaw_drift_deg_per_m, 1e-12);
+  EXPECT_TRUE(got.spot.T_base_lidar.isApprox(want.spot.T_base_lidar, 1e-9));
+  // unknown keys and bad values are errors naming the file and the key
+  const fs::path bad = *dir_ / "bad.yaml";
+  std::ofstream(bad) << "seed: 3\nsurvey:\n  voxel_mm: 5\n";
+  try {
+    loadScenarioSettings(bad.string());
+    FAIL() << "unknown key accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("survey.voxel_mm"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find(bad.string()), std::string::npos) << e.what();
+  }
+  std::ofstream(bad) << "scans: many\n";
+  EXPECT_THROW(loadScenarioSettings(bad.string()), ConfigError);
+  EXPECT_THROW(loadScenarioSettings((*dir_ / "missing.yaml").string()), ConfigError);
 }

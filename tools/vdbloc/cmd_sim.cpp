@@ -25,6 +25,7 @@ struct SimArgs {
   bool no_progress = false;
   double map_voxel = -1.0;
   double survey_step = -1.0;
+  std::string config;
 };
 
 void setup(CLI::App& app) {
@@ -32,6 +33,9 @@ void setup(CLI::App& app) {
   auto* cmd = app.add_subcommand("sim",
                                  "Generate the built-in Spot scenario: procedural industrial site, TLS prior map, "
                                  "LiDAR scans along a Spot walk, leg odometry and ground truth (docs/sim.md)");
+  cmd->add_option("--config", a->config,
+                  "Scenario YAML (keys = ScenarioSettings fields, e.g. a dataset's scenario.yaml); flags override it")
+      ->check(CLI::ExistingFile);
   cmd->add_option("--out", a->out, "Output folder (created; must not exist unless --force)")->required();
   cmd->add_option("--seed", a->seed, "Seed of the site, noise, gait and odometry drift")->capture_default_str();
   cmd->add_option("--scans", a->scans, "Number of scans (0 = the whole route)")->capture_default_str();
@@ -44,16 +48,17 @@ void setup(CLI::App& app) {
   cmd->add_flag("--force", a->force, "Replace an existing output folder");
   cmd->add_flag("--json", a->json, "Print one JSON object with the summary on stdout");
   cmd->add_flag("--no-progress", a->no_progress, "No progress bar on stderr");
-  cmd->callback([a] {
+  cmd->callback([a, cmd] {
     using namespace vdbloc;
-    sim::ScenarioSettings s;
-    s.seed = a->seed;
-    s.scans = a->scans;
-    s.stride = a->stride;
-    s.sensor = a->sensor;
-    s.changes = a->changes;
-    s.scan.motion_distortion = a->distortion;
-    s.overwrite = a->force;
+    sim::ScenarioSettings s = a->config.empty() ? sim::ScenarioSettings{} : sim::loadScenarioSettings(a->config);
+    auto given = [&](const char* opt) { return a->config.empty() || cmd->count(opt) > 0; };
+    if (given("--seed")) s.seed = a->seed;
+    if (given("--scans")) s.scans = a->scans;
+    if (given("--stride")) s.stride = a->stride;
+    if (given("--sensor")) s.sensor = a->sensor;
+    if (a->changes) s.changes = true;
+    if (a->distortion) s.scan.motion_distortion = true;
+    if (a->force) s.overwrite = true;
     if (a->map_voxel >= 0) s.survey.voxel_m = a->map_voxel;
     if (a->survey_step >= 0) s.survey.azimuth_step_deg = s.survey.elevation_step_deg = a->survey_step;
     cli::ProgressBar bar("survey", a->no_progress ? 0 : -1);

@@ -66,6 +66,13 @@ using ScenarioProgressFn = std::function<void(const std::string& stage, double f
 ScenarioSummary generateScenario(const std::string& out_dir, const ScenarioSettings& settings,
                                  const ScenarioProgressFn& progress = {});
 
+/// Reads ScenarioSettings from YAML whose keys equal the field names (nested by struct: `site:`,
+/// `spot:` (with `T_base_lidar: {translation, quaternion_xyzw}`), `odometry:`, `survey:`, `scan:`).
+/// Missing keys keep their defaults. A dataset's scenario.yaml is accepted as is (its
+/// `format_version` and `generated:` entries are ignored), so `vdbloc sim --config DIR/scenario.yaml`
+/// regenerates the same folder. @throws ConfigError naming the file and the key (unknown keys too).
+ScenarioSettings loadScenarioSettings(const std::string& yaml_path);
+
 /// Number of sensor frames the route holds at the given stride (upper bound of `scans`).
 std::size_t maxScans(const ScenarioSettings& settings);
 
