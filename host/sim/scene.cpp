@@ -274,49 +274,50 @@ double area(const Eigen::AlignedBox3d& b) {
   return 2.0 * (e.x() * e.y() + e.y() * e.z() + e.z() * e.x());
 }
 
-/// Slab test of a ray against an AABB; returns the entry distance or +inf.
+/// Slab test of a ray against an AABB; returns the entry distance or +inf. `inv_d` must be finite
+/// (see safeInverse), so no NaN arises from 0 * inf.
 inline double rayBox(const Eigen::AlignedBox3d& b, const Eigen::Vector3d& o, const Eigen::Vector3d& inv_d, double t_min,
                      double t_max) {
   double t0 = t_min, t1 = t_max;
   for (int i = 0; i < 3; ++i) {
-    double ta = (b.min()[i] - o[i]) * inv_d[i];
-    double tb = (b.max()[i] - o[i]) * inv_d[i];
-    if (std::isnan(ta) || std::isnan(tb)) {  // 0 * inf: origin on the slab plane with a parallel ray
-      if (o[i] < b.min()[i] || o[i] > b.max()[i]) return std::numeric_limits<double>::infinity();
-      continue;
-    }
-    if (ta > tb) std::swap(ta, tb);
-    t0 = std::max(t0, ta);
-    t1 = std::min(t1, tb);
-    if (t0 > t1) return std::numeric_limits<double>::infinity();
+    const double ta = (b.min()[i] - o[i]) * inv_d[i];
+    const double tb = (b.max()[i] - o[i]) * inv_d[i];
+    const double lo = ta < tb ? ta : tb, hi = ta < tb ? tb : ta;
+    t0 = lo > t0 ? lo : t0;
+    t1 = hi < t1 ? hi : t1;
   }
-  return t0;
+  return t0 <= t1 ? t0 : std::numeric_limits<double>::infinity();
 }
-/// Axis-aligned box with precomputed inverse direction (the common case: walls, floors, steps).
+
+/// 1 / d per axis with zeros replaced by +-1e300 (a ray parallel to a slab then gets +-huge
+/// distances instead of 0 * inf = NaN).
+inline Eigen::Vector3d safeInverse(const Eigen::Vector3d& d) {
+  Eigen::Vector3d inv;
+  for (int i = 0; i < 3; ++i) inv[i] = d[i] == 0.0 ? std::copysign(1e300, d[i]) : 1.0 / d[i];
+  return inv;
+}
+
+/// Axis-aligned box with precomputed (finite) inverse direction: walls, floors, steps.
 inline bool alignedBox(const Primitive& p, const Eigen::Vector3d& o, const Eigen::Vector3d& inv_d, double t_min, double t_max,
                        double& t_out, Eigen::Vector3d& n_out) {
   double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
   int a0 = -1, a1 = -1;
   for (int i = 0; i < 3; ++i) {
     const double lo = p.center[i] - p.half[i], hi = p.center[i] + p.half[i];
-    if (std::isinf(inv_d[i])) {
-      if (o[i] < lo || o[i] > hi) return false;
-      continue;
-    }
     double ta = (lo - o[i]) * inv_d[i], tb = (hi - o[i]) * inv_d[i];
     if (ta > tb) std::swap(ta, tb);
     if (ta > t0) { t0 = ta; a0 = i; }
     if (tb < t1) { t1 = tb; a1 = i; }
-    if (t0 > t1) return false;
   }
+  if (t0 > t1) return false;
   double t;
   int axis;
   if (t0 > t_min) { t = t0; axis = a0; }
-  else if (t1 > t_min) { t = t1; axis = a1; }
+  else if (t1 > t_min) { t = t1; axis = a1; }  // origin inside: exit face
   else return false;
   if (t >= t_max || axis < 0) return false;
   n_out = Eigen::Vector3d::Zero();
-  // entry face: normal against the ray; exit face (origin inside): along the ray
+  // entry face: normal against the ray; exit face: along it
   const bool entry = t == t0;
   n_out[axis] = (inv_d[axis] > 0) == entry ? -1.0 : 1.0;
   t_out = t;
@@ -438,7 +439,7 @@ Eigen::AlignedBox3d Scene::bounds() const { return nodes_.empty() ? Eigen::Align
 Hit Scene::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir, double t_max, double t_min) const {
   Hit hit;
   if (nodes_.empty()) return hit;
-  const Eigen::Vector3d inv_d(1.0 / dir.x(), 1.0 / dir.y(), 1.0 / dir.z());
+  const Eigen::Vector3d inv_d = safeInverse(dir);
   double best = t_max;
   std::int32_t stack[128];
   int sp = 0;
@@ -482,7 +483,7 @@ Hit Scene::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir, 
 
 bool Scene::occluded(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir, double t_max, double t_min) const {
   if (nodes_.empty()) return false;
-  const Eigen::Vector3d inv_d(1.0 / dir.x(), 1.0 / dir.y(), 1.0 / dir.z());
+  const Eigen::Vector3d inv_d = safeInverse(dir);
   std::int32_t stack[128];
   int sp = 0;
   stack[sp++] = 0;
