@@ -57,11 +57,11 @@ TEST(FusionCloud, RegistrationMergingImprovesOnTheGuess) {
   const SensorRig rig = SensorRig::exampleRobot();
   FusionSimSettings s;
   s.duration_s = 1.0;
-  s.camera_stride = 6;
+  s.camera_stride = 4;
   const FusionSimResult r = simulateFusion(rig, s);
   ASSERT_GE(r.frames.size(), 2u);
   const FusedFrame& a = r.frames.front();
-  const FusedFrame& b = r.frames[r.frames.size() * 2 / 3];
+  const FusedFrame& b = r.frames.back();  // about 1 s later: 0.4 m ahead, 14 deg turned
   const Pose3 truth = a.T_world_base.inverse() * b.T_world_base;
   const Pose3 guess = truth * poseFromXYZRPY(0.07, 0.07, 0, 0, 0, 3 * 3.14159265358979 / 180);
   MergeSettings ms;
