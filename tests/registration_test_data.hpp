@@ -1,9 +1,6 @@
 // Helpers of the registration tests: real data (kitti_pair, room_scans) and synthetic scenes.
 #pragma once
 
-#include <pcl/io/pcd_io.h>
-#include <pcl/io/ply_io.h>
-#include <pcl/point_types.h>
 
 #include <cmath>
 #include <fstream>
@@ -14,39 +11,18 @@
 
 #include "test_support.hpp"
 #include "vdbloc/core/errors.hpp"
+#include "vdbloc/core/filters.hpp"
+#include "vdbloc/io/point_cloud_io.hpp"
 #include "vdbloc/core/point_cloud.hpp"
 #include "vdbloc/core/pose.hpp"
 
 namespace vdbloc::test {
 
-inline PointCloud loadCloudPcl(const std::filesystem::path& p) {
-  pcl::PointCloud<pcl::PointXYZ> c;
-  const std::string ext = p.extension().string();
-  const int rc = ext == ".ply" ? pcl::io::loadPLYFile(p.string(), c) : pcl::io::loadPCDFile(p.string(), c);
-  if (rc < 0) throw IoError(p.string(), "cannot read point cloud");
-  PointCloud out;
-  out.reserve(c.size());
-  for (const auto& q : c) {
-    if (std::isfinite(q.x) && std::isfinite(q.y) && std::isfinite(q.z)) out.push_back({q.x, q.y, q.z});
-  }
-  return out;
-}
-
-/// Centroid voxel grid (as PCL VoxelGrid): one point per occupied voxel at the mean of its points.
-inline PointCloud voxelDownsample(const PointCloud& in, double leaf) {
-  std::map<std::tuple<long, long, long>, std::pair<Eigen::Vector3d, int>> cells;
-  for (const auto& p : in.points) {
-    auto key = std::make_tuple(static_cast<long>(std::floor(p.x() / leaf)), static_cast<long>(std::floor(p.y() / leaf)),
-                               static_cast<long>(std::floor(p.z() / leaf)));
-    auto& c = cells[key];
-    if (c.second == 0) c.first.setZero();
-    c.first += p.head<3>().cast<double>();
-    c.second += 1;
-  }
-  PointCloud out;
-  out.reserve(cells.size());
-  for (const auto& kv : cells) out.push_back((kv.second.first / kv.second.second).cast<float>());
-  return out;
+inline PointCloud loadCloud(const std::filesystem::path& p) {
+  ReadOptions o;
+  o.non_finite = NonFinitePolicy::Drop;
+  o.read_attributes = false;
+  return readPointCloud(p.string(), o);
 }
 
 inline Pose3 loadPose4x4(const std::filesystem::path& p) {
@@ -65,8 +41,8 @@ struct KittiPair {
 inline KittiPair loadKittiPair(double leaf = 0.25) {
   const auto d = dataDir() / "kitti_pair";
   KittiPair k;
-  k.source = voxelDownsample(loadCloudPcl(d / "source.ply"), leaf);
-  k.target = voxelDownsample(loadCloudPcl(d / "target.ply"), leaf);
+  k.source = voxelDownsample(loadCloud(d / "source.ply"), leaf);
+  k.target = voxelDownsample(loadCloud(d / "target.ply"), leaf);
   k.T_target_source = loadPose4x4(d / "T_target_source.txt");
   return k;
 }
