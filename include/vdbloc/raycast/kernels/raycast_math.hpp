@@ -28,10 +28,11 @@ struct CastParams {
   int pad = 0;
 };
 
-/// Number of bracketing steps (0.5 voxel each) searched forward from 2 voxels before the voxel-level
-/// candidate, and of regula-falsi iterations. Exposed so the GLSL twin uses the same counts.
-constexpr int kBracketSteps = 8;
+/// Bracketing: from 2 voxels before the voxel-level candidate (further back while inside), forward
+/// in half-voxel steps to 2 voxels past it; then regula-falsi iterations. Exposed so the GLSL twin uses the same counts.
+constexpr int kBackSteps = 12;  ///< backward search for the outside, one voxel per step
 constexpr int kFalsiIters = 5;
+constexpr int kExitSteps = 24;  ///< shell exit search: up to 12 voxels past the entry
 constexpr float kBracketBack = 2.0f;   ///< [index units]
 constexpr float kBracketStep = 0.5f;   ///< [index units]
 
@@ -72,13 +73,16 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const nanovdb:
   float ta = tc - kBracketBack;
   ta = ta > t_lo ? ta : t_lo;
   float fa = phiAt(acc, o, d, ta);
-  if (fa < 0.0f) {  // already inside at the start of the bracket: the crossing is at/behind t_lo
-    t_out = ta;
-    return ta <= t_lo + 1e-4f;  // ray starts inside the shell: accept only at the origin clip
+  // At grazing incidence the interpolated field can go negative well before the first voxel
+  // whose sample is negative: walk back (one voxel at a time) to the outside.
+  for (int b = 0; b < kBackSteps && fa < 0.0f && ta > t_lo; ++b) {
+    ta = ta - 1.0f > t_lo ? ta - 1.0f : t_lo;
+    fa = phiAt(acc, o, d, ta);
   }
+  if (fa < 0.0f) return false;  // inside since the start of the march (origin in the shell)
   float tb = ta, fb = fa;
   bool found = false;
-  for (int s = 0; s < kBracketSteps; ++s) {
+  while (tb < tc + kBracketBack) {
     tb = ta + kBracketStep;
     fb = phiAt(acc, o, d, tb);
     if (fb < 0.0f) {
@@ -110,6 +114,82 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const nanovdb:
   return true;
 }
 
+/// Finds where the ray leaves the shell after entering it at index time t_in (phi goes back to
+/// >= 0), searching at most kExitSteps half-voxel steps. Returns false if it stays inside.
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t_in,
+                                           float& t_out) {
+  float ta = t_in + 0.05f, fa = phiAt(acc, o, d, ta);
+  if (fa >= 0.0f) {  // thinner than the first step: leave at once
+    t_out = ta;
+    return true;
+  }
+  float tb = ta, fb = fa;
+  bool found = false;
+  for (int s = 0; s < kExitSteps; ++s) {
+    tb = ta + kBracketStep;
+    fb = phiAt(acc, o, d, tb);
+    if (fb >= 0.0f) {
+      found = true;
+      break;
+    }
+    ta = tb;
+    fa = fb;
+  }
+  if (!found) return false;
+  // fa < 0 <= fb: Illinois regula falsi
+  int side = 0;
+  for (int it = 0; it < kFalsiIters; ++it) {
+    const float tm = (fa * tb - fb * ta) / (fa - fb);
+    const float fm = phiAt(acc, o, d, tm);
+    if (fm < 0.0f) {
+      ta = tm;
+      fa = fm;
+      if (side == -1) fb *= 0.5f;
+      side = -1;
+    } else {
+      tb = tm;
+      fb = fm;
+      if (side == 1) fa *= 0.5f;
+      side = 1;
+    }
+  }
+  t_out = (fa * tb - fb * ta) / (fa - fb);
+  return true;
+}
+
+/// Turns a shell crossing at index time tc into a surface hit. The normal comes from the trilinear
+/// gradient at the crossing (outside the surface, where the field is linear). The surface lies
+/// between the shell entry and exit: for a locally planar surface exactly at their midpoint, and
+/// also w / cos(incidence) past the entry; the midpoint is used when the exit is found (no normal
+/// needed, symmetric interpolation errors cancel), else the planar step capped at w / min_cos.
+/// The hit is accepted only if it lands near the surface (u < w / 2): a ray that only brushes the
+/// shell (silhouettes) is not a hit.
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o,
+                                             const nanovdb::Vec3f& d, float tc, float tmin_m, float tmax_m,
+                                             float& t_m, nanovdb::Vec3f& n, bool refine) {
+  nanovdb::Vec3f g;
+  sampleTrilinear(acc, o + d * tc, &g);
+  const float gl = g.length();
+  n = gl > 0.0f ? g * (1.0f / gl) : -d;
+  float c = -n.dot(d);  // incidence cosine; > 0 when the shell faces the origin
+  if (c < 0.0f) {
+    n = -n;
+    c = -c;
+  }
+  float t = tc;
+  if (refine) {
+    float t_out;
+    if (findExit(acc, o, d, tc, t_out)) t = 0.5f * (tc + t_out);
+    else t += P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
+    const float u = phiAt(acc, o, d, t) + P.w_m;
+    if (!(u < 0.5f * P.w_m)) return false;
+  }
+  t_m = t / P.inv_voxel;
+  return t_m >= tmin_m && t_m <= tmax_m;
+}
+
 /// Casts one ray. o_w: origin [m]; d_w: direction (normalised here; zero/NaN never hits);
 /// [tmin_m, tmax_m]: range window. On a hit returns true with t_m = range along the unit ray [m]
 /// and n = unit normal (map frame) facing the ray origin.
@@ -134,23 +214,20 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
   nanovdb::Coord ijk = nanovdb::RoundDown<nanovdb::Coord>(ray(t0));
   nanovdb::HDDA<RayT, nanovdb::Coord> hdda(ray, acc.getDim(ijk, ray));
   bool armed = t0 > t_first + 1e-4f;  // entered the box from outside: nothing behind us
-  float tc = 0.0f;
-  bool cand = false;
+  float t_skip = t0;                  // candidates before this were examined already
   while (true) {
     if (hdda.dim() == 1) {
       const float v = acc.getValue(hdda.voxel());
       if (v < 0.0f) {
-        if (armed) {
-          tc = hdda.time();
+        if (armed && hdda.time() >= t_skip) {
           if (!P.refine) {
-            cand = true;
-            break;
-          }
-          float tw;
-          if (refineCrossing(acc, o, d, tc, t0, tw)) {
-            tc = tw;
-            cand = true;
-            break;
+            if (surfaceHit(acc, P, o, d, hdda.time(), tmin_m, tmax_m, t_m, n, false)) return true;
+          } else {
+            float tw;
+            if (refineCrossing(acc, o, d, hdda.time(), t0, tw)) {
+              if (surfaceHit(acc, P, o, d, tw, tmin_m, tmax_m, t_m, n, true)) return true;
+              t_skip = tw + kBracketBack + 1.0f;  // a grazing brush of the shell: look further on
+            }
           }
         }
       } else {
@@ -163,20 +240,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
     ijk = nanovdb::RoundDown<nanovdb::Coord>(ray(hdda.time() + 1.0001f));
     hdda.update(ray, acc.getDim(ijk, ray));
   }
-  if (!cand) return false;
-  nanovdb::Vec3f g;
-  sampleTrilinear(acc, o + d * tc, &g);
-  const float gl = g.length();
-  n = gl > 0.0f ? g * (1.0f / gl) : -d;
-  float c = -n.dot(d);  // incidence cosine; > 0 when the shell faces the origin
-  if (c < 0.0f) {
-    n = -n;
-    c = -c;
-  }
-  float t = tc;
-  if (P.refine) t += P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
-  t_m = t / P.inv_voxel;
-  return t_m >= tmin_m && t_m <= tmax_m;
+  return false;
 }
 
 /// The naive baseline: plain nanovdb::ZeroCrossing (voxel-quantised, no normal) on the same grid.
