@@ -28,13 +28,14 @@ struct CastParams {
   int pad = 0;
 };
 
-/// Bracketing: from 2 voxels before the voxel-level candidate (further back while inside), forward
-/// in half-voxel steps to 2 voxels past it; then regula-falsi iterations. Exposed so the GLSL twin uses the same counts.
-constexpr int kBackSteps = 12;  ///< backward search for the outside, one voxel per step
-constexpr int kFalsiIters = 5;
-constexpr int kExitSteps = 24;  ///< shell exit search: up to 12 voxels past the entry
-constexpr float kBracketBack = 2.0f;   ///< [index units]
-constexpr float kBracketStep = 0.5f;   ///< [index units]
+/// Refinement constants (the GLSL twin uses the same values):
+constexpr float kBracketBack = 1.0f;   ///< bracket starts this far before the voxel-level candidate [index]
+constexpr float kBracketStep = 1.0f;   ///< [index units]; the shell is >= 2w >= 1.7 voxels thick along any ray
+constexpr float kBracketAhead = 2.0f;  ///< bracket search ends this far past the candidate [index]
+constexpr int kBackSteps = 12;         ///< backward search for the outside, one voxel per step (grazing rays)
+constexpr int kFalsiIters = 3;         ///< Illinois regula-falsi iterations per crossing
+constexpr int kExitSteps = 16;         ///< shell exit search: up to 16 voxels past the entry
+constexpr float kMidpointBelowCos = 0.5f;  ///< below this incidence cosine: entry/exit midpoint, validated
 
 /// Clips the index-space ray o + t d (|d| = 1) to the box [lo, hi + 1]. Returns false if empty.
 VDBLOC_HOSTDEV VDBLOC_INLINE bool clipToBox(const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, const int* lo,
@@ -58,18 +59,53 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool clipToBox(const nanovdb::Vec3f& o, const nanov
   return t0 <= t1;
 }
 
+/// Node size the march steps over at ijk: the accessor's (1 in a leaf, else the tile/node size),
+/// except that a leaf whose values are all >= 0 (leaf minimum, from the grid statistics) holds no
+/// voxel-level shell crossing and is stepped over whole (8 voxels).
+template <typename AccT, typename RayT>
+VDBLOC_HOSTDEV VDBLOC_INLINE uint32_t marchDim(const AccT& acc, const nanovdb::Coord& ijk, const RayT& ray) {
+  const auto* leaf = acc.probeLeaf(ijk);
+  if (leaf) return leaf->minimum() >= 0.0f ? 8u : 1u;
+  return acc.getDim(ijk, ray);
+}
+
 /// phi along the index-space ray at time t.
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE float phiAt(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t) {
   return sampleTrilinear(acc, o + d * t, nullptr);
 }
 
+/// Illinois regula falsi on [ta, tb] with f(ta), f(tb) of opposite signs; returns the root and the
+/// trilinear gradient at the last iterate (index units).
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE float falsi(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float ta,
+                                         float fa, float tb, float fb, nanovdb::Vec3f* grad) {
+  int side = 0;
+  for (int it = 0; it < kFalsiIters; ++it) {
+    const float tm = (fa * tb - fb * ta) / (fa - fb);
+    const float fm = sampleTrilinear(acc, o + d * tm, it + 1 == kFalsiIters ? grad : nullptr);
+    if ((fm < 0.0f) == (fa < 0.0f)) {
+      ta = tm;
+      fa = fm;
+      if (side == -1) fb *= 0.5f;
+      side = -1;
+    } else {
+      tb = tm;
+      fb = fm;
+      if (side == 1) fa *= 0.5f;
+      side = 1;
+    }
+  }
+  return (fa * tb - fb * ta) / (fa - fb);
+}
+
 /// Refines a voxel-level candidate at index time tc (the ray entered a voxel whose sample is < 0)
-/// to the trilinear phi = 0 crossing. Returns false if the interpolated field shows no crossing
-/// near tc (the march then continues). t_lo bounds the backward search.
+/// to the trilinear phi = 0 crossing t_out, with the gradient there. Returns false if the
+/// interpolated field shows no crossing near tc (the march then continues). t_lo bounds the
+/// backward search.
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d,
-                                                 float tc, float t_lo, float& t_out) {
+                                                 float tc, float t_lo, float& t_out, nanovdb::Vec3f& grad) {
   float ta = tc - kBracketBack;
   ta = ta > t_lo ? ta : t_lo;
   float fa = phiAt(acc, o, d, ta);
@@ -82,7 +118,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const nanovdb:
   if (fa < 0.0f) return false;  // inside since the start of the march (origin in the shell)
   float tb = ta, fb = fa;
   bool found = false;
-  while (tb < tc + kBracketBack) {
+  while (tb < tc + kBracketAhead) {
     tb = ta + kBracketStep;
     fb = phiAt(acc, o, d, tb);
     if (fb < 0.0f) {
@@ -93,84 +129,46 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const nanovdb:
     fa = fb;
   }
   if (!found) return false;
-  // Illinois regula falsi on [ta, tb], fa >= 0 > fb.
-  int side = 0;
-  for (int it = 0; it < kFalsiIters; ++it) {
-    const float tm = (fa * tb - fb * ta) / (fa - fb);
-    const float fm = phiAt(acc, o, d, tm);
-    if (fm >= 0.0f) {
-      ta = tm;
-      fa = fm;
-      if (side == -1) fb *= 0.5f;
-      side = -1;
-    } else {
-      tb = tm;
-      fb = fm;
-      if (side == 1) fa *= 0.5f;
-      side = 1;
-    }
-  }
-  t_out = (fa * tb - fb * ta) / (fa - fb);
+  t_out = falsi(acc, o, d, ta, fa, tb, fb, &grad);
   return true;
 }
 
-/// Finds where the ray leaves the shell after entering it at index time t_in (phi goes back to
-/// >= 0), searching at most kExitSteps half-voxel steps. Returns false if it stays inside.
+/// Finds where the ray leaves the shell after entering it at index time t_in (phi back to >= 0),
+/// searching at most kExitSteps steps of `step` index units (the caller passes ~1/cos, at least 1:
+/// the chord through a shell of thickness 2w >= 1.7 voxels is >= 1.7/cos long). Returns false if
+/// the ray stays inside.
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t_in,
-                                           float& t_out) {
-  float ta = t_in + 0.05f, fa = phiAt(acc, o, d, ta);
-  if (fa >= 0.0f) {  // thinner than the first step: leave at once
-    t_out = ta;
-    return true;
-  }
-  float tb = ta, fb = fa;
-  bool found = false;
+                                           float step, float& t_out) {
+  float ta = t_in, fa = -1.0f, tb = t_in, fb = -1.0f;
   for (int s = 0; s < kExitSteps; ++s) {
-    tb = ta + kBracketStep;
+    tb = ta + step;
     fb = phiAt(acc, o, d, tb);
     if (fb >= 0.0f) {
-      found = true;
-      break;
+      if (s == 0) fa = phiAt(acc, o, d, ta);
+      if (!(fa < 0.0f)) fa = -1e-6f;
+      t_out = falsi(acc, o, d, ta, fa, tb, fb, nullptr);
+      return true;
     }
     ta = tb;
     fa = fb;
   }
-  if (!found) return false;
-  // fa < 0 <= fb: Illinois regula falsi
-  int side = 0;
-  for (int it = 0; it < kFalsiIters; ++it) {
-    const float tm = (fa * tb - fb * ta) / (fa - fb);
-    const float fm = phiAt(acc, o, d, tm);
-    if (fm < 0.0f) {
-      ta = tm;
-      fa = fm;
-      if (side == -1) fb *= 0.5f;
-      side = -1;
-    } else {
-      tb = tm;
-      fb = fm;
-      if (side == 1) fa *= 0.5f;
-      side = 1;
-    }
-  }
-  t_out = (fa * tb - fb * ta) / (fa - fb);
-  return true;
+  return false;
 }
 
-/// Turns a shell crossing at index time tc into a surface hit. The normal comes from the trilinear
-/// gradient at the crossing (outside the surface, where the field is linear). The surface lies
-/// between the shell entry and exit: for a locally planar surface exactly at their midpoint, and
-/// also w / cos(incidence) past the entry; the midpoint is used when the exit is found (no normal
-/// needed, symmetric interpolation errors cancel), else the planar step capped at w / min_cos.
-/// The hit is accepted only if it lands near the surface (u < w / 2): a ray that only brushes the
-/// shell (silhouettes) is not a hit.
+/// Turns a refined shell crossing (index time tc, gradient g there) into a surface hit. The normal
+/// is the gradient at the crossing (outside the surface, where the field is linear). The surface
+/// lies between the shell entry and exit: for a locally planar surface w / cos(incidence) past the
+/// entry, and exactly at the entry/exit midpoint. Near normal incidence the planar step is used
+/// (cheap, exact for planes); below kMidpointBelowCos the midpoint (robust on curved surfaces),
+/// falling back to the planar step capped at w / min_cos, and the hit is then accepted only if it
+/// lands near the surface (u < w / 2): a ray that only brushes the shell (a silhouette) is no hit.
+/// Without refinement (voxel-level mode) tc is the voxel entry and the range is tc itself.
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o,
-                                             const nanovdb::Vec3f& d, float tc, float tmin_m, float tmax_m,
-                                             float& t_m, nanovdb::Vec3f& n, bool refine) {
-  nanovdb::Vec3f g;
-  sampleTrilinear(acc, o + d * tc, &g);
+                                             const nanovdb::Vec3f& d, float tc, nanovdb::Vec3f g, float tmin_m,
+                                             float tmax_m, float& t_m, nanovdb::Vec3f& n, bool refine) {
+  if (!refine) sampleTrilinear(acc, o + d * tc, &g);
   const float gl = g.length();
   n = gl > 0.0f ? g * (1.0f / gl) : -d;
   float c = -n.dot(d);  // incidence cosine; > 0 when the shell faces the origin
@@ -180,11 +178,16 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& 
   }
   float t = tc;
   if (refine) {
-    float t_out;
-    if (findExit(acc, o, d, tc, t_out)) t = 0.5f * (tc + t_out);
-    else t += P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
-    const float u = phiAt(acc, o, d, t) + P.w_m;
-    if (!(u < 0.5f * P.w_m)) return false;
+    if (c >= kMidpointBelowCos) {
+      t += P.w_m * P.inv_voxel / c;
+    } else {
+      float t_out;
+      const float step = kBracketStep;
+      if (findExit(acc, o, d, tc, step, t_out)) t = 0.5f * (tc + t_out);
+      else t += P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
+      const float u = phiAt(acc, o, d, t) + P.w_m;
+      if (!(u < 0.5f * P.w_m)) return false;
+    }
   }
   t_m = t / P.inv_voxel;
   return t_m >= tmin_m && t_m <= tmax_m;
@@ -212,21 +215,30 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
   using RayT = nanovdb::Ray<float>;
   const RayT ray(o, d, t0, t1);
   nanovdb::Coord ijk = nanovdb::RoundDown<nanovdb::Coord>(ray(t0));
-  nanovdb::HDDA<RayT, nanovdb::Coord> hdda(ray, acc.getDim(ijk, ray));
+  // The leaf the march is in (null outside leaves): voxel reads and "still in this leaf" tests
+  // go to it directly, without a tree lookup per step.
+  using LeafPtr = const_leaf_ptr<AccT>;
+  LeafPtr leaf = acc.probeLeaf(ijk);
+  uint32_t dim = leaf ? (leaf->minimum() >= 0.0f ? 8u : 1u) : acc.getDim(ijk, ray);
+  nanovdb::HDDA<RayT, nanovdb::Coord> hdda(ray, int(dim));
   bool armed = t0 > t_first + 1e-4f;  // entered the box from outside: nothing behind us
   float t_skip = t0;                  // candidates before this were examined already
   while (true) {
     if (hdda.dim() == 1) {
-      const float v = acc.getValue(hdda.voxel());
+      const nanovdb::Coord& vx = hdda.voxel();
+      const float v = (leaf && (vx & ~7) == leaf->origin())
+                          ? leaf->getValue((uint32_t(vx[0] & 7) << 6) | (uint32_t(vx[1] & 7) << 3) | uint32_t(vx[2] & 7))
+                          : acc.getValue(vx);
       if (v < 0.0f) {
         if (armed && hdda.time() >= t_skip) {
+          nanovdb::Vec3f g(0.0f);
           if (!P.refine) {
-            if (surfaceHit(acc, P, o, d, hdda.time(), tmin_m, tmax_m, t_m, n, false)) return true;
+            if (surfaceHit(acc, P, o, d, hdda.time(), g, tmin_m, tmax_m, t_m, n, false)) return true;
           } else {
             float tw;
-            if (refineCrossing(acc, o, d, hdda.time(), t0, tw)) {
-              if (surfaceHit(acc, P, o, d, tw, tmin_m, tmax_m, t_m, n, true)) return true;
-              t_skip = tw + kBracketBack + 1.0f;  // a grazing brush of the shell: look further on
+            if (refineCrossing(acc, o, d, hdda.time(), t0, tw, g)) {
+              if (surfaceHit(acc, P, o, d, tw, g, tmin_m, tmax_m, t_m, n, true)) return true;
+              t_skip = tw + kBracketAhead + 1.0f;  // a grazing brush of the shell: look further on
             }
           }
         }
@@ -238,7 +250,11 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
     }
     if (!hdda.step()) break;
     ijk = nanovdb::RoundDown<nanovdb::Coord>(ray(hdda.time() + 1.0001f));
-    hdda.update(ray, acc.getDim(ijk, ray));
+    if (!(hdda.dim() == 1 && leaf && (ijk & ~7) == leaf->origin())) {
+      leaf = acc.probeLeaf(ijk);
+      dim = leaf ? (leaf->minimum() >= 0.0f ? 8u : 1u) : acc.getDim(ijk, ray);
+      hdda.update(ray, int(dim));
+    }
   }
   return false;
 }
