@@ -83,6 +83,7 @@ void fillGridInfo(LevelSetMap::Impl& impl) {
 }
 
 std::shared_ptr<LevelSetMap::Impl> buildImpl(const PointCloud& cloud, const LevelSetBuildSettings& s) {
+  validateSettings(s);
   const double v = s.voxel_m;
   const float vf = float(v);
   const float w = float(s.half_thickness_voxels * v);

@@ -164,10 +164,11 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const nanovdb::Vec3f
 /// falling back to the planar step capped at w / min_cos, and the hit is then accepted only if it
 /// lands near the surface (u < w / 2): a ray that only brushes the shell (a silhouette) is no hit.
 /// Without refinement (voxel-level mode) tc is the voxel entry and the range is tc itself.
+/// Returns false for a brush (the march goes on); true for a surface at t_m (whatever the range window).
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o,
-                                             const nanovdb::Vec3f& d, float tc, nanovdb::Vec3f g, float tmin_m,
-                                             float tmax_m, float& t_m, nanovdb::Vec3f& n, bool refine) {
+                                             const nanovdb::Vec3f& d, float tc, nanovdb::Vec3f g, float& t_m,
+                                             nanovdb::Vec3f& n, bool refine) {
   if (!refine) sampleTrilinear(acc, o + d * tc, &g);
   const float gl = g.length();
   n = gl > 0.0f ? g * (1.0f / gl) : -d;
@@ -190,7 +191,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& 
     }
   }
   t_m = t / P.inv_voxel;
-  return t_m >= tmin_m && t_m <= tmax_m;
+  return true;
 }
 
 /// Casts one ray. o_w: origin [m]; d_w: direction (normalised here; zero/NaN never hits);
@@ -233,11 +234,12 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
         if (armed && hdda.time() >= t_skip) {
           nanovdb::Vec3f g(0.0f);
           if (!P.refine) {
-            if (surfaceHit(acc, P, o, d, hdda.time(), g, tmin_m, tmax_m, t_m, n, false)) return true;
+            if (surfaceHit(acc, P, o, d, hdda.time(), g, t_m, n, false)) return t_m >= tmin_m && t_m <= tmax_m;
           } else {
             float tw;
             if (refineCrossing(acc, o, d, hdda.time(), t0, tw, g)) {
-              if (surfaceHit(acc, P, o, d, tw, g, tmin_m, tmax_m, t_m, n, true)) return true;
+              // the first surface ends the ray: one closer than tmin_m blocks it, as on a real sensor
+              if (surfaceHit(acc, P, o, d, tw, g, t_m, n, true)) return t_m >= tmin_m && t_m <= tmax_m;
               t_skip = tw + kBracketAhead + 1.0f;  // a grazing brush of the shell: look further on
             }
           }

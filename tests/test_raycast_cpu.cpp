@@ -1,0 +1,326 @@
+// Virtual scanner on the CPU: accuracy against analytic shapes, bad input, submaps.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include "raycast_shapes.hpp"
+#include "test_support.hpp"
+#include "vdbloc/core/errors.hpp"
+#include "vdbloc/io/point_cloud_io.hpp"
+#include "vdbloc/raycast/virtual_scanner.hpp"
+
+using namespace vdbloc;
+
+namespace {
+
+constexpr float kVoxel = 0.05f;
+// Accuracy bounds, as fractions of a voxel, for rays within 60 deg of the surface normal (along-ray
+// errors grow as 1/cos at grazing incidence, so those are bounded separately by the distance of the
+// hit point from the surface). Measured (docs/raycast.md): median ~0.02-0.03 voxel.
+constexpr float kMedianRangeErrVoxels = 0.1f;
+constexpr float kP95RangeErrVoxels = 0.3f;
+constexpr float kP95SurfaceDistVoxels = 0.3f;  // all hits, any incidence: |distance of hit to surface|
+constexpr float kMedianNormalErrDeg = 4.0f;
+constexpr float kP95NormalErrDeg = 12.0f;
+
+float quantile(std::vector<float> v, double q) {
+  if (v.empty()) return 0.f;
+  for (float& x : v) x = std::abs(x);
+  std::sort(v.begin(), v.end());
+  return v[std::size_t(q * double(v.size() - 1))];
+}
+
+struct Stats {
+  std::vector<float> range_err, surf_dist, normal_deg;
+  std::size_t agree = 0, rays = 0;
+};
+
+const LevelSetMap& sphereMap() {
+  static const LevelSetMap m = [] {
+    LevelSetBuildSettings s;
+    s.voxel_m = kVoxel;
+    return LevelSetMap::build(test::sphereCloud({0.2f, -0.1f, 0.3f}, 1.5f, 0.03f), s);
+  }();
+  return m;
+}
+
+}  // namespace
+
+TEST(RaycastCpu, SphereRangesAndNormalsAreSubVoxel) {
+  const Eigen::Vector3f c(0.2f, -0.1f, 0.3f);
+  const float R = 1.5f;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  std::vector<Eigen::Vector4f> O, D;
+  for (int i = 0; i < 4000; ++i) {
+    const Eigen::Vector3f o = c + Eigen::Vector3f(-4.f, 0.3f * u(rng), 0.3f * u(rng));
+    const Eigen::Vector3f d = (c + Eigen::Vector3f(0.f, 1.6f * u(rng), 1.6f * u(rng)) - o).normalized();
+    O.emplace_back(o.x(), o.y(), o.z(), 1.f);
+    D.emplace_back(d.x(), d.y(), d.z(), 0.f);
+  }
+  VirtualScanner vs(sphereMap(), SensorModel::preset("vlp16"), Backend::Cpu);
+  const ScanResult r = vs.castRays(O, D, 0.f, 100.f);
+  ASSERT_EQ(r.size(), O.size());
+  Stats st;
+  for (std::size_t i = 0; i < O.size(); ++i) {
+    const Eigen::Vector3f o = O[i].head<3>(), d = D[i].head<3>();
+    const float ta = test::raySphere(o, d, c, R);
+    const bool h = std::isfinite(ta);
+    // rays within w/2 of the silhouette may go either way (the shell brush test)
+    const float b = (o - c - (o - c).dot(d) * d).norm();
+    if (std::abs(b - R) < 0.75f * kVoxel) continue;
+    ++st.rays;
+    st.agree += h == bool(r.hit[i]);
+    if (!(h && r.hit[i])) continue;
+    const Eigen::Vector3f nt = (o + ta * d - c).normalized();
+    st.surf_dist.push_back((r.point_map[i].head<3>() - c).norm() - R);
+    st.normal_deg.push_back(float(std::acos(std::min(1.f, nt.dot(r.normal_map[i].head<3>()))) * 180.0 / M_PI));
+    if (-nt.dot(d) > 0.5f) st.range_err.push_back(r.range_m[i] - ta);
+  }
+  EXPECT_GE(double(st.agree) / double(st.rays), 0.995) << st.agree << " of " << st.rays;
+  const float med = quantile(st.range_err, 0.5), p95 = quantile(st.range_err, 0.95);
+  std::printf("sphere: %zu rays, range err median %.4f p95 %.4f m, surface dist p95 %.4f m, normal median %.2f p95 %.2f deg\n",
+              st.rays, med, p95, quantile(st.surf_dist, 0.95), quantile(st.normal_deg, 0.5), quantile(st.normal_deg, 0.95));
+  EXPECT_LT(med, kMedianRangeErrVoxels * kVoxel);
+  EXPECT_LT(p95, kP95RangeErrVoxels * kVoxel);
+  EXPECT_LT(quantile(st.surf_dist, 0.95), kP95SurfaceDistVoxels * kVoxel);
+  EXPECT_LT(quantile(st.normal_deg, 0.5), kMedianNormalErrDeg);
+  EXPECT_LT(quantile(st.normal_deg, 0.95), kP95NormalErrDeg);
+  // normals face the ray origin
+  for (std::size_t i = 0; i < O.size(); ++i)
+    if (r.hit[i]) ASSERT_LT(r.normal_map[i].head<3>().dot(D[i].head<3>()), 0.f);
+}
+
+TEST(RaycastCpu, NaiveZeroCrossingIsBiasedShortAndRefinementRemovesIt) {
+  const Eigen::Vector3f c(0.2f, -0.1f, 0.3f);
+  std::vector<Eigen::Vector4f> O, D;
+  for (int i = 0; i < 400; ++i) {  // near-normal incidence: rays through the centre region
+    const float a = 0.3f * std::sin(0.7f * i), b = 0.3f * std::cos(1.3f * i);
+    const Eigen::Vector3f o = c + Eigen::Vector3f(-4.f, 0.f, 0.f);
+    const Eigen::Vector3f d = (c + Eigen::Vector3f(0.f, a, b) - o).normalized();
+    O.emplace_back(o.x(), o.y(), o.z(), 1.f);
+    D.emplace_back(d.x(), d.y(), d.z(), 0.f);
+  }
+  double bias_ref = 0, bias_naive = 0;
+  int n = 0;
+  RaycastSettings naive;
+  naive.naive_zero_crossing = true;
+  VirtualScanner a(sphereMap(), SensorModel::preset("vlp16"), Backend::Cpu);
+  VirtualScanner b(sphereMap(), SensorModel::preset("vlp16"), Backend::Cpu, naive);
+  const ScanResult ra = a.castRays(O, D, 0.f, 100.f), rb = b.castRays(O, D, 0.f, 100.f);
+  for (std::size_t i = 0; i < O.size(); ++i) {
+    const float ta = test::raySphere(O[i].head<3>(), D[i].head<3>(), c, 1.5f);
+    ASSERT_TRUE(ra.hit[i] && rb.hit[i]);
+    bias_ref += ra.range_m[i] - ta;
+    bias_naive += rb.range_m[i] - ta;
+    ++n;
+  }
+  bias_ref /= n;
+  bias_naive /= n;
+  std::printf("mean range bias: refined %.4f m, naive ZeroCrossing %.4f m (voxel %.3f, shell w %.3f)\n", bias_ref,
+              bias_naive, kVoxel, sphereMap().halfThickness());
+  EXPECT_LT(std::abs(bias_ref), 0.05 * kVoxel);
+  // the shell puts naive hits short by w, voxel-corner quantisation (+0.5 voxel on average) partly
+  // offsets that: measured about -0.25 voxel
+  EXPECT_LT(bias_naive, -0.15 * kVoxel);
+}
+
+TEST(RaycastCpu, TiltedPlaneRangesAndNormals) {
+  const Eigen::Vector3f n = Eigen::Vector3f(0.3f, -0.2f, 1.f).normalized();
+  const Eigen::Vector3f u = n.unitOrthogonal(), v = n.cross(u);
+  LevelSetBuildSettings s;
+  s.voxel_m = kVoxel;
+  const LevelSetMap m = LevelSetMap::build(test::planeCloud({0.f, 0.f, 0.f}, u, v, 2.f, 2.f, 0.04f), s);
+  SensorModel os = SensorModel::preset("os1-64");
+  VirtualScanner vs(m, os, Backend::Cpu);
+  const Pose3 T = poseFromXYZRPY(0.1, 0.2, 1.2, 0.0, 0.0, 0.4);
+  const ScanResult r = vs.cast(T);
+  std::vector<float> err, ang;
+  std::size_t expect_hits = 0, hits_ok = 0;
+  const auto dirs = os.directions();
+  for (std::size_t i = 0; i < dirs.size(); ++i) {
+    const Eigen::Vector3f o = T.translation().cast<float>(), d = T.rotation().cast<float>() * dirs[i];
+    const float den = n.dot(d);
+    float t = std::abs(den) > 1e-6f ? -n.dot(o) / den : -1.f;
+    const Eigen::Vector3f q = o + t * d;
+    const bool inside = t > 0 && std::abs(q.dot(u)) < 1.9f && std::abs(q.dot(v)) < 1.9f && t <= os.max_range_m;
+    if (!inside) continue;
+    ++expect_hits;
+    if (!r.hit[i]) continue;
+    ++hits_ok;
+    if (-den > 0.5f) err.push_back(r.range_m[i] - t);
+    ang.push_back(float(std::acos(std::min(1.f, r.normal_map[i].head<3>().dot(n))) * 180.0 / M_PI));
+  }
+  ASSERT_GT(expect_hits, 1000u);
+  EXPECT_GE(double(hits_ok) / double(expect_hits), 0.99);
+  std::printf("plane: %zu hits, range err median %.5f p95 %.5f m, normal median %.2f deg\n", hits_ok, quantile(err, 0.5),
+              quantile(err, 0.95), quantile(ang, 0.5));
+  EXPECT_LT(quantile(err, 0.5), kMedianRangeErrVoxels * kVoxel);
+  EXPECT_LT(quantile(err, 0.95), kP95RangeErrVoxels * kVoxel);
+  EXPECT_LT(quantile(ang, 0.5), kMedianNormalErrDeg);
+}
+
+TEST(RaycastCpu, BoxRoomFromInside) {
+  const Eigen::Vector3f c(1.f, 0.5f, 1.2f), h(2.5f, 1.8f, 1.3f);
+  LevelSetBuildSettings s;
+  s.voxel_m = kVoxel;
+  const LevelSetMap m = LevelSetMap::build(test::boxCloud(c, h, 0.04f), s);
+  const SensorModel sm = SensorModel::preset("vlp16");
+  VirtualScanner vs(m, sm, Backend::Cpu);
+  const Pose3 T = poseFromXYZRPY(1.3, 0.2, 1.0, 0.05, -0.03, 0.7);
+  const ScanResult r = vs.cast(T);
+  const auto dirs = sm.directions();
+  std::vector<float> err;
+  std::size_t hits = 0, near_edge = 0;
+  for (std::size_t i = 0; i < dirs.size(); ++i) {
+    const Eigen::Vector3f o = T.translation().cast<float>(), d = T.rotation().cast<float>() * dirs[i];
+    int axis = -1;
+    const float t = test::rayBoxInside(o, d, c, h, &axis);
+    const Eigen::Vector3f q = o + t * d;
+    // distance of the analytic hit from the nearest box edge: edges/corners are rounded by the shell
+    float edge = 1e9f;
+    for (int a = 0; a < 3; ++a)
+      if (a != axis) edge = std::min(edge, h[a] - std::abs(q[a] - c[a]));
+    if (edge < 3 * kVoxel) {
+      ++near_edge;
+      continue;
+    }
+    ASSERT_TRUE(r.hit[i]) << "ray " << i << " expected at " << t;
+    ++hits;
+    if (std::abs(d[axis]) > 0.5f) err.push_back(r.range_m[i] - t);
+  }
+  std::printf("box: %zu hits (%zu near edges skipped), range err median %.5f p95 %.5f m\n", hits, near_edge,
+              quantile(err, 0.5), quantile(err, 0.95));
+  EXPECT_LT(quantile(err, 0.5), kMedianRangeErrVoxels * kVoxel);
+  EXPECT_LT(quantile(err, 0.95), kP95RangeErrVoxels * kVoxel);
+}
+
+TEST(RaycastCpu, SampleDistanceAndGradientNearAPlane) {
+  LevelSetBuildSettings s;
+  s.voxel_m = kVoxel;
+  const LevelSetMap m = LevelSetMap::build(
+      test::planeCloud({0.f, 0.f, 0.f}, Eigen::Vector3f::UnitX(), Eigen::Vector3f::UnitY(), 1.f, 1.f, 0.04f), s);
+  for (float z : {0.06f, 0.1f, 0.15f, -0.08f}) {
+    Eigen::Vector3f g;
+    const float d = m.sampleDistance(Eigen::Vector3f(0.13f, -0.27f, z), &g);
+    EXPECT_NEAR(d, std::abs(z), 0.1f * kVoxel) << z;
+    EXPECT_GT(std::abs(g.normalized().z()), 0.98f) << z;
+    EXPECT_GT(g.z() * z, 0.f) << "gradient points away from the surface";
+    EXPECT_TRUE(m.inBand(Eigen::Vector3f(0.13f, -0.27f, z)));
+  }
+  Eigen::Vector3f g;
+  EXPECT_FLOAT_EQ(m.sampleDistance(Eigen::Vector3f(0.f, 0.f, 5.f), &g), float(m.bandWidth() + m.halfThickness()));
+  EXPECT_EQ(g.squaredNorm(), 0.f);
+  EXPECT_FALSE(m.inBand(Eigen::Vector3f(0.f, 0.f, 5.f)));
+  EXPECT_EQ(m.nearestPoint(Eigen::Vector3f(0.f, 0.f, 5.f)), -1);
+  const std::int64_t k = m.nearestPoint(Eigen::Vector3f(0.41f, 0.2f, 0.02f));
+  ASSERT_GE(k, 0);
+  EXPECT_LT((m.points().point(std::size_t(k)) - Eigen::Vector3f(0.41f, 0.2f, 0.f)).norm(), 0.05f);
+}
+
+TEST(RaycastCpu, BadRaysNeverHitAndNeverCrash) {
+  VirtualScanner vs(sphereMap(), SensorModel::preset("vlp16"), Backend::Cpu);
+  const float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
+  std::vector<Eigen::Vector4f> O = {
+      {-4, 0, 0, 1}, {-4, 0, 0, 1}, {-4, 0, 0, 1}, {nan, 0, 0, 1}, {-4, 0, 0, 1}, {-400, 0, 0, 1}, {-400, 0, 0, 1},
+      {1e7f, 1e7f, 0, 1}, {0.2f, -0.1f, 0.3f, 1}};
+  std::vector<Eigen::Vector4f> D = {
+      {0, 0, 0, 0}, {nan, 1, 0, 0}, {inf, 0, 0, 0}, {1, 0, 0, 0}, {-1, 0, 0, 0}, {1, 0, 0, 0}, {0, 1, 0, 0},
+      {-1, -1, 0, 0}, {0, 0, 1, 0}};
+  const ScanResult r = vs.castRays(O, D, 0.f, 1000.f);
+  const std::vector<int> expect = {0, 0, 0, 0, 0, 1, 0, 0, 1};  // far-outside origin still hits; inside hits the wall
+  for (std::size_t i = 0; i < O.size(); ++i) EXPECT_EQ(int(r.hit[i]), expect[i]) << "ray " << i;
+  const Eigen::Vector3f c(0.2f, -0.1f, 0.3f);
+  // ray from 400 m away: still sub-voxel
+  EXPECT_NEAR(r.range_m[5], test::raySphere(O[5].head<3>(), D[5].head<3>(), c, 1.5f), 0.1f * kVoxel);
+  EXPECT_NEAR(r.range_m[8], 1.5f, 0.1f * kVoxel);
+  // a non-normalised direction is normalised (ranges stay metric)
+  const ScanResult r2 = vs.castRays({{-4, 0, 0, 1}}, {{7, 0, 0, 0}}, 0.f, 100.f);
+  EXPECT_NEAR(r2.range_m[0], test::raySphere({-4, 0, 0}, {1, 0, 0}, c, 1.5f), 0.1f * kVoxel);
+  EXPECT_THROW(vs.castRays(O, {}, 0.f, 1.f), InvalidInput);
+  EXPECT_THROW(vs.castRays({}, {}, 2.f, 1.f), InvalidInput);
+  Pose3 bad = Pose3::Identity();
+  bad.translation().x() = std::nan("");
+  EXPECT_THROW(vs.cast(bad), InvalidInput);
+  EXPECT_EQ(vs.castBatch({}).size(), 0u);
+}
+
+TEST(RaycastCpu, RangeWindowAndMinRangeBlocking) {
+  VirtualScanner vs(sphereMap(), SensorModel::preset("vlp16"), Backend::Cpu);
+  std::vector<Eigen::Vector4f> O = {{-4, 0, 0, 1}}, D = {{1, 0, 0, 0}};
+  EXPECT_EQ(vs.castRays(O, D, 0.f, 2.0f).hitCount(), 0u);   // beyond max range
+  EXPECT_EQ(vs.castRays(O, D, 3.0f, 9.0f).hitCount(), 0u);  // the front wall is closer than min range: blocked
+  EXPECT_EQ(vs.castRays(O, D, 0.f, 9.0f).hitCount(), 1u);
+}
+
+TEST(RaycastCpu, EmptyMapAndHugeBatch) {
+  VirtualScanner empty(LevelSetMap(), SensorModel::preset("vlp16"), Backend::Cpu);
+  const ScanResult r = empty.cast(Pose3::Identity());
+  EXPECT_EQ(r.size(), SensorModel::preset("vlp16").numRays());
+  EXPECT_EQ(r.hitCount(), 0u);
+  EXPECT_TRUE(empty.extractSubmap(Pose3::Identity()).indices.empty());
+  // 16,385 poses x 131,072 rays > 2^31: refused before anything is allocated
+  VirtualScanner vs(sphereMap(), SensorModel::preset("os0-128"), Backend::Cpu);
+  EXPECT_THROW(vs.castBatch(std::vector<Pose3>(16385, Pose3::Identity())), InvalidInput);
+}
+
+TEST(RaycastCpu, BatchEqualsSinglePoseCasts) {
+  VirtualScanner vs(sphereMap(), SensorModel::preset("vlp16"), Backend::Cpu);
+  std::vector<Pose3> poses = {poseFromXYZRPY(-3, 0, 0.3, 0, 0, 0.1), poseFromXYZRPY(0.2, 3, 0, 0.1, 0, -1.6),
+                              poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0.2, 0)};
+  const ScanResult b = vs.castBatch(poses);
+  ASSERT_EQ(b.num_poses, 3u);
+  for (std::size_t p = 0; p < poses.size(); ++p) {
+    const ScanResult s = vs.cast(poses[p]);
+    ASSERT_GT(s.hitCount(), 100u);
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      ASSERT_EQ(s.hit[i], b.hit[p * b.rays_per_pose + i]);
+      ASSERT_EQ(s.range_m[i], b.range_m[p * b.rays_per_pose + i]);
+    }
+  }
+  // sensor-frame points are the map-frame points moved by the inverse pose
+  const ScanResult s = vs.cast(poses[1]);
+  for (std::size_t i = 0; i < s.size(); ++i)
+    if (s.hit[i]) {
+      const Eigen::Vector3f pm = (poses[1] * s.point_sensor[i].head<3>().cast<double>()).cast<float>();
+      ASSERT_LT((pm - s.point_map[i].head<3>()).norm(), 1e-4f);
+      ASSERT_NEAR(s.point_sensor[i].head<3>().norm(), s.range_m[i], 1e-4f);
+    }
+}
+
+TEST(RaycastCpu, SubmapOnTheRealMap) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  const PointCloud cloud = readPointCloud((test::dataDir() / "hdl_map/map2.pcd").string());
+  LevelSetBuildSettings s;
+  s.voxel_m = 0.1;  // coarser than the default to keep the test fast
+  const LevelSetMap m = LevelSetMap::build(cloud, s);
+  VirtualScanner vs(m, SensorModel::preset("vlp16"), Backend::Cpu);
+  const Pose3 T = poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4);
+  const Submap sub = vs.extractSubmap(T);
+  const ScanResult r = vs.cast(T);
+  ASSERT_GT(sub.hits, 5000u);
+  EXPECT_EQ(sub.hits, r.hitCount());
+  ASSERT_GT(sub.indices.size(), 1000u);
+  EXPECT_LT(sub.indices.size(), m.points().size() / 2);
+  EXPECT_TRUE(std::is_sorted(sub.indices.begin(), sub.indices.end()));
+  EXPECT_EQ(std::adjacent_find(sub.indices.begin(), sub.indices.end()), sub.indices.end());
+  EXPECT_EQ(sub.cloud.size(), sub.indices.size());
+  EXPECT_TRUE(sub.cloud.hasNormals());
+  // every submap point is the nearest surfel of some hit: within a surfel radius + a voxel of it
+  std::vector<std::uint8_t> seen(m.points().size(), 0);
+  for (std::size_t i = 0; i < r.size(); ++i)
+    if (r.hit[i]) {
+      ASSERT_GE(r.map_point[i], 0);
+      const float dd = (m.points().point(std::size_t(r.map_point[i])) - r.point_map[i].head<3>()).norm();
+      ASSERT_LT(dd, m.surfelRadii()[std::size_t(r.map_point[i])] + 2.f * float(s.voxel_m));
+      seen[std::size_t(r.map_point[i])] = 1;
+    }
+  for (auto k : sub.indices) ASSERT_TRUE(seen[k]);
+  // the radius crop at the sensor's max range contains the raycast submap
+  const Submap crop = radiusCropSubmap(m, T, SensorModel::preset("vlp16").max_range_m + 1.f);
+  EXPECT_TRUE(std::includes(crop.indices.begin(), crop.indices.end(), sub.indices.begin(), sub.indices.end()));
+  const Submap small = radiusCropSubmap(m, T, 5.f);
+  for (auto k : small.indices) ASSERT_LE((m.points().point(k) - T.translation().cast<float>()).norm(), 5.f);
+}
