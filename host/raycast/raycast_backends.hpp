@@ -38,6 +38,8 @@ public:
   virtual void cast(const RayBatch& b, const RayOutputs& out) = 0;
   /// Submap: flags the map points hit by the batch (one pose) and returns their indices ascending.
   virtual std::size_t submap(const RayBatch& b, std::uint32_t* indices, std::size_t* hits) = 0;
+  /// Device time of the last cast/submap (kernels only, from device timers) [ms].
+  virtual double lastKernelMs() const = 0;
 };
 
 #if VDBLOC_WITH_CUDA

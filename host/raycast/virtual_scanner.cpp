@@ -121,6 +121,7 @@ struct VirtualScanner::Impl {
     if (device) device->cast(b, o);
     else castCpu(b, o);
     res.ms = msSince(t0);
+    res.kernel_ms = device ? device->lastKernelMs() : res.ms;
     return res;
   }
 
@@ -252,6 +253,7 @@ Submap VirtualScanner::extractSubmap(const Pose3& T) const {
     s.indices.resize(m.points().size());
     const std::size_t k = impl_->device->submap(b, s.indices.data(), &s.hits);
     s.indices.resize(k);
+    s.kernel_ms = impl_->device->lastKernelMs();
   } else {
     const kern::Rigid3f R = toRigid3f(T);
     std::vector<std::int32_t> mp(impl_->dirs.size(), -1);
@@ -283,6 +285,7 @@ Submap VirtualScanner::extractSubmap(const Pose3& T) const {
   s.cloud = m.points().select(idx);
   s.cloud.frame_id = "map";
   s.ms = msSince(t0);
+  if (!impl_->device) s.kernel_ms = s.ms;
   return s;
 }
 
@@ -295,6 +298,7 @@ Submap radiusCropSubmap(const LevelSetMap& map, const Pose3& T, float radius_m) 
   s.cloud = map.points().select(idx);
   s.cloud.frame_id = "map";
   s.ms = msSince(t0);
+  s.kernel_ms = s.ms;
   return s;
 }
 

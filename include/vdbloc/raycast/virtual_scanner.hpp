@@ -44,6 +44,8 @@ struct ScanResult {
   std::vector<std::int32_t> map_point;           ///< index into LevelSetMap::points(), -1 when no hit
   Backend backend = Backend::Cpu;                ///< backend that actually ran
   double ms = 0.0;                               ///< wall time of the cast (upload + kernel + download)
+  double kernel_ms = 0.0;                        ///< the raycast alone: GPU kernel time from device timers
+                                                 ///< (CUDA events; Vulkan: = ms); CPU: = ms
 
   std::size_t size() const noexcept { return hit.size(); }
   std::size_t hitCount() const noexcept;
@@ -59,7 +61,8 @@ struct Submap {
   std::size_t rays = 0;       ///< rays cast
   std::size_t hits = 0;       ///< rays that hit
   Backend backend = Backend::Cpu;
-  double ms = 0.0;            ///< wall time (raycast + de-duplication + gather)
+  double ms = 0.0;            ///< wall time (raycast + de-duplication + gather of the points)
+  double kernel_ms = 0.0;     ///< CUDA: device time of raycast + de-duplication + compaction; else = ms
 };
 
 /// Casts a sensor model into a map. Holds the map resident on the chosen device across calls.

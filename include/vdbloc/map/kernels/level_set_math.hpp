@@ -8,12 +8,14 @@
 
 #include <nanovdb/NanoVDB.h>
 
+#include <utility>
+
 #include "vdbloc/core/hostdev.hpp"
 
 namespace vdbloc::kern {
 
 template <typename AccT>
-using const_leaf_ptr = decltype(static_cast<const AccT*>(nullptr)->probeLeaf(nanovdb::Coord()));
+using const_leaf_ptr = decltype(std::declval<const AccT&>().probeLeaf(nanovdb::Coord()));
 
 /// phi at index-space position xi by trilinear interpolation of the 8 surrounding samples.
 /// If grad_index is non-null it receives d phi / d xi (metres per index unit; divide by voxel_m for

@@ -1,0 +1,228 @@
+// CUDA virtual scanner: the map's NanoVDB grids resident in device memory (cudaMalloc + cudaMemcpy of
+// the host buffers; never CudaDeviceBuffer), batched poses x rays in one launch, the per-ray math of
+// include/vdbloc/raycast/kernels/raycast_math.hpp, submap de-duplication on the device (flag array
+// over map points + cub::DeviceSelect::Flagged: ascending, unique indices).
+#include <cub/device/device_select.cuh>
+#include <cuda_runtime.h>
+
+#include <cstring>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "raycast/raycast_backends.hpp"
+
+namespace vdbloc::detail {
+namespace {
+
+void check(cudaError_t e, const char* what) {
+  if (e != cudaSuccess) {
+    cudaGetLastError();
+    throw std::runtime_error(std::string("cuda raycast: ") + what + ": " + cudaGetErrorName(e) + ": " + cudaGetErrorString(e));
+  }
+}
+
+/// Grow-only device buffer.
+struct DevBuf {
+  void* p = nullptr;
+  std::size_t bytes = 0;
+  void reserve(std::size_t n) {
+    if (n <= bytes) return;
+    if (p) cudaFree(p);
+    p = nullptr;
+    bytes = 0;
+    check(cudaMalloc(&p, n), "cudaMalloc");
+    bytes = n;
+  }
+  template <typename T>
+  T* as() const { return static_cast<T*>(p); }
+  ~DevBuf() {
+    if (p) cudaFree(p);
+  }
+};
+
+struct KernelOut {
+  std::uint8_t* hit;
+  float* range;
+  float4* p_sensor;
+  float4* p_map;
+  float4* normal;
+  std::int32_t* map_point;
+  std::uint8_t* flags;         // submap: per map point
+  unsigned long long* hits;    // submap: hit counter
+};
+
+__global__ void castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid, kern::CastParams P, int mode,
+                           const kern::Rigid3f* poses, const float4* dirs, std::uint64_t n_rays, std::uint64_t n_total,
+                           float min_r, float max_r, KernelOut o) {
+  const std::uint64_t i = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
+  bool hit = false;
+  if (i < n_total) {
+    const std::uint64_t p = i / n_rays, k = i - p * n_rays;
+    auto acc = grid->getAccessor();
+    auto iacc = igrid->getAccessor();
+    const float4 d = dirs[k];
+    const float ds[3] = {d.x, d.y, d.z};
+    kern::RayOut r;
+    const bool want_mp = o.map_point != nullptr || o.flags != nullptr;
+    kern::castSensorRay(*grid, acc, want_mp ? &iacc : nullptr, P, mode, poses[p], ds, min_r, max_r, r);
+    hit = r.hit != 0;
+    if (o.hit) o.hit[i] = std::uint8_t(r.hit);
+    if (o.range) o.range[i] = r.range;
+    const float w = r.hit ? 1.f : 0.f;
+    if (o.p_sensor) o.p_sensor[i] = make_float4(r.p_sensor[0], r.p_sensor[1], r.p_sensor[2], w);
+    if (o.p_map) o.p_map[i] = make_float4(r.p_map[0], r.p_map[1], r.p_map[2], w);
+    if (o.normal) o.normal[i] = make_float4(r.n_map[0], r.n_map[1], r.n_map[2], 0.f);
+    if (o.map_point) o.map_point[i] = r.map_point;
+    if (o.flags && r.hit && r.map_point >= 0) o.flags[r.map_point] = 1;  // benign race: all write 1
+  }
+  if (o.hits) {
+    const unsigned mask = __ballot_sync(0xffffffffu, hit);
+    if ((threadIdx.x & 31) == 0 && mask) atomicAdd(o.hits, (unsigned long long)__popc(mask));
+  }
+}
+
+__global__ void iotaKernel(std::uint32_t* a, std::size_t n) {
+  const std::size_t i = std::size_t(blockIdx.x) * blockDim.x + threadIdx.x;
+  if (i < n) a[i] = std::uint32_t(i);
+}
+
+class CudaRaycast final : public RaycastDevice {
+public:
+  CudaRaycast(const void* grid, std::size_t gb, const void* igrid, std::size_t ib, std::size_t n_points) : n_points_(n_points) {
+    int n = 0;
+    check(cudaGetDeviceCount(&n), "cudaGetDeviceCount");
+    if (n == 0) throw std::runtime_error("cuda raycast: no CUDA device");
+    grid_.reserve(gb);
+    igrid_.reserve(ib);
+    check(cudaMemcpy(grid_.p, grid, gb, cudaMemcpyHostToDevice), "upload grid");
+    check(cudaMemcpy(igrid_.p, igrid, ib, cudaMemcpyHostToDevice), "upload index grid");
+    flags_.reserve(n_points_ > 0 ? n_points_ : 1);
+    check(cudaMemset(flags_.p, 0, flags_.bytes), "cudaMemset");
+    counter_.reserve(sizeof(unsigned long long) * 2);
+    iota_.reserve((n_points_ > 0 ? n_points_ : 1) * sizeof(std::uint32_t));
+    if (n_points_ > 0) iotaKernel<<<unsigned((n_points_ + 255) / 256), 256>>>(iota_.as<std::uint32_t>(), n_points_);
+    check(cudaGetLastError(), "iotaKernel launch");
+    check(cudaEventCreate(&ev0_), "cudaEventCreate");
+    check(cudaEventCreate(&ev1_), "cudaEventCreate");
+  }
+  ~CudaRaycast() override {
+    cudaEventDestroy(ev0_);
+    cudaEventDestroy(ev1_);
+  }
+
+  void upload(const RayBatch& b) {
+    const std::size_t pb = b.n_poses * sizeof(kern::Rigid3f), db = b.n_rays * sizeof(float4);
+    poses_.reserve(pb);
+    check(cudaMemcpy(poses_.p, b.poses, pb, cudaMemcpyHostToDevice), "upload poses");
+    // the direction table rarely changes: upload only when it differs from the resident copy
+    if (dirs_host_.size() != b.n_rays * 4 || std::memcmp(dirs_host_.data(), b.dirs, db) != 0) {
+      dirs_.reserve(db);
+      check(cudaMemcpy(dirs_.p, b.dirs, db, cudaMemcpyHostToDevice), "upload directions");
+      dirs_host_.assign(b.dirs, b.dirs + b.n_rays * 4);
+    }
+  }
+
+  void launch(const RayBatch& b, const KernelOut& o) {
+    const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
+    const unsigned threads = 128;
+    const std::uint64_t blocks = (n + threads - 1) / threads;
+    castKernel<<<unsigned(blocks), threads>>>(grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(),
+                                              b.params, b.mode, poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
+                                              b.n_rays, n, b.min_range, b.max_range, o);
+    check(cudaGetLastError(), "castKernel launch");
+  }
+
+  void cast(const RayBatch& b, const RayOutputs& out) override {
+    const std::size_t n = b.n_poses * b.n_rays;
+    upload(b);
+    std::size_t off = 0;
+    auto slot = [&](bool want, std::size_t elem) -> std::size_t {
+      if (!want) return SIZE_MAX;
+      const std::size_t s = off;
+      off += (n * elem + 255) & ~std::size_t(255);
+      return s;
+    };
+    const std::size_t s_hit = slot(out.hit, 1), s_range = slot(out.range, 4), s_ps = slot(out.p_sensor, 16),
+                      s_pm = slot(out.p_map, 16), s_n = slot(out.normal, 16), s_mp = slot(out.map_point, 4);
+    results_.reserve(off > 0 ? off : 256);
+    char* base = results_.as<char>();
+    auto at = [&](std::size_t s) -> void* { return s == SIZE_MAX ? nullptr : base + s; };
+    KernelOut o{static_cast<std::uint8_t*>(at(s_hit)), static_cast<float*>(at(s_range)), static_cast<float4*>(at(s_ps)),
+                static_cast<float4*>(at(s_pm)), static_cast<float4*>(at(s_n)), static_cast<std::int32_t*>(at(s_mp)),
+                nullptr, nullptr};
+    check(cudaEventRecord(ev0_), "cudaEventRecord");
+    launch(b, o);
+    check(cudaEventRecord(ev1_), "cudaEventRecord");
+    auto down = [&](void* dst, std::size_t s, std::size_t elem) {
+      if (dst) check(cudaMemcpy(dst, base + s, n * elem, cudaMemcpyDeviceToHost), "download results");
+    };
+    down(out.hit, s_hit, 1);
+    down(out.range, s_range, 4);
+    down(out.p_sensor, s_ps, 16);
+    down(out.p_map, s_pm, 16);
+    down(out.normal, s_n, 16);
+    down(out.map_point, s_mp, 4);
+    check(cudaEventSynchronize(ev1_), "cudaEventSynchronize");
+    float ms = 0.f;
+    cudaEventElapsedTime(&ms, ev0_, ev1_);
+    last_kernel_ms_ = ms;
+  }
+
+  std::size_t submap(const RayBatch& b, std::uint32_t* indices, std::size_t* hits) override {
+    upload(b);
+    if (n_points_ == 0) {
+      *hits = 0;
+      return 0;
+    }
+    auto* count = counter_.as<unsigned long long>();
+    check(cudaEventRecord(ev0_), "cudaEventRecord");
+    check(cudaMemsetAsync(count, 0, 2 * sizeof(unsigned long long)), "cudaMemset");
+    KernelOut o{nullptr, nullptr, nullptr, nullptr, nullptr, nullptr, flags_.as<std::uint8_t>(), count};
+    RayBatch b1 = b;
+    b1.mode = kern::kCastShell;
+    launch(b1, o);
+    // compact the flagged map points (ascending indices), then clear the flags for the next call
+    selected_.reserve(n_points_ * sizeof(std::uint32_t));
+    std::size_t temp = 0;
+    const std::uint32_t* iota = iota_.as<const std::uint32_t>();
+    auto* num_sel = reinterpret_cast<int*>(count + 1);
+    check(cub::DeviceSelect::Flagged(nullptr, temp, iota, flags_.as<std::uint8_t>(), selected_.as<std::uint32_t>(),
+                                     num_sel, int(n_points_)),
+          "cub temp size");
+    temp_.reserve(temp > 0 ? temp : 16);
+    check(cub::DeviceSelect::Flagged(temp_.p, temp, iota, flags_.as<std::uint8_t>(), selected_.as<std::uint32_t>(),
+                                     num_sel, int(n_points_)),
+          "cub select");
+    check(cudaMemsetAsync(flags_.p, 0, n_points_), "cudaMemset flags");
+    check(cudaEventRecord(ev1_), "cudaEventRecord");
+    unsigned long long hc[2] = {0, 0};
+    check(cudaMemcpy(hc, count, sizeof hc, cudaMemcpyDeviceToHost), "download counts");
+    int k = 0;
+    std::memcpy(&k, &hc[1], sizeof k);
+    if (k > 0) check(cudaMemcpy(indices, selected_.p, std::size_t(k) * 4, cudaMemcpyDeviceToHost), "download indices");
+    float ms = 0.f;
+    cudaEventElapsedTime(&ms, ev0_, ev1_);
+    last_kernel_ms_ = ms;
+    *hits = std::size_t(hc[0]);
+    return std::size_t(k);
+  }
+
+  double lastKernelMs() const override { return last_kernel_ms_; }
+
+private:
+  std::size_t n_points_;
+  DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
+  std::vector<float> dirs_host_;
+  cudaEvent_t ev0_ = nullptr, ev1_ = nullptr;
+  double last_kernel_ms_ = 0.0;
+};
+
+}  // namespace
+
+std::unique_ptr<RaycastDevice> makeCudaRaycast(const void* grid, std::size_t gb, const void* igrid, std::size_t ib,
+                                               std::size_t n_points) {
+  return std::make_unique<CudaRaycast>(grid, gb, igrid, ib, n_points);
+}
+
+}  // namespace vdbloc::detail
