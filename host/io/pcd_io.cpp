@@ -160,6 +160,8 @@ void decodeBinary(PointCloud& c, const PcdHeader& h, const Roles& r, const unsig
         std::memcpy(&v, base + i * step, 4);
         c.points[i][role] = v;
       }
+    } else if (f.type == 'F' && f.size == 4 && role == kIntensity) {
+      for (std::size_t i = 0; i < n; ++i) std::memcpy(&c.intensity[i], base + i * step, 4);
     } else {
       for (std::size_t i = 0; i < n; ++i) setRole(c, role, i, readScalar(base + i * step, f.type, f.size, false), r.time_ns);
     }

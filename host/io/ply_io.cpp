@@ -216,8 +216,15 @@ PointCloud readPly(const std::string& path, const std::string& bytes, const Read
             const auto& pr = el.props[p];
             if (prop_role[p] >= 0) {
               const unsigned char* q = base + pos + off;
-              for (std::size_t i = 0; i < n; ++i)
-                setRole(c, prop_role[p], i, readScalar(q + i * stride, pr.type, pr.size, swap), r.time_ns);
+              const int role = prop_role[p];
+              if (!swap && pr.type == 'F' && pr.size == 4 && role <= kZ) {
+                for (std::size_t i = 0; i < n; ++i) std::memcpy(&c.points[i][role], q + i * stride, 4);
+              } else if (!swap && pr.type == 'F' && pr.size == 4 && role == kIntensity) {
+                for (std::size_t i = 0; i < n; ++i) std::memcpy(&c.intensity[i], q + i * stride, 4);
+              } else {
+                for (std::size_t i = 0; i < n; ++i)
+                  setRole(c, role, i, readScalar(q + i * stride, pr.type, pr.size, swap), r.time_ns);
+              }
             }
             off += static_cast<std::size_t>(pr.size);
           }
