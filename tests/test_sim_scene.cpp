@@ -137,6 +137,36 @@ TEST(SimScene, BvhEqualsBruteForce) {
   EXPECT_GT(n_hit, 300);  // the test exercises hits, not only misses
 }
 
+TEST(SimScene, DeepSkewedSceneStaysCorrect) {
+  // Geometrically spaced spheres push a SAH build towards a deep, skewed tree; the depth guard
+  // keeps traversal stacks bounded and the answers equal to brute force.
+  std::vector<Primitive> prims;
+  double x = 1.0;
+  for (int i = 0; i < 3000; ++i, x *= 1.004) prims.push_back(Primitive::sphere({x, 0, 0}, 0.2 * (x - x / 1.004) + 1e-4));
+  prims.push_back(Primitive::box({-1, -1, -1}, {-0.5, 1, 1}));
+  const Scene scene(prims);
+  for (double y : {0.0, 1e-5, 0.3}) {
+    const Hit h = scene.intersect({-5, y, 0}, {1, 0, 0});
+    ASSERT_TRUE(h.hit);
+    EXPECT_NEAR(h.t, 4.0, kExact);  // the box in front of all spheres
+    const Hit s = scene.intersect({0, y * 1e-3, 0}, {1, 0, 0});
+    double tref = std::numeric_limits<double>::infinity();
+    for (const auto& p : prims) {
+      double t;
+      Vector3d n;
+      if (p.intersect({0, y * 1e-3, 0}, {1, 0, 0}, 1e-9, tref, t, n)) tref = t;
+    }
+    ASSERT_TRUE(s.hit);
+    EXPECT_NEAR(s.t, tref, kExact);
+  }
+  for (int i = 0; i < 3000; i += 97) {
+    const Vector3d q = prims[static_cast<std::size_t>(i)].center + Vector3d(0, 0.5, 0);
+    double dref = std::numeric_limits<double>::infinity();
+    for (const auto& p : prims) dref = std::min(dref, p.distance(q));
+    EXPECT_NEAR(scene.distance(q), dref, 1e-12);
+  }
+}
+
 TEST(SimScene, RejectsDegeneratePrimitives) {
   EXPECT_THROW(Scene({Primitive::box({0, 0, 0}, {1, 0, 1})}), InvalidInput);
   EXPECT_THROW(Scene({Primitive::sphere({0, 0, NAN}, 1.0)}), InvalidInput);

@@ -344,12 +344,12 @@ Scene::Scene(std::vector<Primitive> primitives) : prims_(std::move(primitives)) 
   for (std::size_t i = 0; i < order_.size(); ++i) order_[i] = static_cast<std::int32_t>(i);
   if (!prims_.empty()) {
     nodes_.reserve(2 * prims_.size());
-    build(0, static_cast<std::int32_t>(prims_.size()), boxes, centroids);
+    build(0, static_cast<std::int32_t>(prims_.size()), boxes, centroids, 0);
   }
 }
 
 std::int32_t Scene::build(std::int32_t first, std::int32_t count, std::vector<Eigen::AlignedBox3d>& boxes,
-                          std::vector<Eigen::Vector3d>& centroids) {
+                          std::vector<Eigen::Vector3d>& centroids, int depth) {
   const std::int32_t index = static_cast<std::int32_t>(nodes_.size());
   nodes_.emplace_back();
   Eigen::AlignedBox3d bb, cb;
@@ -365,6 +365,25 @@ std::int32_t Scene::build(std::int32_t first, std::int32_t count, std::vector<Ei
     return index;
   };
   if (count <= kMaxLeaf) return makeLeaf();
+  // Depth guard (traversal stacks hold 128 entries): below depth kMedianDepth split at the object
+  // median of the widest centroid axis, which halves the count and bounds the depth by
+  // kMedianDepth + log2(n).
+  constexpr int kMedianDepth = 48;
+  if (depth >= kMedianDepth) {
+    const Eigen::Vector3d ext = cb.sizes();
+    int axis = 0;
+    if (ext.y() > ext[axis]) axis = 1;
+    if (ext.z() > ext[axis]) axis = 2;
+    const std::int32_t mid = first + count / 2;
+    std::nth_element(order_.begin() + first, order_.begin() + mid, order_.begin() + first + count,
+                     [&](std::int32_t a, std::int32_t b) { return centroids[a][axis] < centroids[b][axis]; });
+    nodes_[index].left = static_cast<std::int32_t>(nodes_.size());
+    nodes_[index].count = 0;
+    build(first, mid - first, boxes, centroids, depth + 1);
+    const std::int32_t right = build(mid, first + count - mid, boxes, centroids, depth + 1);
+    nodes_[index].first = right;
+    return index;
+  }
 
   // Binned SAH over the three axes.
   double best_cost = std::numeric_limits<double>::infinity();
@@ -426,9 +445,8 @@ std::int32_t Scene::build(std::int32_t first, std::int32_t count, std::vector<Ei
   nodes_[index].left = left;
   nodes_[index].count = 0;
   // children must be adjacent: reserve both slots, then build into them
-  const std::int32_t l = build(first, mid - first, boxes, centroids);
-  (void)l;
-  const std::int32_t r = build(mid, first + count - mid, boxes, centroids);
+  build(first, mid - first, boxes, centroids, depth + 1);
+  const std::int32_t r = build(mid, first + count - mid, boxes, centroids, depth + 1);
   // The right child was appended after the whole left subtree; record it explicitly.
   nodes_[index].first = r;  // inner nodes reuse `first` as the right child's index
   return index;

@@ -112,7 +112,7 @@ private:
     std::int32_t count = 0;   ///< leaf: number of primitives (0 for inner nodes)
   };
   std::int32_t build(std::int32_t first, std::int32_t count, std::vector<Eigen::AlignedBox3d>& boxes,
-                     std::vector<Eigen::Vector3d>& centroids);
+                     std::vector<Eigen::Vector3d>& centroids, int depth);
 
   std::vector<Primitive> prims_;
   std::vector<std::int32_t> order_;
