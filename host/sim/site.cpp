@@ -450,7 +450,7 @@ Site generateSite(std::uint64_t seed, const SiteSettings& st) {
   blockBox(roller_x0 - 0.5, by1 - 1.5, roller_x1 + 0.5, by1 + 3.0);  // in front of the roller door
   blockBox(W - 1.5, 17.5, W, 24.5);                          // gate
 
-  auto clutterIn = [&](const Room& rm, int count, double floor_z, bool indoor) {
+  auto clutterIn = [&](const Room& rm, int count, double floor_z, bool indoor, bool can_move = true) {
     const double margin = 0.1;
     for (int i = 0; i < count; ++i) {
       for (int attempt = 0; attempt < 30; ++attempt) {
@@ -497,9 +497,10 @@ Site generateSite(std::uint64_t seed, const SiteSettings& st) {
           B.cylinder({f.c.x(), f.c.y(), floor_z}, {f.c.x(), f.c.y(), floor_z + 2 * hz}, 0.3, refl, SurfaceClass::Clutter);
         } else {
           B.add(Primitive::boxYaw({f.c.x(), f.c.y(), floor_z + hz}, {f.h.x(), f.h.y(), hz}, f.yaw, refl, SurfaceClass::Clutter));
-          if (type == 0 || type == 2) site.movable.push_back({B.prims.size() - 1});
-          // stacked crate on some crates
-          if (type == 0 && rng.chance(0.3)) {
+          // stacked crate on some crates (those stay put: only single boxes are movable)
+          const bool stacked = type == 0 && rng.chance(0.3);
+          if ((type == 0 || type == 2) && !stacked && can_move) site.movable.push_back({B.prims.size() - 1});
+          if (stacked) {
             const double h2 = rng.uniform(0.15, 0.4);
             B.add(Primitive::boxYaw({f.c.x(), f.c.y(), floor_z + 2 * hz + h2}, {0.7 * f.h.x(), 0.7 * f.h.y(), h2},
                                     f.yaw + rng.uniform(-0.3, 0.3), static_cast<float>(rng.uniform(0.25, 0.75)),
@@ -520,7 +521,7 @@ Site generateSite(std::uint64_t seed, const SiteSettings& st) {
   clutterIn(hall, st.clutter_per_room + 4, 0.0, true);
   {  // a few crates on the mezzanine
     Room mez{mx0 + 0.1, my0 + 0.3, mx1 - 0.3, my1 - 0.3, hh - mz};
-    clutterIn(mez, 3, mz, false);
+    clutterIn(mez, 3, mz, false, false);  // not movable: they could be pushed off the platform
   }
   // yard: containers, then smaller clutter
   const Room yard_e{40.0, 1.0, W - 1.0, H - 1.0, 0.0}, yard_n{1.0, 26.0, 40.0, H - 1.0, 0.0};
