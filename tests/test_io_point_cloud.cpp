@@ -220,9 +220,9 @@ INSTANTIATE_TEST_SUITE_P(
                       RoundTripCase{".ply", CloudEncoding::Ascii, true, true},
                       RoundTripCase{".ply", CloudEncoding::BinaryBigEndian, true, true},
                       RoundTripCase{".bin", CloudEncoding::Default, false, true},
-                      RoundTripCase{".xyz", CloudEncoding::Default, false, true},
-                      RoundTripCase{".csv", CloudEncoding::Default, false, true},
-                      RoundTripCase{".txt", CloudEncoding::Default, false, true}),
+                      RoundTripCase{".xyz", CloudEncoding::Default, true, true},
+                      RoundTripCase{".csv", CloudEncoding::Default, true, true},
+                      RoundTripCase{".txt", CloudEncoding::Default, true, true}),
     [](const auto& info) {
       std::string s = info.param.ext.substr(1) + "_" + toString(info.param.enc);
       return s;
@@ -556,4 +556,76 @@ TEST_F(IoBadInput, TextClouds) {
   ASSERT_TRUE(c.hasNormals());
   EXPECT_EQ(c.points[0], Eigen::Vector4f(1, 2, 3, 1));
   EXPECT_EQ(c.normals[0], Eigen::Vector4f(0, 0, 1, 0));
+}
+
+TEST_F(IoBadInput, FieldMappingVariants) {
+  // Organized ascii PCD (3 x 2) with NaN holes, an rgb field, a padding field with COUNT 3, ring as
+  // U2 and Ouster-style integer nanosecond "t".
+  const std::string q = write("org.pcd",
+      "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb _ ring t\nSIZE 4 4 4 4 1 2 4\nTYPE F F F F U U U\n"
+      "COUNT 1 1 1 1 3 1 1\nWIDTH 3\nHEIGHT 2\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 6\nDATA ascii\n"
+      "1 2 3 0 0 0 0 5 1000\nnan nan nan 0 0 0 0 6 2000\n4 5 6 0 0 0 0 7 3000\n"
+      "7 8 9 0 0 0 0 8 4000\n10 11 12 0 0 0 0 9 5000\nnan nan nan 0 0 0 0 10 6000\n");
+  expectIoError([&] { readPointCloud(q); }, q, "point 1 is not finite");
+  ReadOptions o;
+  o.non_finite = NonFinitePolicy::Drop;
+  CloudFileInfo info;
+  const PointCloud c = readPointCloud(q, o, &info);
+  ASSERT_EQ(c.size(), 4u);
+  EXPECT_EQ(info.width, 3u);
+  EXPECT_EQ(info.height, 2u);
+  EXPECT_EQ(info.fields.size(), 7u);
+  EXPECT_EQ(c.points[1], Eigen::Vector4f(4, 5, 6, 1));
+  ASSERT_TRUE(c.hasRing());
+  EXPECT_EQ(c.ring[1], 7);
+  ASSERT_TRUE(c.hasTimeOffset());
+  EXPECT_FLOAT_EQ(c.time_offset[3], 5e-6f);  // 5000 ns
+  EXPECT_FALSE(c.hasIntensity());
+  // The same layout in binary: write the records by hand.
+  std::string b = "VERSION 0.7\nFIELDS x y z _ ring t\nSIZE 8 8 8 1 2 4\nTYPE F F F U U U\nCOUNT 1 1 1 3 1 1\n"
+                  "WIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary\n";
+  for (int i = 0; i < 2; ++i) {
+    const double xyz[3] = {1.5 + i, -2.25, 1e-3};
+    b.append(reinterpret_cast<const char*>(xyz), 24);
+    b.append(3, '\0');
+    const std::uint16_t ring = static_cast<std::uint16_t>(40 + i);
+    b.append(reinterpret_cast<const char*>(&ring), 2);
+    const std::uint32_t t = 123456u;
+    b.append(reinterpret_cast<const char*>(&t), 4);
+  }
+  const std::string qb = write("f8.pcd", b);
+  const PointCloud cb = readPointCloud(qb);
+  ASSERT_EQ(cb.size(), 2u);
+  EXPECT_EQ(cb.points[1], Eigen::Vector4f(2.5f, -2.25f, 1e-3f, 1.f));
+  EXPECT_EQ(cb.ring[1], 41);
+  EXPECT_FLOAT_EQ(cb.time_offset[0], 123456e-9f);
+}
+
+TEST_F(IoBadInput, PlyVariants) {
+  // Binary big-endian PLY with double coordinates, a uchar property, and a face element with a list
+  // *before* the vertices, which must be walked to find them.
+  std::string h = "ply\nformat binary_big_endian 1.0\nelement face 1\nproperty list uchar int vertex_indices\n"
+                  "element vertex 2\nproperty double x\nproperty double y\nproperty double z\n"
+                  "property uchar intensity\nend_header\n";
+  auto be = [&](const void* p, std::size_t n) {
+    std::string s(static_cast<const char*>(p), n);
+    std::reverse(s.begin(), s.end());
+    h += s;
+  };
+  h += static_cast<char>(3);
+  for (std::int32_t k : {0, 1, 1}) be(&k, 4);
+  for (int i = 0; i < 2; ++i) {
+    for (double v : {0.5 * i, -1.0, 2.0 + i}) be(&v, 8);
+    h += static_cast<char>(200 + i);
+  }
+  const std::string q = write("be.ply", h);
+  const PointCloud c = readPointCloud(q);
+  ASSERT_EQ(c.size(), 2u);
+  EXPECT_EQ(c.points[1], Eigen::Vector4f(0.5f, -1.f, 3.f, 1.f));
+  EXPECT_EQ(c.intensity[1], 201.f);
+  // A list count that runs past the end is "truncated", not a read past the buffer.
+  std::string bad = h.substr(0, h.find("end_header\n") + 11);
+  bad += static_cast<char>(250);
+  const std::string qb = write("be2.ply", bad + std::string(8, '\0'));
+  expectIoError([&] { readPointCloud(qb); }, qb, "truncated");
 }

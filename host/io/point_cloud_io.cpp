@@ -150,16 +150,32 @@ std::string encodeKittiBin(const std::string&, const PointCloud& c, const WriteO
 }
 
 std::string encodeTextCloud(const std::string&, const PointCloud& c, const WriteOptions& o, bool csv) {
-  const bool wi = o.write_attributes && c.hasIntensity();
+  const bool at = o.write_attributes;
+  const bool wi = at && c.hasIntensity(), wn = at && c.hasNormals(), wt = at && c.hasTimeOffset(),
+             wr = at && c.hasRing();
   const char s = csv ? ',' : ' ';
+  // .csv always has a header; .xyz/.txt only when there is more than x y z [intensity], so that
+  // plain files stay plain and every attribute still round-trips.
   std::string out;
-  if (csv) out = wi ? "x,y,z,intensity\n" : "x,y,z\n";
-  out.reserve(out.size() + c.size() * (wi ? 44 : 33));
+  if (csv || wn || wt || wr) {
+    std::vector<const char*> names{"x", "y", "z"};
+    if (wi) names.push_back("intensity");
+    if (wn) { names.push_back("nx"); names.push_back("ny"); names.push_back("nz"); }
+    if (wt) names.push_back("time");
+    if (wr) names.push_back("ring");
+    for (std::size_t k = 0; k < names.size(); ++k) { if (k) out += s; out += names[k]; }
+    out += '\n';
+  }
+  out.reserve(out.size() + c.size() * 48);
+  auto put = [&](float v) { out += s; appendNumber(out, v); };
   for (std::size_t i = 0; i < c.size(); ++i) {
-    appendNumber(out, c.points[i].x()); out += s;
-    appendNumber(out, c.points[i].y()); out += s;
-    appendNumber(out, c.points[i].z());
-    if (wi) { out += s; appendNumber(out, c.intensity[i]); }
+    appendNumber(out, c.points[i].x());
+    put(c.points[i].y());
+    put(c.points[i].z());
+    if (wi) put(c.intensity[i]);
+    if (wn) { put(c.normals[i].x()); put(c.normals[i].y()); put(c.normals[i].z()); }
+    if (wt) put(c.time_offset[i]);
+    if (wr) { out += s; out += std::to_string(c.ring[i]); }
     out += '\n';
   }
   return out;

@@ -88,8 +88,9 @@ struct WriteOptions {
 
 /// Writes a point cloud (temporary file in the same folder, then rename).
 /// .pcd: fields x y z [intensity] [normal_x normal_y normal_z] [time] [ring]; .ply: vertex x y z
-/// [intensity] [nx ny nz] [time] [ring]; .bin: x y z intensity (0 when absent); .xyz/.txt: x y z
-/// [intensity], space separated, no header; .csv: header line, then comma-separated x,y,z[,intensity].
+/// [intensity] [nx ny nz] [time] [ring]; .bin: x y z intensity (0 when absent); .xyz/.txt: space
+/// separated x y z [intensity], with a header line naming the columns only when normals/time/ring
+/// are written too; .csv: always a header line, then comma-separated values.
 /// @throws IoError (cannot write, unknown extension, bad encoding for the format) or InvalidInput
 ///         (inconsistent cloud, empty or non-finite unless allowed).
 void writePointCloud(const std::string& path, const PointCloud& cloud, const WriteOptions& options = {});
