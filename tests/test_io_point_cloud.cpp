@@ -599,6 +599,12 @@ TEST_F(IoBadInput, FieldMappingVariants) {
   EXPECT_EQ(cb.points[1], Eigen::Vector4f(2.5f, -2.25f, 1e-3f, 1.f));
   EXPECT_EQ(cb.ring[1], 41);
   EXPECT_FLOAT_EQ(cb.time_offset[0], 123456e-9f);
+  // A double beyond the float range becomes inf and is reported as non-finite (no UB cast).
+  std::string big = b;
+  const double huge = 1e300;
+  std::memcpy(big.data() + big.find("DATA binary\n") + 12 + 8, &huge, 8);
+  const std::string qh = write("f8big.pcd", big);
+  expectIoError([&] { readPointCloud(qh); }, qh, "point 0 is not finite");
 }
 
 TEST_F(IoBadInput, PlyVariants) {

@@ -62,7 +62,7 @@ TEST(IoTrajectory, TumAndKittiRoundTrip) {
   const std::string tum = (dir / "a.tum").string(), kit = (dir / "a.kitti").string(), txt = (dir / "b.txt").string();
   writeTrajectoryTum(tum, t);
   writeTrajectoryKitti(kit, t);
-  writeTrajectoryTum(txt, t);
+  writeTrajectory(txt, t);  // Auto: TUM for anything but .kitti
   EXPECT_EQ(detectTrajectoryFormat(txt), TrajectoryFormat::Tum);
   const Trajectory a = readTrajectory(tum), b = readTrajectory(kit), c = readTrajectory(txt);
   ASSERT_EQ(a.size(), 50u);

@@ -71,17 +71,26 @@ inline void allocate(PointCloud& c, std::size_t n, const Roles& r, bool attrs) {
   if (r.has(kTime)) c.time_offset.assign(n, 0.f);
 }
 
+/// double -> float without the undefined behaviour of out-of-range conversions: beyond the float
+/// range gives +-inf (then caught by the non-finite policy), NaN stays NaN.
+inline float toFloat(double v) {
+  constexpr double kMax = static_cast<double>(std::numeric_limits<float>::max());
+  if (v > kMax) return std::numeric_limits<float>::infinity();
+  if (v < -kMax) return -std::numeric_limits<float>::infinity();
+  return static_cast<float>(v);
+}
+
 inline void setRole(PointCloud& c, int role, std::size_t i, double v, bool time_ns) {
   switch (role) {
-    case kX: c.points[i].x() = static_cast<float>(v); break;
-    case kY: c.points[i].y() = static_cast<float>(v); break;
-    case kZ: c.points[i].z() = static_cast<float>(v); break;
-    case kIntensity: c.intensity[i] = static_cast<float>(v); break;
-    case kNx: c.normals[i].x() = static_cast<float>(v); break;
-    case kNy: c.normals[i].y() = static_cast<float>(v); break;
-    case kNz: c.normals[i].z() = static_cast<float>(v); break;
+    case kX: c.points[i].x() = toFloat(v); break;
+    case kY: c.points[i].y() = toFloat(v); break;
+    case kZ: c.points[i].z() = toFloat(v); break;
+    case kIntensity: c.intensity[i] = toFloat(v); break;
+    case kNx: c.normals[i].x() = toFloat(v); break;
+    case kNy: c.normals[i].y() = toFloat(v); break;
+    case kNz: c.normals[i].z() = toFloat(v); break;
     case kRing: c.ring[i] = (std::isfinite(v) && v >= 0 && v <= 65535) ? static_cast<std::uint16_t>(v) : 0; break;
-    case kTime: c.time_offset[i] = static_cast<float>(time_ns ? v * 1e-9 : v); break;
+    case kTime: c.time_offset[i] = toFloat(time_ns ? v * 1e-9 : v); break;
     default: break;
   }
 }

@@ -182,6 +182,13 @@ void writeTrajectoryKitti(const std::string& path, const Trajectory& traj) {
   writeFileAtomic(path, out);
 }
 
+void writeTrajectory(const std::string& path, const Trajectory& traj, TrajectoryFormat format) {
+  if (format == TrajectoryFormat::Balm) throw InvalidInput(path + ": writing BALM poses.txt is not supported (use TUM)");
+  const bool kitti = format == TrajectoryFormat::Kitti || (format == TrajectoryFormat::Auto && lowerExtension(path) == ".kitti");
+  if (kitti) writeTrajectoryKitti(path, traj);
+  else writeTrajectoryTum(path, traj);
+}
+
 double pathLength(const Trajectory& traj) noexcept {
   double s = 0;
   for (std::size_t i = 1; i < traj.size(); ++i) s += (traj[i].T.translation() - traj[i - 1].T.translation()).norm();

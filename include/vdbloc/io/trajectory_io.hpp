@@ -49,6 +49,10 @@ void writeTrajectoryTum(const std::string& path, const Trajectory& trajectory);
 /// Writes KITTI 3x4 lines (stamps are not stored). Atomic. @throws IoError/InvalidInput.
 void writeTrajectoryKitti(const std::string& path, const Trajectory& trajectory);
 
+/// Writes by format: Kitti for Kitti (or Auto with a .kitti extension), TUM otherwise. Atomic.
+void writeTrajectory(const std::string& path, const Trajectory& trajectory,
+                     TrajectoryFormat format = TrajectoryFormat::Auto);
+
 /// Total length of the translation path [m].
 double pathLength(const Trajectory& trajectory) noexcept;
 
