@@ -120,3 +120,28 @@ TEST(CliInfo, HandlerRegistry) {
   EXPECT_EQ(calls, 1);
   reg.pop_back();
 }
+
+TEST(CliInfo, DatasetFolder) {
+  // A folder in the `vdbloc sim` layout (docs/sim.md); odometry has one pose too many.
+  const auto dir = vdbloc::test::scratchDir("cli_dataset");
+  const fs::path ds = dir / "ds";
+  fs::create_directories(ds / "scans");
+  std::ofstream(ds / "map.pcd") << "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\n"
+                                   "HEIGHT 1\nPOINTS 2\nDATA ascii\n1 2 3\n4 5 6\n";
+  for (const char* s : {"000000.xyz", "000001.xyz"}) std::ofstream(ds / "scans" / s) << "1 2 3\n4 5 6\n7 8 9\n";
+  std::ofstream(ds / "groundtruth.tum") << "0 0 0 0 0 0 0 1\n0.1 1 0 0 0 0 0 1\n";
+  std::ofstream(ds / "odometry.tum") << "0 0 0 0 0 0 0 1\n0.1 1 0 0 0 0 0 1\n0.2 2 0 0 0 0 0 1\n";
+  std::ofstream(ds / "rig.yaml") << "sensor: {}\n";
+  const CliRun r = runCli("info --json " + ds.string(), dir);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["kind"], "dataset");
+  EXPECT_EQ(j["map"]["points"], 2);
+  EXPECT_EQ(j["scans"]["count"], 2);
+  EXPECT_EQ(j["scans"]["first_points"], 3);
+  EXPECT_EQ(j["groundtruth"]["poses"], 2);
+  EXPECT_FALSE(j["consistent"].get<bool>());
+  ASSERT_EQ(j["problems"].size(), 1u);
+  EXPECT_NE(j["problems"][0].get<std::string>().find("odometry.tum has 3 poses for 2 scans"), std::string::npos);
+  fs::remove_all(dir);
+}

@@ -4,11 +4,14 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <iostream>
 #include <limits>
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "command.hpp"
 #include "file_kind.hpp"
@@ -112,13 +115,74 @@ void trajectoryInfo(const std::string& path, bool json) {
                            mn.y(), mn.z(), mx.x(), mx.y(), mx.z());
 }
 
+/// A `vdbloc sim` dataset folder (docs/sim.md): map.pcd, scans/NNNNNN.pcd, groundtruth.tum,
+/// odometry.tum, rig.yaml. Headers only (fast); scans and poses must agree in number.
+void datasetInfo(const std::string& dir, bool json) {
+  namespace fs = std::filesystem;
+  const fs::path d(dir);
+  nlohmann::json j{{"file", dir}, {"kind", "dataset"}};
+  std::vector<std::string> problems;
+  if (fs::exists(d / "map.pcd")) {
+    const CloudFileInfo m = inspectPointCloud((d / "map.pcd").string());
+    j["map"] = {{"points", m.points_in_file}, {"encoding", toString(m.encoding)}};
+  } else {
+    problems.push_back("no map.pcd");
+  }
+  std::size_t nscans = 0;
+  std::string first_scan;
+  if (fs::is_directory(d / "scans")) {
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(d / "scans"))
+      if (e.is_regular_file() && cloudFormatFromPath(e.path().string()) != CloudFormat::Auto)
+        names.push_back(e.path().string());
+    std::sort(names.begin(), names.end());
+    nscans = names.size();
+    if (!names.empty()) {
+      const CloudFileInfo s0 = inspectPointCloud(names.front());
+      std::vector<std::string> fields;
+      for (const auto& f : s0.fields) fields.push_back(f.name);
+      j["scans"] = {{"count", nscans}, {"first", fs::path(names.front()).filename().string()},
+                    {"first_points", s0.points_in_file}, {"fields", fields}};
+    } else {
+      j["scans"] = {{"count", 0}};
+    }
+  } else {
+    problems.push_back("no scans/ folder");
+  }
+  for (const char* t : {"groundtruth.tum", "odometry.tum"}) {
+    if (!fs::exists(d / t)) { problems.push_back(std::string("no ") + t); continue; }
+    const Trajectory tr = readTrajectory((d / t).string());
+    const std::string key = std::string(t).substr(0, std::string(t).find('.'));
+    j[key] = {{"poses", tr.size()}, {"duration_s", tr.back().stamp - tr.front().stamp}, {"path_length_m", pathLength(tr)}};
+    if (nscans && tr.size() != nscans)
+      problems.push_back(fmt::format("{} has {} poses for {} scans", t, tr.size(), nscans));
+  }
+  j["rig"] = fs::exists(d / "rig.yaml");
+  if (!fs::exists(d / "rig.yaml")) problems.push_back("no rig.yaml");
+  j["consistent"] = problems.empty();
+  j["problems"] = problems;
+  if (json) {
+    std::cout << j.dump() << "\n";
+    return;
+  }
+  std::cout << fmt::format("folder:      {}\nkind:        dataset (vdbloc sim layout)\n", dir);
+  if (j.contains("map")) std::cout << fmt::format("map.pcd:     {} points ({})\n", j["map"]["points"].get<std::size_t>(), j["map"]["encoding"].get<std::string>());
+  if (j.contains("scans")) std::cout << fmt::format("scans/:      {} files{}\n", nscans, nscans ? fmt::format(", first {} with {} points", j["scans"]["first"].get<std::string>(), j["scans"]["first_points"].get<std::size_t>()) : "");
+  for (const char* k : {"groundtruth", "odometry"})
+    if (j.contains(k))
+      std::cout << fmt::format("{:<12} {} poses, {:.3f} s, path {:.3f} m\n", std::string(k) + ".tum:", j[k]["poses"].get<std::size_t>(),
+                               j[k]["duration_s"].get<double>(), j[k]["path_length_m"].get<double>());
+  std::cout << fmt::format("rig.yaml:    {}\n", fs::exists(d / "rig.yaml") ? "present" : "missing");
+  for (const auto& p : problems) std::cout << "problem:     " << p << "\n";
+}
+
 void setup(CLI::App& app) {
   auto* cmd = app.add_subcommand("info", "Print what a point-cloud, trajectory (or map) file holds");
   auto file = std::make_shared<std::string>();
   auto json = std::make_shared<bool>(false);
   auto backends = std::make_shared<bool>(false);
   cmd->add_option("FILE", *file, "Point cloud (.pcd .ply .bin .csv .xyz .txt), trajectory (.tum .kitti .txt), "
-                                 "or another registered kind");
+                                 "a `vdbloc sim` dataset folder, or another registered kind");
   cmd->add_flag("--json", *json, "Print one JSON object on stdout");
   cmd->add_flag("--backends", *backends, "Also/only describe the compute backends");
   cmd->callback([file, json, backends] {
@@ -130,6 +194,10 @@ void setup(CLI::App& app) {
     const std::string& path = *file;
     std::error_code ec;
     if (!std::filesystem::exists(path, ec)) throw IoError(path, "no such file");
+    if (std::filesystem::is_directory(path, ec)) {
+      datasetInfo(path, *json);
+      return;
+    }
     const std::string ext = lowerExt(path);
     for (const auto& [e, fn] : cli::infoHandlers())
       if (e == ext && fn(path, *json)) return;
