@@ -413,3 +413,27 @@ TEST_F(SimDataset, ScenarioYamlRoundTrips) {
   EXPECT_THROW(loadScenarioSettings(bad.string()), ConfigError);
   EXPECT_THROW(loadScenarioSettings((*dir_ / "missing.yaml").string()), ConfigError);
 }
+
+TEST(SimScenario, ChangedScansDisagreeWithTheMapScene) {
+  // Points of a scan taken in the changed scene that lie far (> 0.15 m, 10 sigma) from every
+  // map-time surface: none without changes, a visible share with them (moved boxes, people).
+  const Site site = generateSite(9);
+  const Scene map_scene(site.primitives);
+  const SpotMotion motion(site.path, SpotSettings{}, 9);
+  auto pose = [&](double t) { return motion.T_world_lidar(t); };
+  const SensorModel sensor = SensorModel::preset("vlp16");
+  ScenarioSettings s;
+  s.seed = 9;
+  auto farShare = [&](bool changes, double t) {
+    s.changes = changes;
+    const Scene now(sceneAtScanTime(site, s, t));
+    const PointCloud scan = simulateScan({&now}, sensor, pose, t, ScanSettings{}, 3);
+    std::size_t far = 0;
+    for (std::size_t i = 0; i < scan.size(); ++i) far += map_scene.distance(pose(t) * scan.point(i).cast<double>()) > 0.15;
+    return static_cast<double>(far) / static_cast<double>(scan.size());
+  };
+  for (double t : {1.0, 4.0}) {
+    EXPECT_LT(farShare(false, t), 1e-4) << t;
+    EXPECT_GT(farShare(true, t), 0.005) << t;  // seed 9: 3.9 % at 1 s, 1.3 % at 4 s
+  }
+}
