@@ -3,6 +3,7 @@
 // every bad-input case (truncation per encoding, wrong header counts, NaN/Inf, empty, unknown
 // extension, missing file).
 #include <pcl/io/pcd_io.h>
+#include <pcl/io/ply_io.h>
 #include <pcl/point_types.h>
 
 #include <cmath>
@@ -158,9 +159,11 @@ TEST(IoRealData, AgreesWithPclReader) {
   // PCL's own reader on the same files gives the same points (PCL is the peer for PCD).
   VDBLOC_REQUIRE_DATA("room_scans");
   VDBLOC_REQUIRE_DATA("hdl_map");
-  for (const char* f : {"room_scans/room_scan1.pcd", "hdl_map/map2.pcd"}) {
+  VDBLOC_REQUIRE_DATA("kitti_pair");
+  for (const std::string f : {"room_scans/room_scan1.pcd", "hdl_map/map2.pcd", "kitti_pair/target.ply"}) {
     pcl::PointCloud<pcl::PointXYZ> pc;
-    ASSERT_EQ(pcl::io::loadPCDFile(dataFile(f), pc), 0);
+    const bool ply = f.substr(f.size() - 4) == ".ply";
+    ASSERT_EQ(ply ? pcl::io::loadPLYFile(dataFile(f), pc) : pcl::io::loadPCDFile(dataFile(f), pc), 0) << f;
     const PointCloud c = readPointCloud(dataFile(f));
     ASSERT_EQ(c.size(), pc.size());
     for (std::size_t i = 0; i < c.size(); i += 97) {
@@ -242,6 +245,26 @@ TEST(IoRoundTrip, PclReadsWhatWeWrite) {
     for (std::size_t i = 0; i < c.size(); ++i) {
       ASSERT_EQ(pc[i].x, c.points[i].x());
       ASSERT_EQ(pc[i].z, c.points[i].z());
+      ASSERT_EQ(pc[i].intensity, c.intensity[i]);
+    }
+  }
+  fs::remove_all(dir);
+}
+
+TEST(IoRoundTrip, PclReadsOurPly) {
+  const auto dir = test::scratchDir("io_pclply");
+  const PointCloud c = makeCloud(400, true);
+  for (auto enc : {CloudEncoding::Binary, CloudEncoding::Ascii, CloudEncoding::BinaryBigEndian}) {
+    const std::string path = (dir / "c.ply").string();
+    WriteOptions w;
+    w.encoding = enc;
+    writePointCloud(path, c, w);
+    pcl::PointCloud<pcl::PointXYZI> pc;
+    ASSERT_EQ(pcl::io::loadPLYFile(path, pc), 0) << toString(enc);
+    ASSERT_EQ(pc.size(), c.size());
+    for (std::size_t i = 0; i < c.size(); ++i) {
+      ASSERT_EQ(pc[i].x, c.points[i].x()) << toString(enc) << " " << i;
+      ASSERT_EQ(pc[i].y, c.points[i].y());
       ASSERT_EQ(pc[i].intensity, c.intensity[i]);
     }
   }
