@@ -169,22 +169,27 @@ std::vector<SectionPlane> processSection(const Section& sec, std::size_t sec_id,
   const std::size_t cells = ball.cells();
   std::vector<std::uint16_t> acc(cells * static_cast<std::size_t>(nd), 0);
   const float fR = static_cast<float>(R), finv = static_cast<float>(inv_dd);
-  auto vote = [&](std::size_t i, int delta) {
-    for (std::size_t c = 0; c < cells; ++c) {
-      const float dd = ball.nx[c] * sx[i] + ball.ny[c] * sy[i] + ball.nz[c] * sz[i];
-      const int b = std::clamp(static_cast<int>((dd + fR) * finv), 0, nd - 1);
-      acc[c * static_cast<std::size_t>(nd) + static_cast<std::size_t>(b)] =
-          static_cast<std::uint16_t>(acc[c * static_cast<std::size_t>(nd) + static_cast<std::size_t>(b)] + delta);
+  // cell-major voting: one accumulator row stays in L1 while all samples vote into it
+  // bins are computed in a vectorisable loop, then scattered
+  std::vector<std::uint32_t> bins(ns);
+  const std::uint32_t last = static_cast<std::uint32_t>(nd - 1);
+  auto binRow = [&](std::size_t c, const std::size_t* which, std::size_t count) {
+    const float ax = ball.nx[c] * finv, ay = ball.ny[c] * finv, az = ball.nz[c] * finv, off = fR * finv;
+    if (which) {
+      for (std::size_t k = 0; k < count; ++k) {
+        const std::size_t i = which[k];
+        // |n . q| <= R inside a section; the unsigned min guards rounding (a negative int wraps high)
+        bins[k] = std::min(static_cast<std::uint32_t>(static_cast<int>(ax * sx[i] + ay * sy[i] + az * sz[i] + off)), last);
+      }
+    } else {
+      for (std::size_t i = 0; i < count; ++i)
+        bins[i] = std::min(static_cast<std::uint32_t>(static_cast<int>(ax * sx[i] + ay * sy[i] + az * sz[i] + off)), last);
     }
   };
-  // cell-major voting: one accumulator row stays in L1 while all samples vote into it
   for (std::size_t c = 0; c < cells; ++c) {
     std::uint16_t* row = acc.data() + c * static_cast<std::size_t>(nd);
-    const float ax = ball.nx[c], ay = ball.ny[c], az = ball.nz[c];
-    for (std::size_t i = 0; i < ns; ++i) {
-      const float dd = ax * sx[i] + ay * sy[i] + az * sz[i];
-      ++row[std::clamp(static_cast<int>((dd + fR) * finv), 0, nd - 1)];
-    }
+    binRow(c, nullptr, ns);
+    for (std::size_t i = 0; i < ns; ++i) ++row[bins[i]];
   }
   // peak threshold: a plane of min_points inliers gets about min_points * ns / n votes, spread
   // over about two d bins
@@ -195,14 +200,29 @@ std::vector<SectionPlane> processSection(const Section& sec, std::size_t sec_id,
   const double inl = s.inlier_distance_m;
   const double tol0 = 1.5 * s.distance_step_m;
   auto getq = [&](std::uint32_t i) { return q[i].cast<double>(); };
+  // Lazy peak search: rowmax[c] is an upper bound of row c's maximum (votes only ever decrease);
+  // the top bound is re-evaluated until it is exact, which is then the global maximum.
+  const std::size_t und = static_cast<std::size_t>(nd);
+  std::vector<std::uint16_t> rowmax(cells);
+  for (std::size_t c = 0; c < cells; ++c) rowmax[c] = *std::max_element(acc.begin() + static_cast<std::ptrdiff_t>(c * und),
+                                                                       acc.begin() + static_cast<std::ptrdiff_t>((c + 1) * und));
+  auto findPeak = [&]() -> std::size_t {
+    while (true) {
+      const std::size_t c = static_cast<std::size_t>(std::max_element(rowmax.begin(), rowmax.end()) - rowmax.begin());
+      const auto row = acc.begin() + static_cast<std::ptrdiff_t>(c * und);
+      const auto m = std::max_element(row, row + nd);
+      if (*m == rowmax[c]) return static_cast<std::size_t>(m - acc.begin());
+      rowmax[c] = *m;
+    }
+  };
   int attempts = 0;
   while (static_cast<int>(out.size()) < s.max_planes_per_section && attempts < 4 * s.max_planes_per_section) {
     ++attempts;
-    const auto it = std::max_element(acc.begin(), acc.end());
+    const std::size_t flat = findPeak();
+    const auto it = acc.begin() + static_cast<std::ptrdiff_t>(flat);
     if (*it < thr) break;
-    const std::size_t flat = static_cast<std::size_t>(it - acc.begin());
-    const std::size_t c = flat / static_cast<std::size_t>(nd);
-    const int b = static_cast<int>(flat % static_cast<std::size_t>(nd));
+    const std::size_t c = flat / und;
+    const int b = static_cast<int>(flat % und);
     Eigen::Vector3d nrm(ball.nx[c], ball.ny[c], ball.nz[c]);
     double d = (b + 0.5) * s.distance_step_m - R;
     std::vector<std::uint32_t> in;
@@ -242,11 +262,18 @@ std::vector<SectionPlane> processSection(const Section& sec, std::size_t sec_id,
       continue;
     }
     for (auto i : in) used[i] = 1;
+    std::vector<std::size_t> gone;
     for (std::size_t k = 0; k < ns; ++k)
       if (sample_alive[k] && used[local_of_sample[k]]) {
         sample_alive[k] = 0;
-        vote(k, -1);
+        gone.push_back(k);
       }
+    // cell-major de-voting (one accumulator row at a time, like the voting)
+    for (std::size_t cc = 0; cc < cells; ++cc) {
+      std::uint16_t* row = acc.data() + cc * und;
+      binRow(cc, gone.data(), gone.size());
+      for (std::size_t k = 0; k < gone.size(); ++k) --row[bins[k]];
+    }
     SectionPlane sp;
     sp.n = nrm;
     sp.d = d + nrm.dot(center);
