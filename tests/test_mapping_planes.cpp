@@ -143,6 +143,9 @@ TEST(MappingPlanes, SyntheticBuildingRecallAndAccuracy) {
     EXPECT_FALSE(p.triangles.empty());
     EXPECT_GT(p.polygon_area_m2, 0.0);
     for (const auto& v : p.polygon) EXPECT_NEAR(p.normal.dot(v), p.d, 1e-6);  // polygons lie in their plane
+    for (const auto& v : p.mesh_vertices) EXPECT_NEAR(p.normal.dot(v), p.d, 1e-6);
+    for (const auto& t : p.triangles)
+      for (auto i : t) ASSERT_LT(i, p.mesh_vertices.size());
   }
   // deterministic
   const PlaneMap m2 = extractPlanes(cloud, s);
@@ -187,10 +190,11 @@ TEST(MappingPlanes, ConvexHullPatchesAndExport) {
   const std::string ply = (dir / "p.ply").string(), obj = (dir / "p.obj").string();
   writePlanes(ply, m);
   writePlanes(obj, m);
-  std::size_t nv = 0, nf = 0;
+  std::size_t nv = 0, nf = 0, nobj = 0;
   for (const auto& p : m.patches) {
-    nv += p.polygon.size();
+    nv += p.mesh_vertices.size();
     nf += p.triangles.size();
+    nobj += p.mesh_vertices.size() + (p.mesh_is_polygon ? 0 : p.polygon.size());
   }
   std::ifstream f(ply);
   std::stringstream ss;
@@ -204,7 +208,7 @@ TEST(MappingPlanes, ConvexHullPatchesAndExport) {
     v += line.rfind("v ", 0) == 0;
     fc += line.rfind("f ", 0) == 0;
   }
-  EXPECT_EQ(v, nv);
+  EXPECT_EQ(v, nobj);
   EXPECT_EQ(fc, nf);
   EXPECT_THROW(writePlanes((dir / "p.stl").string(), m), InvalidInput);
   EXPECT_THROW(writePlanes("/nonexistent_dir_vdbloc/p.ply", m), IoError);

@@ -552,7 +552,9 @@ void makePatches(const MergedPlane& mp, int plane_id, const std::vector<Eigen::V
   for (std::size_t ci = 0; ci < comps.size(); ++ci) {
     const double area = static_cast<double>(comps[ci].size()) * cell * cell;
     if (area < s.min_patch_area_m2 || comp_pts[ci].size() < 3) continue;
-    std::vector<V2> poly;
+    std::vector<V2> poly, mesh;
+    std::vector<std::array<std::uint32_t, 3>> tris;
+    bool mesh_is_poly = true;
     if (s.concave) {
       int x0 = W, y0 = H, x1 = 0, y1 = 0;
       for (auto c : comps[ci]) {
@@ -564,17 +566,51 @@ void makePatches(const MergedPlane& mp, int plane_id, const std::vector<Eigen::V
       const int w = x1 - x0 + 1, h = y1 - y0 + 1;
       std::vector<char> mask(static_cast<std::size_t>(w) * h, 0);
       for (auto c : comps[ci]) mask[static_cast<std::size_t>(c / W - y0) * w + (c % W - x0)] = 1;
-      poly = traceOuter(mask, w, h);
-      for (auto& p : poly) p = lo + cell * (p + V2(x0, y0));
-      poly = simplifyClosed(poly, s.simplify_m);
+      const std::vector<V2> raw = traceOuter(mask, w, h);
+      std::vector<V2> raw_m = raw;
+      for (auto& p : raw_m) p = lo + cell * (p + V2(x0, y0));
+      // simplified boundary, then half the tolerance, then the raw staircase; if none is a simple
+      // polygon, triangulate the raster (row runs of cells) and keep the simplified outline
+      bool done = false;
+      for (double eps : {s.simplify_m, 0.5 * s.simplify_m, 0.0}) {
+        poly = simplifyClosed(raw_m, eps);
+        if (poly.size() >= 3 && signedArea(poly) > 0 && earClip(poly, tris)) {
+          done = true;
+          break;
+        }
+      }
+      if (!done && !raw_m.empty()) {
+        poly = simplifyClosed(raw_m, s.simplify_m);
+        tris.clear();
+        mesh.clear();
+        mesh_is_poly = false;
+        for (int yy = 0; yy < h; ++yy) {
+          int xx = 0;
+          while (xx < w) {
+            if (!mask[static_cast<std::size_t>(yy) * w + xx]) {
+              ++xx;
+              continue;
+            }
+            const int xs = xx;
+            while (xx < w && mask[static_cast<std::size_t>(yy) * w + xx]) ++xx;
+            const std::uint32_t b = static_cast<std::uint32_t>(mesh.size());
+            mesh.push_back(lo + cell * V2(x0 + xs, y0 + yy));
+            mesh.push_back(lo + cell * V2(x0 + xx, y0 + yy));
+            mesh.push_back(lo + cell * V2(x0 + xx, y0 + yy + 1));
+            mesh.push_back(lo + cell * V2(x0 + xs, y0 + yy + 1));
+            tris.push_back({b, b + 1, b + 2});
+            tris.push_back({b, b + 2, b + 3});
+          }
+        }
+      }
     }
-    std::vector<std::array<std::uint32_t, 3>> tris;
-    if (poly.size() < 3 || signedArea(poly) <= 0 || !earClip(poly, tris)) {
+    if (poly.size() < 3 || (mesh_is_poly && tris.empty())) {
       std::vector<V2> pts;
       for (auto i : comp_pts[ci]) pts.push_back(uv[i]);
       poly = convexHull(pts);
       if (poly.size() < 3) continue;
       tris.clear();
+      mesh_is_poly = true;
       for (std::uint32_t k = 1; k + 1 < poly.size(); ++k) tris.push_back({0u, k, k + 1});
     }
     PlanarPatch pp;
@@ -584,6 +620,10 @@ void makePatches(const MergedPlane& mp, int plane_id, const std::vector<Eigen::V
     pp.area_m2 = area;
     pp.polygon_area_m2 = signedArea(poly);
     for (const auto& p : poly) pp.polygon.push_back(o + p.x() * u + p.y() * v);
+    pp.mesh_is_polygon = mesh_is_poly;
+    if (mesh_is_poly) pp.mesh_vertices = pp.polygon;
+    else
+      for (const auto& p : mesh) pp.mesh_vertices.push_back(o + p.x() * u + p.y() * v);
     pp.triangles = std::move(tris);
     double sq = 0;
     for (auto i : comp_pts[ci]) {
@@ -604,7 +644,9 @@ void makePatches(const MergedPlane& mp, int plane_id, const std::vector<Eigen::V
 
 std::size_t PlaneMap::modelBytes() const {
   std::size_t b = 0;
-  for (const auto& p : patches) b += 4 * sizeof(float) + p.polygon.size() * 3 * sizeof(float) + p.triangles.size() * 3 * sizeof(std::uint32_t);
+  for (const auto& p : patches)
+    b += 4 * sizeof(float) + p.polygon.size() * 3 * sizeof(float) + (p.mesh_is_polygon ? 0 : p.mesh_vertices.size() * 3 * sizeof(float)) +
+         p.triangles.size() * 3 * sizeof(std::uint32_t);
   return b;
 }
 
@@ -786,7 +828,7 @@ std::array<int, 3> patchColour(int i) {
 void writePlanesPly(const std::string& path, const PlaneMap& map) {
   std::size_t nv = 0, nf = 0;
   for (const auto& p : map.patches) {
-    nv += p.polygon.size();
+    nv += p.mesh_vertices.size();
     nf += p.triangles.size();
   }
   std::ostringstream o;
@@ -797,7 +839,7 @@ void writePlanesPly(const std::string& path, const PlaneMap& map) {
   o.precision(7);
   for (std::size_t k = 0; k < map.patches.size(); ++k) {
     const auto c = patchColour(static_cast<int>(k));
-    for (const auto& v : map.patches[k].polygon)
+    for (const auto& v : map.patches[k].mesh_vertices)
       o << static_cast<float>(v.x()) << ' ' << static_cast<float>(v.y()) << ' ' << static_cast<float>(v.z()) << ' ' << c[0]
         << ' ' << c[1] << ' ' << c[2] << '\n';
   }
@@ -805,7 +847,7 @@ void writePlanesPly(const std::string& path, const PlaneMap& map) {
   for (std::size_t k = 0; k < map.patches.size(); ++k) {
     for (const auto& t : map.patches[k].triangles)
       o << "3 " << base + t[0] << ' ' << base + t[1] << ' ' << base + t[2] << ' ' << k << '\n';
-    base += map.patches[k].polygon.size();
+    base += map.patches[k].mesh_vertices.size();
   }
   writeFileAtomic(path, o.str());
 }
@@ -818,12 +860,18 @@ void writePlanesObj(const std::string& path, const PlaneMap& map) {
   for (std::size_t k = 0; k < map.patches.size(); ++k) {
     const auto& p = map.patches[k];
     o << "o patch_" << k << "\n# n " << p.normal.x() << ' ' << p.normal.y() << ' ' << p.normal.z() << " d " << p.d << '\n';
-    for (const auto& v : p.polygon) o << "v " << v.x() << ' ' << v.y() << ' ' << v.z() << '\n';
+    for (const auto& v : p.mesh_vertices) o << "v " << v.x() << ' ' << v.y() << ' ' << v.z() << '\n';
     for (const auto& t : p.triangles) o << "f " << base + t[0] << ' ' << base + t[1] << ' ' << base + t[2] << '\n';
+    std::size_t lb = base;  // boundary polyline: the polygon's vertices (appended when the mesh is the raster)
+    base += p.mesh_vertices.size();
+    if (!p.mesh_is_polygon) {
+      for (const auto& v : p.polygon) o << "v " << v.x() << ' ' << v.y() << ' ' << v.z() << '\n';
+      lb = base;
+      base += p.polygon.size();
+    }
     o << 'l';
-    for (std::size_t i = 0; i < p.polygon.size(); ++i) o << ' ' << base + i;
-    o << ' ' << base << '\n';
-    base += p.polygon.size();
+    for (std::size_t i = 0; i < p.polygon.size(); ++i) o << ' ' << lb + i;
+    o << ' ' << lb << '\n';
   }
   writeFileAtomic(path, o.str());
 }

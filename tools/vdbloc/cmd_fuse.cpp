@@ -117,8 +117,13 @@ void setup(CLI::App& app) {
       std::filesystem::create_directories(o->out);
       writePointCloud((std::filesystem::path(o->out) / "reference.pcd").string(), ref);
       writePointCloud((std::filesystem::path(o->out) / "source.pcd").string(), src);
-      for (const auto& r : res)
+      for (const auto& r : res) {
         writePointCloud((std::filesystem::path(o->out) / (std::string("merged_") + toString(r.method) + ".pcd")).string(), r.merged);
+        // the aligned source alone: the part of `merged` after the (downsampled) reference
+        PointCloud aligned;
+        for (std::size_t i = r.metrics.reference_points; i < r.merged.size(); ++i) aligned.push_back(r.merged.point(i));
+        writePointCloud((std::filesystem::path(o->out) / (std::string("aligned_") + toString(r.method) + ".pcd")).string(), aligned);
+      }
     }
     auto row = [&](const std::string& name, const MergeResult& r) {
       return nlohmann::json{{"method", name}, {"overlap_ratio", r.metrics.overlap_ratio}, {"mean_deviation_m", r.metrics.mean_deviation_m},

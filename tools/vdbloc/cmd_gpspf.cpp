@@ -14,6 +14,7 @@
 namespace {
 struct Opts {
   std::uint64_t seed = 1;
+  std::int64_t pf_seed = -1;
   int particles = 400;
   double gps_sigma = 5.0;
   double duration = 900.0;
@@ -32,6 +33,7 @@ void setup(CLI::App& app) {
   auto o = std::make_shared<Opts>();
   auto* cmd = app.add_subcommand("gpspf", "GPS particle filter on a simulated drive: error vs ground truth, raw GPS, odometry");
   cmd->add_option("--seed", o->seed, "Route and noise seed")->capture_default_str();
+  cmd->add_option("--pf-seed", o->pf_seed, "Filter seed (default: derived from --seed)");
   cmd->add_option("--particles", o->particles, "Number of particles")->capture_default_str()->check(CLI::PositiveNumber);
   cmd->add_option("--gps-sigma", o->gps_sigma, "GPS noise per axis [m]")->capture_default_str()->check(CLI::PositiveNumber);
   cmd->add_option("--duration", o->duration, "Drive length [s]")->capture_default_str()->check(CLI::PositiveNumber);
@@ -50,7 +52,7 @@ void setup(CLI::App& app) {
     sim.outages = o->outages;
     sim.jumps = o->jumps;
     GpsPfSettings pf;
-    pf.seed = o->seed * 7919 + 1;
+    pf.seed = o->pf_seed >= 0 ? static_cast<std::uint64_t>(o->pf_seed) : o->seed * 7919 + 1;
     pf.num_particles = o->particles;
     pf.gps_sigma_m = o->gps_sigma;
     pf.gps_outlier_prob = o->outlier_prob;

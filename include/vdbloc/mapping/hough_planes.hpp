@@ -56,8 +56,13 @@ struct HoughPlaneSettings {
 struct PlanarPatch {
   Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  ///< unit normal (upper hemisphere convention)
   double d = 0.0;                                     ///< offset [m]: n . x = d on the plane
-  std::vector<Eigen::Vector3d> polygon;               ///< boundary, counter-clockwise about the normal
-  std::vector<std::array<std::uint32_t, 3>> triangles;///< triangulation of the polygon (indices)
+  std::vector<Eigen::Vector3d> polygon;               ///< outer boundary, counter-clockwise about the normal
+  /// Triangulated surface: vertices and triangles (indices into mesh_vertices). Usually the ear
+  /// clipping of the polygon (mesh_vertices == polygon); where the simplified boundary is not a simple
+  /// polygon, the inlier raster itself (row runs of cells as quads, holes kept).
+  std::vector<Eigen::Vector3d> mesh_vertices;
+  std::vector<std::array<std::uint32_t, 3>> triangles;
+  bool mesh_is_polygon = true;                        ///< mesh_vertices are the polygon's vertices
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero(); ///< of the inliers
   std::size_t num_points = 0;                         ///< inliers of the patch
   double area_m2 = 0.0;                               ///< area covered by the inlier raster
@@ -76,8 +81,8 @@ struct PlaneMap {
   std::size_t merged_planes = 0;     ///< after merging
   std::size_t explained_points = 0;  ///< voxel points inside some patch's inlier set
   std::map<std::string, double> milliseconds;  ///< "voxel", "sections", "vote", "merge", "patches", "total"
-  /// Bytes of the planar model: per patch 4 floats of plane, 3 floats per polygon vertex, 3 uint32
-  /// per triangle.
+  /// Bytes of the planar model: per patch 4 floats of plane, 3 floats per polygon vertex (and per
+  /// mesh vertex when the mesh is not the polygon), 3 uint32 per triangle.
   std::size_t modelBytes() const;
   /// Bytes of the input as float xyz (12 per point) — the cloud the model replaces.
   std::size_t cloudBytes() const { return input_points * 12; }
