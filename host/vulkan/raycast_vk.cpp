@@ -1,0 +1,194 @@
+// Vulkan virtual scanner (shaders/raycast.comp over the same NanoVDB bytes as CPU/CUDA). The grid
+// bytes (FloatGrid, then Int32Grid) are split over up to four storage buffers so that maps larger
+// than one binding's range (lavapipe: maxStorageBufferRange = 128 MiB) still work; a map that needs
+// more than four throws BackendUnavailable naming the sizes. VDBLOC_VK_MAX_BINDING_BYTES (a power of
+// two) emulates a smaller binding range, for tests of the splitting.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "raycast/raycast_backends.hpp"
+#include "vdbloc/core/errors.hpp"
+#include "vulkan/context.hpp"
+
+namespace vdbloc::detail {
+namespace {
+
+struct RaycastPush {  // matches the push-constant block of shaders/raycast.comp
+  float inv_voxel, w_m, min_cos;
+  std::int32_t refine;
+  std::int32_t bbox_min[4];
+  std::int32_t bbox_max[4];
+  std::uint32_t n_rays, n_total, ray_offset;
+  std::int32_t mode;
+  float min_r, max_r;
+  std::uint32_t chunk_log2, igrid_offset;
+};
+static_assert(sizeof(RaycastPush) == 80, "push constant layout");
+
+constexpr int kMaxChunks = 4;
+
+class VulkanRaycast final : public RaycastDevice {
+public:
+  VulkanRaycast(const void* grid, std::size_t gb, const void* igrid, std::size_t ib, std::size_t n_points)
+      : ctx_(vk::Context::get()), n_points_(n_points) {
+    std::size_t range = ctx_.maxStorageBufferRange();
+    if (const char* e = std::getenv("VDBLOC_VK_MAX_BINDING_BYTES")) range = std::min<std::size_t>(range, std::strtoull(e, nullptr, 10));
+    // chunk = largest power-of-two number of words that fits one binding
+    chunk_log2_ = 0;
+    while (chunk_log2_ < 30 && (std::size_t(4) << (chunk_log2_ + 1)) <= range) ++chunk_log2_;
+    const std::size_t chunk_bytes = std::size_t(4) << chunk_log2_;
+    const std::size_t total = gb + ib;
+    const std::size_t chunks = (total + chunk_bytes - 1) / chunk_bytes;
+    if (chunk_log2_ < 4 || chunks > std::size_t(kMaxChunks) || total >= (std::size_t(1) << 32))
+      throw BackendUnavailable("vulkan raycast: the map's grids take " + std::to_string(total) + " bytes; the shader binds " +
+                               std::to_string(kMaxChunks) + " storage buffers of at most " + std::to_string(chunk_bytes) +
+                               " bytes (maxStorageBufferRange " + std::to_string(range) + " on " + ctx_.deviceName() +
+                               ") and addresses < 4 GiB: use a coarser voxel, the CPU or the CUDA backend");
+    std::vector<std::uint8_t> all(total);
+    std::memcpy(all.data(), grid, gb);
+    std::memcpy(all.data() + gb, igrid, ib);
+    for (std::size_t c = 0; c < chunks; ++c) {
+      const std::size_t off = c * chunk_bytes, n = std::min(chunk_bytes, total - off);
+      chunks_[c] = ctx_.createBuffer(n);
+      chunks_[c].upload(all.data() + off, n);
+    }
+    for (std::size_t c = chunks; c < std::size_t(kMaxChunks); ++c) chunks_[c] = ctx_.createBuffer(16);
+    igrid_offset_ = std::uint32_t(gb);
+    num_chunks_ = chunks;
+  }
+
+  std::size_t numChunks() const { return num_chunks_; }
+
+  void cast(const RayBatch& b, const RayOutputs& out) override {
+    const auto t0 = std::chrono::steady_clock::now();
+    const std::size_t n = b.n_poses * b.n_rays;
+    if (n >= (std::size_t(1) << 32)) throw InvalidInput("vulkan raycast: more than 2^32 rays in one call");
+    // poses as 3 rows of [R | t]
+    Buffer(poses_, b.n_poses * 48);
+    poses_.upload(b.poses, b.n_poses * 48);
+    if (dirs_host_.size() != b.n_rays * 4 || std::memcmp(dirs_host_.data(), b.dirs, b.n_rays * 16) != 0) {
+      Buffer(dirs_, b.n_rays * 16);
+      dirs_.upload(b.dirs, b.n_rays * 16);
+      dirs_host_.assign(b.dirs, b.dirs + b.n_rays * 4);
+    }
+    const std::size_t slice = std::min<std::size_t>(std::size_t(1) << 20, ctx_.maxStorageBufferRange() / 16);
+    std::vector<float> o0, o1, o2;
+    for (std::size_t first = 0; first < n; first += slice) {
+      const std::size_t m = std::min(slice, n - first);
+      Buffer(out0_, m * 16);
+      Buffer(out1_, m * 16);
+      Buffer(out2_, m * 16);
+      RaycastPush pc{};
+      pc.inv_voxel = b.params.inv_voxel;
+      pc.w_m = b.params.w_m;
+      pc.min_cos = b.params.min_cos;
+      pc.refine = b.params.refine;
+      for (int a = 0; a < 3; ++a) {
+        pc.bbox_min[a] = b.params.bbox_min[a];
+        pc.bbox_max[a] = b.params.bbox_max[a];
+      }
+      pc.n_rays = std::uint32_t(b.n_rays);
+      pc.n_total = std::uint32_t(m);
+      pc.ray_offset = std::uint32_t(first);
+      pc.mode = b.mode;
+      pc.min_r = b.min_range;
+      pc.max_r = b.max_range;
+      pc.chunk_log2 = chunk_log2_;
+      pc.igrid_offset = (out.map_point || want_flags_) ? igrid_offset_ : 0u;
+      vk::Dispatch d;
+      // the naive baseline is a separate shader (keeps the main one small for the JIT)
+      d.kernel = &ctx_.kernel(b.mode == kern::kCastNaive ? "raycast_naive" : "raycast", 9, sizeof(RaycastPush));
+      d.buffers = {&chunks_[0], &chunks_[1], &chunks_[2], &chunks_[3], &dirs_, &poses_, &out0_, &out1_, &out2_};
+      d.setPush(pc);
+      const std::uint32_t groups = std::uint32_t((m + 63) / 64);
+      d.groups_x = std::min(groups, ctx_.maxWorkgroupCountX());
+      d.groups_y = (groups + d.groups_x - 1) / d.groups_x;
+      ctx_.run({d});
+      o0.resize(m * 4);
+      out0_.download(o0.data(), m * 16);
+      if (out.p_map || out.p_sensor) {
+        o1.resize(m * 4);
+        out1_.download(o1.data(), m * 16);
+      }
+      if (out.normal) {
+        o2.resize(m * 4);
+        out2_.download(o2.data(), m * 16);
+      }
+      for (std::size_t j = 0; j < m; ++j) {
+        const std::size_t i = first + j;
+        const bool hit = o0[4 * j + 1] > 0.5f;
+        if (out.hit) out.hit[i] = hit ? 1 : 0;
+        if (out.range) out.range[i] = o0[4 * j];
+        if (out.map_point) std::memcpy(&out.map_point[i], &o0[4 * j + 2], 4);
+        if (out.p_map)
+          for (int a = 0; a < 4; ++a) out.p_map[4 * i + a] = o1[4 * j + a];
+        if (out.normal)
+          for (int a = 0; a < 4; ++a) out.normal[4 * i + a] = o2[4 * j + a];
+        if (out.p_sensor) {
+          const float* ds = b.dirs + 4 * (i % b.n_rays);
+          const float sl = std::sqrt(ds[0] * ds[0] + ds[1] * ds[1] + ds[2] * ds[2]);
+          const float ts = hit ? o0[4 * j] / sl : 0.f;
+          for (int a = 0; a < 3; ++a) out.p_sensor[4 * i + a] = hit ? ds[a] * ts : 0.f;
+          out.p_sensor[4 * i + 3] = hit ? 1.f : 0.f;
+        }
+      }
+    }
+    last_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  }
+
+  std::size_t submap(const RayBatch& b, std::uint32_t* indices, std::size_t* hits) override {
+    // ray-cast on the device, de-duplicate on the host (flags over the map points)
+    std::vector<std::uint8_t> hit(b.n_rays);
+    std::vector<std::int32_t> mp(b.n_rays);
+    std::vector<float> range(b.n_rays);
+    RayOutputs o;
+    o.hit = hit.data();
+    o.range = range.data();
+    o.map_point = mp.data();
+    RayBatch b1 = b;
+    b1.mode = kern::kCastShell;
+    cast(b1, o);
+    std::vector<std::uint8_t> flag(n_points_, 0);
+    std::size_t h = 0;
+    for (std::size_t i = 0; i < b.n_rays; ++i) {
+      h += hit[i];
+      if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < n_points_) flag[std::size_t(mp[i])] = 1;
+    }
+    std::size_t k = 0;
+    for (std::size_t i = 0; i < n_points_; ++i)
+      if (flag[i]) indices[k++] = std::uint32_t(i);
+    *hits = h;
+    return k;
+  }
+
+  double lastKernelMs() const override { return last_ms_; }
+
+private:
+  using VkBuf = vk::Buffer;
+  void Buffer(VkBuf& b, std::size_t bytes) {  // grow-only
+    if (b.size() < bytes || b.handle() == VK_NULL_HANDLE) b = ctx_.createBuffer(std::max<std::size_t>(bytes, 16));
+  }
+  vk::Context& ctx_;
+  std::size_t n_points_;
+  VkBuf chunks_[kMaxChunks];
+  VkBuf poses_, dirs_, out0_, out1_, out2_;
+  std::vector<float> dirs_host_;
+  std::uint32_t chunk_log2_ = 0, igrid_offset_ = 0;
+  std::size_t num_chunks_ = 0;
+  bool want_flags_ = false;
+  double last_ms_ = 0.0;
+};
+
+}  // namespace
+
+std::unique_ptr<RaycastDevice> makeVulkanRaycast(const void* grid, std::size_t gb, const void* igrid, std::size_t ib,
+                                                 std::size_t n_points) {
+  return std::make_unique<VulkanRaycast>(grid, gb, igrid, ib, n_points);
+}
+
+}  // namespace vdbloc::detail

@@ -1,0 +1,386 @@
+#version 450
+// GLSL twin of include/vdbloc/raycast/kernels/raycast_math.hpp and map/kernels/level_set_math.hpp
+// (castSensorRay / castRay / refineCrossing / findExit / surfaceHit / sampleTrilinear), over the
+// same NanoVDB bytes through PNanoVDB. Held to the CPU path by tests/test_raycast_vulkan.cpp.
+//
+// The grid bytes (FloatGrid at 0, Int32Grid at pc.igrid_offset) are split over up to four storage
+// buffers of 2^pc.chunk_log2 words each, so maps larger than one binding's range (lavapipe: 128 MiB)
+// work; pnanovdb_buf_read_uint32 picks the binding per word. The grid type is a compile-time
+// constant (a runtime grid type makes lavapipe's JIT hang, see FINDINGS).
+#extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
+#include "raycast_common.glsl"
+
+// ---- level_set_math.hpp: sampleTrilinear
+float sampleTri(vec3 xi, bool want_grad, out vec3 grad) {
+  const int i = int(floor(xi.x)), j = int(floor(xi.y)), k = int(floor(xi.z));
+  const float u = xi.x - float(i), v = xi.y - float(j), w = xi.z - float(k);
+  // one tree descent per distinct leaf-sized region among the 8 corners (values are identical to
+  // the C++ fast/slow paths: a missing leaf means one tile value for the whole region)
+  float vals[8];
+  bool have = false;
+  float tile = 0.0;
+  pnanovdb_leaf_handle_t leaf;
+  ivec3 cur_origin = ivec3(0x7fffffff);
+  [[dont_unroll]] for (int c = 0; c < 8; ++c) {
+    const ivec3 q = ivec3(i + (c & 1), j + ((c >> 1) & 1), k + (c >> 2));
+    const ivec3 qo = leafOrigin(q);
+    if (qo != cur_origin) {
+      uint level = 0u;
+      const pnanovdb_address_t a = pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, q, level);
+      have = level == 0u;
+      leaf = acc.leaf;
+      tile = pnanovdb_read_float(buf, a);
+      cur_origin = qo;
+    }
+    vals[c] = have ? leafValue(leaf, leafOffset(q)) : tile;
+  }
+  const float v000 = vals[0], v100 = vals[1], v010 = vals[2], v110 = vals[3];
+  const float v001 = vals[4], v101 = vals[5], v011 = vals[6], v111 = vals[7];
+  const float a00 = v000 + u * (v100 - v000);
+  const float a10 = v010 + u * (v110 - v010);
+  const float a01 = v001 + u * (v101 - v001);
+  const float a11 = v011 + u * (v111 - v011);
+  const float b0 = a00 + v * (a10 - a00);
+  const float b1 = a01 + v * (a11 - a01);
+  grad = vec3(0.0);
+  if (want_grad) {
+    const float dx0 = (v100 - v000) + v * ((v110 - v010) - (v100 - v000));
+    const float dx1 = (v101 - v001) + v * ((v111 - v011) - (v101 - v001));
+    grad.x = dx0 + w * (dx1 - dx0);
+    grad.y = (a10 - a00) + w * ((a11 - a01) - (a10 - a00));
+    grad.z = b1 - b0;
+  }
+  return b0 + w * (b1 - b0);
+}
+float phiAt(vec3 o, vec3 d, float t) {
+  vec3 g;
+  return sampleTri(o + d * t, false, g);
+}
+
+// ---- nanovdb::HDDA (util/HDDA.h), ported operation by operation
+struct Hdda {
+  int dim;
+  float t0, t1;
+  ivec3 voxel, stp;
+  vec3 delta, nxt;
+};
+void hddaInit(inout Hdda h, vec3 o, vec3 d, vec3 inv, float t0, float t1, int dim) {
+  h.dim = dim;
+  h.t0 = t0;
+  h.t1 = t1;
+  const vec3 pos = o + d * t0;
+  h.voxel = ivec3(floor(pos)) & ivec3(~(dim - 1));
+  [[dont_unroll]] for (int a = 0; a < 3; ++a) {
+    if (d[a] == 0.0) {
+      h.nxt[a] = 3.402823466e+38;
+      h.stp[a] = 0;
+    } else if (inv[a] > 0.0) {
+      h.stp[a] = 1;
+      h.nxt[a] = h.t0 + (float(h.voxel[a] + dim) - pos[a]) * inv[a];
+      h.delta[a] = inv[a];
+    } else {
+      h.stp[a] = -1;
+      h.nxt[a] = h.t0 + (float(h.voxel[a]) - pos[a]) * inv[a];
+      h.delta[a] = -inv[a];
+    }
+  }
+}
+void hddaUpdate(inout Hdda h, vec3 o, vec3 d, vec3 inv, int dim) {
+  if (h.dim == dim) return;
+  h.dim = dim;
+  const vec3 pos = o + d * h.t0;
+  h.voxel = ivec3(floor(pos)) & ivec3(~(dim - 1));
+  [[dont_unroll]] for (int a = 0; a < 3; ++a) {
+    if (h.stp[a] == 0) continue;
+    h.nxt[a] = h.t0 + (float(h.voxel[a]) - pos[a]) * inv[a];
+    if (h.stp[a] > 0) h.nxt[a] += float(dim) * inv[a];
+  }
+}
+bool hddaStep(inout Hdda h) {
+  int axis;
+  if (h.nxt[0] < h.nxt[1] && h.nxt[0] < h.nxt[2]) axis = 0;
+  else if (h.nxt[1] < h.nxt[2]) axis = 1;
+  else axis = 2;
+  h.t0 = h.nxt[axis];
+  h.nxt[axis] += float(h.dim) * h.delta[axis];
+  h.voxel[axis] += h.dim * h.stp[axis];
+  return h.t0 <= h.t1;
+}
+
+// ---- raycast_math.hpp
+bool clipToBox(vec3 o, vec3 d, inout float t0, inout float t1) {
+  for (int a = 0; a < 3; ++a) {
+    const float l = float(pc.bbox_min[a]) - 1.0, h = float(pc.bbox_max[a]) + 2.0;
+    if (d[a] != 0.0) {
+      const float inv = 1.0 / d[a];
+      float ta = (l - o[a]) * inv, tb = (h - o[a]) * inv;
+      if (ta > tb) {
+        const float s = ta;
+        ta = tb;
+        tb = s;
+      }
+      t0 = ta > t0 ? ta : t0;
+      t1 = tb < t1 ? tb : t1;
+    } else if (o[a] < l || o[a] > h) {
+      return false;
+    }
+  }
+  return t0 <= t1;
+}
+
+// The C++ refineCrossing -> surfaceHit (-> findExit) chain as one state machine with a single
+// sampleTri call site: the driver inlines every call site, so this keeps the shader (and lavapipe's
+// JIT time) small. The sequence of samples and the arithmetic are those of the C++ functions.
+const int P_ENTRY = 0, P_BACK = 1, P_FWD = 2, P_FALSI_IN = 3, P_EXIT = 4, P_EXIT_FA = 5, P_FALSI_OUT = 6,
+          P_VALIDATE = 7, P_VOXEL = 8;
+// returns 0: no crossing (march on), 1: surface hit at t_m, 2: a brush of the shell (march on past tw_out)
+int refineMachine(vec3 o, vec3 d, float tc, float t_lo, bool refine, out float t_m, out vec3 n, out float tw_out) {
+  t_m = 0.0;
+  n = vec3(0.0);
+  tw_out = 0.0;
+  int phase = refine ? P_ENTRY : P_VOXEL;
+  float ta = tc - kBracketBack, fa = 0.0, tb = 0.0, fb = 0.0;
+  ta = ta > t_lo ? ta : t_lo;
+  int b = 0, it = 0, side = 0, s = 0;
+  float tw = 0.0, tx = 0.0, t = 0.0, c = 0.0;
+  vec3 g = vec3(0.0);
+  [[dont_unroll]] for (int guard = 0; guard < 256; ++guard) {
+    // where to sample in this phase
+    float ts;
+    bool want_grad = false;
+    if (phase == P_ENTRY || phase == P_BACK) {
+      if (phase == P_BACK) ta = ta - 1.0 > t_lo ? ta - 1.0 : t_lo;
+      ts = ta;
+    } else if (phase == P_FWD) {
+      if (!(tb < tc + kBracketAhead)) return 0;
+      tb = ta + kBracketStep;
+      ts = tb;
+    } else if (phase == P_FALSI_IN || phase == P_FALSI_OUT) {
+      ts = (fa * tb - fb * ta) / (fa - fb);
+      want_grad = phase == P_FALSI_IN && it + 1 == kFalsiIters;
+    } else if (phase == P_EXIT) {
+      tb = ta + kBracketStep;
+      ts = tb;
+    } else if (phase == P_EXIT_FA) {
+      ts = ta;
+    } else if (phase == P_VALIDATE) {
+      ts = t;
+    } else {  // P_VOXEL
+      ts = tc;
+      want_grad = true;
+    }
+    vec3 gs;
+    const float f = sampleTri(o + d * ts, want_grad, gs);
+    bool normal_now = false;
+    // transitions
+    if (phase == P_ENTRY || phase == P_BACK) {
+      fa = f;
+      if (phase == P_BACK) ++b;
+      if (fa < 0.0 && b < kBackSteps && ta > t_lo) {
+        phase = P_BACK;
+      } else if (fa < 0.0) {
+        return 0;
+      } else {
+        tb = ta;
+        fb = fa;
+        phase = P_FWD;
+      }
+    } else if (phase == P_FWD) {
+      fb = f;
+      if (fb < 0.0) {
+        phase = P_FALSI_IN;
+        it = 0;
+        side = 0;
+      } else {
+        ta = tb;
+        fa = fb;
+      }
+    } else if (phase == P_FALSI_IN || phase == P_FALSI_OUT) {
+      if (want_grad) g = gs;
+      if ((f < 0.0) == (fa < 0.0)) {
+        ta = ts;
+        fa = f;
+        if (side == -1) fb *= 0.5;
+        side = -1;
+      } else {
+        tb = ts;
+        fb = f;
+        if (side == 1) fa *= 0.5;
+        side = 1;
+      }
+      ++it;
+      if (it == kFalsiIters) {
+        const float root = (fa * tb - fb * ta) / (fa - fb);
+        if (phase == P_FALSI_IN) {
+          tw = root;
+          normal_now = true;
+        } else {
+          t = 0.5 * (tw + root);
+          phase = P_VALIDATE;
+        }
+      }
+    } else if (phase == P_EXIT) {
+      fb = f;
+      if (fb >= 0.0) {
+        if (s == 0) {
+          phase = P_EXIT_FA;
+        } else {
+          if (!(fa < 0.0)) fa = -1e-6;
+          phase = P_FALSI_OUT;
+          it = 0;
+          side = 0;
+        }
+      } else {
+        ta = tb;
+        fa = fb;
+        ++s;
+        if (s == kExitSteps) {  // no exit found: planar step, capped
+          t = tw + pc.w_m * pc.inv_voxel / (c > pc.min_cos ? c : pc.min_cos);
+          phase = P_VALIDATE;
+        }
+      }
+    } else if (phase == P_EXIT_FA) {
+      fa = f;
+      if (!(fa < 0.0)) fa = -1e-6;
+      phase = P_FALSI_OUT;
+      it = 0;
+      side = 0;
+    } else if (phase == P_VALIDATE) {
+      const float u = f + pc.w_m;
+      tw_out = tw;
+      if (!(u < 0.5 * pc.w_m)) return 2;
+      t_m = t / pc.inv_voxel;
+      return 1;
+    } else {  // P_VOXEL
+      g = gs;
+      tw = tc;
+      normal_now = true;
+    }
+    if (normal_now) {  // surfaceHit: normal from the gradient, then the step to the surface
+      const float gl = length(g);
+      n = gl > 0.0 ? g * (1.0 / gl) : -d;
+      c = -dot(n, d);
+      if (c < 0.0) {
+        n = -n;
+        c = -c;
+      }
+      if (!refine) {
+        t_m = tw / pc.inv_voxel;
+        return 1;
+      }
+      if (c >= kMidpointBelowCos) {
+        t = tw + pc.w_m * pc.inv_voxel / c;
+        t_m = t / pc.inv_voxel;
+        return 1;
+      }
+      // findExit(tw): ta = t_in, fa = -1, tb = t_in, fb = -1
+      ta = tw;
+      fa = -1.0;
+      tb = tw;
+      fb = -1.0;
+      s = 0;
+      phase = P_EXIT;
+    }
+  }
+  return 0;
+}
+
+bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out vec3 n) {
+  t_m = 0.0;
+  n = vec3(0.0);
+  const float len = length(d_w);
+  if (!(len > 1e-6) || !(len < 1e30)) return false;
+  d_w = d_w * (1.0 / len);
+  if (!(o_w.x == o_w.x) || !(o_w.y == o_w.y) || !(o_w.z == o_w.z)) return false;
+  const vec3 o = o_w * pc.inv_voxel;
+  const vec3 d = d_w;
+  float t0 = 0.0, t1 = tmax_m * pc.inv_voxel;
+  if (!(t1 >= 0.0)) return false;
+  const float t_first = t0;
+  if (!clipToBox(o, d, t0, t1)) return false;
+  const vec3 inv = vec3(1.0 / d.x, 1.0 / d.y, 1.0 / d.z);
+  ivec3 ijk = ivec3(floor(o + d * t0));
+  pnanovdb_leaf_handle_t leaf;
+  bool in_leaf = false;
+  ivec3 leaf_origin = ivec3(0);
+  Hdda h;
+  bool first = true, need_probe = true;
+  bool armed = t0 > t_first + 1e-4;
+  float t_skip = t0;
+  [[dont_unroll]] while (true) {
+    if (need_probe) {
+      // one descent: the leaf at ijk, or the level of the tile that holds it (NanoVDB getDim:
+      // lower tile 8, upper tile 128, root tile/background 4096)
+      uint level = 0u;
+      pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk, level);
+      in_leaf = level == 0u;
+      leaf = acc.leaf;
+      leaf_origin = leafOrigin(ijk);
+      const int dim = in_leaf ? (leafMin(leaf) >= 0.0 ? 8 : 1) : (level == 1u ? 8 : (level == 2u ? 128 : 4096));
+      if (first) hddaInit(h, o, d, inv, t0, t1, dim);
+      else hddaUpdate(h, o, d, inv, dim);
+      first = false;
+    }
+    if (h.dim == 1) {
+      const ivec3 vx = h.voxel;
+      const float v = (in_leaf && leafOrigin(vx) == leaf_origin) ? leafValue(leaf, leafOffset(vx)) : accValue(vx);
+      if (v < 0.0) {
+        if (armed && h.t0 >= t_skip) {
+          float tw;
+          const int r = refineMachine(o, d, h.t0, t0, pc.refine != 0, t_m, n, tw);
+          if (r == 1) return t_m >= tmin_m && t_m <= tmax_m;
+          if (r == 2) t_skip = tw + kBracketAhead + 1.0;
+        }
+      } else {
+        armed = true;
+      }
+    } else {
+      armed = true;
+    }
+    if (!hddaStep(h)) break;
+    ijk = ivec3(floor(o + d * (h.t0 + 1.0001)));
+    need_probe = !(h.dim == 1 && in_leaf && leafOrigin(ijk) == leaf_origin);
+  }
+  return false;
+}
+
+void main() {
+  const uint li = gl_GlobalInvocationID.x + gl_GlobalInvocationID.y * gl_NumWorkGroups.x * gl_WorkGroupSize.x;
+  if (li >= pc.n_total) return;
+  const uint gi = li + pc.ray_offset;
+  const uint p = gi / pc.n_rays, k = gi - p * pc.n_rays;
+  pnanovdb_grid_handle_t grid;
+  grid.address.byte_offset = 0u;
+  pnanovdb_root_handle_t root = pnanovdb_tree_get_root(buf, pnanovdb_grid_get_tree(buf, grid));
+  pnanovdb_readaccessor_init(acc, root);
+  const vec4 r0 = poses[3u * p], r1 = poses[3u * p + 1u], r2 = poses[3u * p + 2u];
+  const vec3 ds = dirs[k].xyz;
+  const vec3 o = vec3(r0.w, r1.w, r2.w);
+  const vec3 d = vec3(r0.x * ds.x + r0.y * ds.y + r0.z * ds.z, r1.x * ds.x + r1.y * ds.y + r1.z * ds.z,
+                      r2.x * ds.x + r2.y * ds.y + r2.z * ds.z);
+  float t = 0.0;
+  vec3 n = vec3(0.0);
+  const bool hit = castRay(o, d, pc.min_r, pc.max_r, t, n);
+  int mp = -1;
+  vec3 pm = vec3(0.0);
+  if (hit) {
+    const float dl = length(d);
+    pm = o + d * (t / dl);
+    if (pc.igrid_offset != 0u) {
+      pnanovdb_grid_handle_t ig;
+      ig.address.byte_offset = pc.igrid_offset;
+      pnanovdb_root_handle_t iroot = pnanovdb_tree_get_root(buf, pnanovdb_grid_get_tree(buf, ig));
+      pnanovdb_readaccessor_t iacc;
+      pnanovdb_readaccessor_init(iacc, iroot);
+      const ivec3 q = ivec3(floor(pm * pc.inv_voxel + vec3(0.5)));
+      mp = pnanovdb_read_int32(buf, pnanovdb_readaccessor_get_value_address(GTI, buf, iacc, q));
+    }
+  } else {
+    t = 0.0;
+    n = vec3(0.0);
+  }
+  out0[li] = vec4(t, hit ? 1.0 : 0.0, intBitsToFloat(mp), 0.0);
+  out1[li] = vec4(pm, hit ? 1.0 : 0.0);
+  out2[li] = vec4(n, 0.0);
+}

@@ -1,0 +1,84 @@
+// Shared by shaders/raycast.comp and shaders/raycast_naive.comp: bindings, push constants, the
+// split-buffer PNanoVDB reader and leaf helpers. Include after #version.
+#extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
+layout(local_size_x = 64) in;
+
+layout(std430, set = 0, binding = 0) readonly buffer G0 { uint g0[]; };
+layout(std430, set = 0, binding = 1) readonly buffer G1 { uint g1[]; };
+layout(std430, set = 0, binding = 2) readonly buffer G2 { uint g2[]; };
+layout(std430, set = 0, binding = 3) readonly buffer G3 { uint g3[]; };
+layout(std430, set = 0, binding = 4) readonly buffer Dirs { vec4 dirs[]; };
+layout(std430, set = 0, binding = 5) readonly buffer Poses { vec4 poses[]; };  // 3 rows of [R | t] per pose
+layout(std430, set = 0, binding = 6) writeonly buffer Out0 { vec4 out0[]; };  // range, hit, map_point (bits), 0
+layout(std430, set = 0, binding = 7) writeonly buffer Out1 { vec4 out1[]; };  // hit point, map frame
+layout(std430, set = 0, binding = 8) writeonly buffer Out2 { vec4 out2[]; };  // normal, map frame
+
+layout(push_constant) uniform PC {
+  float inv_voxel;
+  float w_m;
+  float min_cos;
+  int refine;
+  ivec4 bbox_min;
+  ivec4 bbox_max;
+  uint n_rays;      // rays per pose (direction table size)
+  uint n_total;     // rays in this dispatch
+  uint ray_offset;  // global index of this dispatch's first ray
+  int mode;         // 0 shell march, 1 naive ZeroCrossing
+  float min_r;
+  float max_r;
+  uint chunk_log2;
+  uint igrid_offset;
+} pc;
+
+#define PNANOVDB_GLSL
+#define PNANOVDB_BUF_CUSTOM
+struct pnanovdb_buf_t { uint unused; };
+uint pnanovdb_buf_read_uint32(pnanovdb_buf_t buf, uint byte_offset) {
+  const uint w = byte_offset >> 2u;
+  const uint c = w >> pc.chunk_log2;
+  const uint r = w & ((1u << pc.chunk_log2) - 1u);
+  if (c == 0u) return g0[r];
+  if (c == 1u) return g1[r];
+  if (c == 2u) return g2[r];
+  return g3[r];
+}
+uvec2 pnanovdb_buf_read_uint64(pnanovdb_buf_t buf, uint byte_offset) {
+  uvec2 ret;
+  ret.x = pnanovdb_buf_read_uint32(buf, byte_offset + 0u);
+  ret.y = pnanovdb_buf_read_uint32(buf, byte_offset + 4u);
+  return ret;
+}
+#define pnanovdb_grid_type_t uint
+#define PNANOVDB_GRID_TYPE_GET(grid_typeIn, nameIn) pnanovdb_grid_type_constants[grid_typeIn].nameIn
+#include "nanovdb/PNanoVDB.h"
+
+const uint GT = PNANOVDB_GRID_TYPE_FLOAT;
+const uint GTI = PNANOVDB_GRID_TYPE_INT32;
+// refinement constants: keep equal to raycast_math.hpp
+const float kBracketBack = 1.0;
+const float kBracketStep = 1.0;
+const float kBracketAhead = 2.0;
+const int kBackSteps = 12;
+const int kFalsiIters = 3;
+const int kExitSteps = 16;
+const float kMidpointBelowCos = 0.5;
+
+pnanovdb_buf_t buf;
+pnanovdb_readaccessor_t acc;
+
+// ---- leaf helpers (NanoVDB's probeLeaf / leaf->getValue(n) / leaf->minimum())
+bool probeLeaf(ivec3 ijk, out pnanovdb_leaf_handle_t leaf) {
+  uint level = 0u;
+  pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk, level);
+  leaf = acc.leaf;
+  return level == 0u;
+}
+float leafValue(pnanovdb_leaf_handle_t leaf, uint n) {
+  return pnanovdb_read_float(buf, pnanovdb_leaf_get_table_address(GT, buf, leaf, n));
+}
+float leafMin(pnanovdb_leaf_handle_t leaf) { return pnanovdb_read_float(buf, pnanovdb_leaf_get_min_address(GT, buf, leaf)); }
+ivec3 leafOrigin(ivec3 ijk) { return ijk & ivec3(~7); }
+uint leafOffset(ivec3 q) { return (uint(q.x & 7) << 6) | (uint(q.y & 7) << 3) | uint(q.z & 7); }
+float accValue(ivec3 ijk) { return pnanovdb_read_float(buf, pnanovdb_readaccessor_get_value_address(GT, buf, acc, ijk)); }
+
