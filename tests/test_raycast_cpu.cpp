@@ -5,6 +5,7 @@
 #include <cmath>
 #include <random>
 
+#include "raycast_maps.hpp"
 #include "raycast_shapes.hpp"
 #include "test_support.hpp"
 #include "vdbloc/core/errors.hpp"
@@ -37,14 +38,7 @@ struct Stats {
   std::size_t agree = 0, rays = 0;
 };
 
-const LevelSetMap& sphereMap() {
-  static const LevelSetMap m = [] {
-    LevelSetBuildSettings s;
-    s.voxel_m = kVoxel;
-    return LevelSetMap::build(test::sphereCloud({0.2f, -0.1f, 0.3f}, 1.5f, 0.03f), s);
-  }();
-  return m;
-}
+const LevelSetMap& sphereMap() { return test::sphereTestMap(); }
 
 }  // namespace
 
@@ -293,10 +287,8 @@ TEST(RaycastCpu, BatchEqualsSinglePoseCasts) {
 
 TEST(RaycastCpu, SubmapOnTheRealMap) {
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
-  const PointCloud cloud = readPointCloud((test::dataDir() / "hdl_map/map2.pcd").string());
-  LevelSetBuildSettings s;
-  s.voxel_m = 0.1;  // coarser than the default to keep the test fast
-  const LevelSetMap m = LevelSetMap::build(cloud, s);
+  const LevelSetMap& m = test::hdlTestMap();
+  const double voxel = m.voxelSize();
   VirtualScanner vs(m, SensorModel::preset("vlp16"), Backend::Cpu);
   const Pose3 T = poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4);
   const Submap sub = vs.extractSubmap(T);
@@ -315,7 +307,7 @@ TEST(RaycastCpu, SubmapOnTheRealMap) {
     if (r.hit[i]) {
       ASSERT_GE(r.map_point[i], 0);
       const float dd = (m.points().point(std::size_t(r.map_point[i])) - r.point_map[i].head<3>()).norm();
-      ASSERT_LT(dd, m.surfelRadii()[std::size_t(r.map_point[i])] + 2.f * float(s.voxel_m));
+      ASSERT_LT(dd, m.surfelRadii()[std::size_t(r.map_point[i])] + 2.f * float(voxel));
       seen[std::size_t(r.map_point[i])] = 1;
     }
   for (auto k : sub.indices) ASSERT_TRUE(seen[k]);

@@ -1,0 +1,76 @@
+// CUDA virtual scanner against the CPU reference (label cuda; runs where a CUDA device answers).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+
+#ifndef VDBLOC_BINARY_DIR
+#define VDBLOC_BINARY_DIR ""  // test_support.hpp's cliPath() is not used by the GPU tests
+#endif
+#include "../raycast_maps.hpp"
+#include "vdbloc/core/errors.hpp"
+#include "vdbloc/raycast/virtual_scanner.hpp"
+
+using namespace vdbloc;
+
+namespace {
+// CPU and CUDA compile the same raycast_math.hpp; nvcc contracts a*b+c into FMAs (g++ on x86-64
+// without -mfma does not), so crossings within float rounding of a threshold may flip and ranges
+// differ in the last bits.
+constexpr double kMaxFlagMismatchFraction = 0.002;
+constexpr float kRangeTolM = 1e-3f;
+constexpr double kMaxRangeOutlierFraction = 0.002;
+
+bool haveCuda() { return cudaStatus().available; }
+}  // namespace
+
+TEST(RaycastCuda, ParityWithCpuOnSphereAndRealMap) {
+  if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
+  std::vector<const LevelSetMap*> maps = {&test::sphereTestMap()};
+  if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd")) maps.push_back(&test::hdlTestMap());
+  for (const LevelSetMap* m : maps) {
+    for (const char* sensor : {"vlp16", "os0-128"}) {
+      VirtualScanner cpu(*m, SensorModel::preset(sensor), Backend::Cpu), gpu(*m, SensorModel::preset(sensor), Backend::Cuda);
+      ASSERT_EQ(gpu.backend(), Backend::Cuda);
+      const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4)};
+      const ScanResult a = cpu.castBatch(poses), b = gpu.castBatch(poses);
+      ASSERT_EQ(a.size(), b.size());
+      std::size_t flag = 0, both = 0, out = 0;
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        if (a.hit[i] != b.hit[i]) {
+          ++flag;
+          continue;
+        }
+        if (!a.hit[i]) continue;
+        ++both;
+        out += std::abs(a.range_m[i] - b.range_m[i]) > kRangeTolM;
+      }
+      std::printf("%s/%s: %zu rays, %zu flag diffs, %zu common hits, %zu range outliers\n", m->info().source.c_str(), sensor,
+                  a.size(), flag, both, out);
+      EXPECT_LE(double(flag), kMaxFlagMismatchFraction * double(a.size()));
+      EXPECT_LE(double(out), kMaxRangeOutlierFraction * double(both));
+      // device submap: unique ascending indices, agreeing with the CPU submap
+      const Submap sa = cpu.extractSubmap(poses[1]), sb = gpu.extractSubmap(poses[1]);
+      EXPECT_TRUE(std::is_sorted(sb.indices.begin(), sb.indices.end()));
+      EXPECT_EQ(std::adjacent_find(sb.indices.begin(), sb.indices.end()), sb.indices.end());
+      std::vector<std::uint32_t> common;
+      std::set_intersection(sa.indices.begin(), sa.indices.end(), sb.indices.begin(), sb.indices.end(),
+                            std::back_inserter(common));
+      EXPECT_GE(double(common.size()), 0.995 * double(sa.indices.size()));
+      EXPECT_NEAR(double(sa.hits), double(sb.hits), kMaxFlagMismatchFraction * double(sa.rays));
+    }
+  }
+}
+
+TEST(RaycastCuda, ResidentGridAcrossCallsAndBigBatch) {
+  if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
+  RaycastSettings rs;
+  rs.want_points = false;
+  rs.want_map_points = false;
+  VirtualScanner gpu(test::sphereTestMap(), SensorModel::preset("os0-128"), Backend::Cuda, rs);
+  std::vector<Pose3> poses;
+  for (int k = 0; k < 64; ++k) poses.push_back(poseFromXYZRPY(-3.0 - 0.01 * k, 0.2, 0.3, 0, 0, 0.01 * k));
+  const ScanResult a = gpu.castBatch(poses), b = gpu.castBatch(poses);
+  EXPECT_EQ(a.range_m, b.range_m);
+  EXPECT_GT(a.hitCount(), 64u * 1000u);
+  EXPECT_GT(a.kernel_ms, 0.0);
+}

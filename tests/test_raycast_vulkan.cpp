@@ -1,0 +1,122 @@
+// Vulkan (lavapipe in CI) virtual scanner against the CPU reference: hit flags, ranges, normals,
+// map points and submaps; the grid split over several storage buffers; the too-large-map error.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+
+#include "raycast_maps.hpp"
+#include "test_support.hpp"
+#include "vdbloc/core/errors.hpp"
+#include "vdbloc/raycast/virtual_scanner.hpp"
+
+using namespace vdbloc;
+
+namespace {
+// Parity tolerances. The GLSL twin performs the same operations in the same order as the C++
+// (raycast_math.hpp), but the shader compiler may contract a*b+c into FMAs and reassociate, so
+// a crossing that lies within float rounding of a voxel-level threshold can flip (a hit flag
+// changes) and refined ranges differ in the last bits.
+constexpr double kMaxFlagMismatchFraction = 0.002;  // hit flags that may differ (boundary rays)
+constexpr float kRangeTolM = 1e-3f;                 // |range_cpu - range_vk| for common hits [m]
+constexpr double kMaxRangeOutlierFraction = 0.002;  // common hits allowed beyond kRangeTolM
+constexpr float kNormalTolDeg = 1.0f;
+// The map point is the nearest surfel of the voxel the hit rounds into: a hit within float rounding
+// of a voxel boundary picks the neighbouring voxel's surfel (the real map is sparser than the test
+// shapes, neighbouring voxels often name different points).
+constexpr double kMaxMapPointDiffFraction = 0.01;
+
+struct Parity {
+  std::size_t rays = 0, flag_diff = 0, both = 0, range_out = 0, normal_out = 0, mp_diff = 0;
+};
+Parity compare(const ScanResult& a, const ScanResult& b) {
+  Parity p;
+  p.rays = a.size();
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    if (a.hit[i] != b.hit[i]) {
+      ++p.flag_diff;
+      continue;
+    }
+    if (!a.hit[i]) continue;
+    ++p.both;
+    if (std::abs(a.range_m[i] - b.range_m[i]) > kRangeTolM) ++p.range_out;
+    if (a.normal_map[i].head<3>().dot(b.normal_map[i].head<3>()) < std::cos(kNormalTolDeg * M_PI / 180.0)) ++p.normal_out;
+    if (a.map_point[i] != b.map_point[i]) ++p.mp_diff;
+  }
+  return p;
+}
+void expectParity(const Parity& p, const char* what) {
+  std::printf("%s: %zu rays, %zu flag diffs, %zu common hits, %zu range outliers, %zu normal outliers, %zu map-point diffs\n",
+              what, p.rays, p.flag_diff, p.both, p.range_out, p.normal_out, p.mp_diff);
+  ASSERT_GT(p.both, p.rays / 20) << what;
+  EXPECT_LE(double(p.flag_diff), kMaxFlagMismatchFraction * double(p.rays)) << what;
+  EXPECT_LE(double(p.range_out), kMaxRangeOutlierFraction * double(p.both)) << what;
+  EXPECT_LE(double(p.normal_out), kMaxRangeOutlierFraction * double(p.both)) << what;
+  EXPECT_LE(double(p.mp_diff), kMaxMapPointDiffFraction * double(p.both)) << what;
+}
+}  // namespace
+
+TEST(RaycastVulkan, SphereParityWithCpu) {
+  VDBLOC_REQUIRE_VULKAN();
+  const SensorModel s = test::smallLidar();
+  VirtualScanner cpu(test::sphereTestMap(), s, Backend::Cpu), vk(test::sphereTestMap(), s, Backend::Vulkan);
+  EXPECT_EQ(vk.backend(), Backend::Vulkan);
+  const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)};
+  const ScanResult a = cpu.castBatch(poses), b = vk.castBatch(poses);
+  EXPECT_EQ(b.backend, Backend::Vulkan);
+  expectParity(compare(a, b), "sphere");
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (a.hit[i] && b.hit[i]) ASSERT_LT((a.point_sensor[i] - b.point_sensor[i]).norm(), 2 * kRangeTolM + 1e-5f);
+}
+
+TEST(RaycastVulkan, RealMapParityAndSubmap) {
+  VDBLOC_REQUIRE_VULKAN();
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  const LevelSetMap& m = test::hdlTestMap();
+  const SensorModel s = test::smallLidar();
+  VirtualScanner cpu(m, s, Backend::Cpu), vk(m, s, Backend::Vulkan);
+  const std::vector<Pose3> poses = {poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), poseFromXYZRPY(-6, 3, 0.5, 0.02, -0.01, 2.0)};
+  expectParity(compare(cpu.castBatch(poses), vk.castBatch(poses)), "hdl_map");
+  const Submap sa = cpu.extractSubmap(poses[0]), sb = vk.extractSubmap(poses[0]);
+  ASSERT_GT(sa.indices.size(), 100u);
+  // the same map points up to the rays whose map point differs (kMaxRangeOutlierFraction)
+  std::vector<std::uint32_t> common;
+  std::set_intersection(sa.indices.begin(), sa.indices.end(), sb.indices.begin(), sb.indices.end(), std::back_inserter(common));
+  EXPECT_GE(double(common.size()), 0.995 * double(sa.indices.size()));
+  EXPECT_EQ(sb.backend, Backend::Vulkan);
+}
+
+TEST(RaycastVulkan, GridSplitOverSeveralBuffersGivesIdenticalResults) {
+  VDBLOC_REQUIRE_VULKAN();
+  const LevelSetMap& m = test::sphereTestMap();
+  const SensorModel s = test::smallLidar();
+  const Pose3 T = poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1);
+  VirtualScanner one(m, s, Backend::Vulkan);
+  const ScanResult a = one.cast(T);
+  // emulate a small maxStorageBufferRange: the grids (about 6.7 MB) go into 4 buffers of 2 MiB
+  const std::size_t total = m.gridBytes() + m.indexGridBytes();
+  std::size_t chunk = 1;
+  while (chunk * 4 < total) chunk *= 2;
+  ASSERT_GT(total, 2 * chunk) << "the test needs at least 3 buffers";
+  ::setenv("VDBLOC_VK_MAX_BINDING_BYTES", std::to_string(chunk).c_str(), 1);
+  ScanResult b;
+  try {
+    VirtualScanner split(m, s, Backend::Vulkan);
+    b = split.cast(T);
+  } catch (...) {
+    ::unsetenv("VDBLOC_VK_MAX_BINDING_BYTES");
+    throw;
+  }
+  // too small: more than 4 buffers needed -> a typed error naming the sizes
+  ::setenv("VDBLOC_VK_MAX_BINDING_BYTES", std::to_string(chunk / 4).c_str(), 1);
+  try {
+    VirtualScanner too_small(m, s, Backend::Vulkan);
+    ADD_FAILURE() << "expected BackendUnavailable";
+  } catch (const BackendUnavailable& e) {
+    EXPECT_NE(std::string(e.what()).find("storage buffers"), std::string::npos) << e.what();
+  }
+  ::unsetenv("VDBLOC_VK_MAX_BINDING_BYTES");
+  ASSERT_GT(a.hitCount(), 100u);
+  EXPECT_EQ(a.hit, b.hit);
+  EXPECT_EQ(a.range_m, b.range_m);
+  EXPECT_EQ(a.map_point, b.map_point);
+}
