@@ -701,7 +701,9 @@ AmclRunResult runAmcl(std::shared_ptr<const OccupancyGrid> map, const CarmenLog&
     const auto& sc = log.scans[k];
     Pose2 odom;
     if (sc.has_pose) {
-      odom = sc.odom;
+      // the laser pose of the raw log is odometry composed with the laser mounting offset
+      // (e.g. robot_frontlaser_offset -0.04 in fr079): the filter tracks the laser pose directly
+      odom = sc.laser_pose;
     } else {
       if (log.odometry.empty()) throw InvalidInput(log.path + ": scans without pose and no ODOM messages");
       while (oi + 1 < log.odometry.size() && log.odometry[oi + 1].stamp <= sc.stamp) ++oi;

@@ -11,8 +11,9 @@
 ///   matched beams closer than `inlier_m`; below `accuracy_threshold` the scan is rotated in
 ///   `rotation_step_deg` steps (up to `rotation_search_deg`) and the best rotation kept.
 /// Stage 4 (original): (x, y) = node position + mean displacement of the matched beam pairs.
-/// Stage 4 (refined): 2D point-to-point ICP (x, y, theta) of the scan against the matched node's
-///   reference points, started from the original stage 4.
+/// Stage 4 (refined): 2D point-to-line ICP (x, y, theta) of the scan against the reference points
+///   of the `refine_candidates` best nodes (the k nearest neighbours in scan space), each started
+///   from its stage-3 match; the alignment with the best fitness wins.
 #pragma once
 
 #include <cstdint>
@@ -21,6 +22,7 @@
 #include <vector>
 
 #include "vdbloc/sensor/sensor_model.hpp"
+#include "vdbloc/twod/carmen.hpp"
 #include "vdbloc/twod/pose2.hpp"
 
 namespace vdbloc::twod {
@@ -56,6 +58,7 @@ struct KnnSettings {
   int icp_iterations = 30;          ///< refined stage 4
   double icp_max_corr_m = 0.5;
   int min_matched_beams = 20;
+  int refine_candidates = 3;        ///< refined stage 4: ICP against the k best local maps (k-NN), best fitness wins
   static KnnSettings fromYaml(const std::string& path);
 };
 
@@ -67,7 +70,9 @@ struct KnnResult {
   int matched_beams = 0;
   Pose2 pose_original;              ///< stage 4 original (theta = node heading + rotation)
   Pose2 pose_refined;               ///< stage 4 refined (ICP)
-  bool icp_converged = false;
+  bool icp_converged = false;       ///< ICP ran (enough correspondences)
+  double icp_fitness = -1.0;        ///< share of scan points within 3 cm of the matched reference surface
+  int refined_node = -1;            ///< node whose local map the refined pose was aligned to
 };
 
 class KnnLocalizer {
@@ -112,5 +117,73 @@ struct ScanNoise {
 };
 RangeScan simulateScan(const World2& world, const Pose2& T_world_sensor, const SensorModel& sensor,
                        const ScanNoise& noise, std::mt19937_64& rng);
+
+// ---------------------------------------------------------------------------------------------
+/// Thresholds of the accuracy tables [m].
+inline const std::vector<double>& knnErrorBins() {
+  static const std::vector<double> b{0.01, 0.02, 0.03, 0.04, 0.05, 0.10};
+  return b;
+}
+
+/// One row of the accuracy tables: one metric on one sample set.
+struct KnnTableRow {
+  std::string metric;
+  std::string set;                    ///< "reference", "non-reference near", "non-reference between", ...
+  int samples = 0;
+  double classification = 0.0;        ///< share matched to the nearest node
+  std::vector<double> within_original;///< share with position error <= knnErrorBins()[i], stage 4 original
+  std::vector<double> within_refined; ///< same, refined stage 4 (ICP)
+  double mean_err_original_m = 0, mean_err_refined_m = 0;
+  double mean_yaw_err_refined_deg = 0;
+  double mean_time_ms = 0;
+};
+
+/// One test sample: a scan and its true pose.
+struct KnnSample {
+  RangeScan scan;
+  Pose2 truth;
+  int nearest_node = -1;
+};
+
+/// Scores `samples` with every metric: one row per metric.
+std::vector<KnnTableRow> evaluateKnn(const KnnLocalizer& loc, const std::vector<KnnSample>& samples,
+                                     const std::string& set_name);
+
+/// The room experiment of the seed (simulated RPLidar, see docs/twod.md).
+struct KnnRoomSetup {
+  int nodes = 10;                     ///< along the centre line, 1 m apart
+  double node_spacing_m = 1.0;
+  int reference_scans = 20;           ///< per node
+  int reference_tests = 20;           ///< fresh scans at each node (reference samples)
+  int nonref_tests = 20;              ///< per node and per non-reference set
+  double near_offset_m = 0.05;        ///< "near" set: robot re-placed within this of a node
+  double near_yaw_deg = 5.0;
+  double between_dx_m = 0.5;          ///< "between" set: anywhere within +-0.5 m (x) ...
+  double between_dy_m = 0.3;          ///< ... and +-0.3 m (y) of a node
+  double between_yaw_deg = 10.0;
+  std::uint64_t seed = 1;
+};
+struct KnnExperiment {
+  KnnLocalizer localizer;
+  std::vector<KnnTableRow> rows;
+};
+KnnExperiment runKnnRoomExperiment(const KnnRoomSetup& setup, const KnnSettings& settings,
+                                   const SensorModel& sensor, const ScanNoise& noise);
+
+/// Real-data variant on a corrected CARMEN log (poses = ground truth): nodes every `spacing_m`
+/// along the trajectory (a scan becomes a node when no node lies within spacing_m); its reference
+/// scans are the scans within `ref_radius_m` / `ref_yaw_deg` of it (every other one; the rest are
+/// the reference test samples); non-reference samples are scans between ref_radius_m and
+/// `nonref_radius_m` from their nearest node (at most `max_samples` per set, evenly thinned).
+struct KnnLogSetup {
+  double spacing_m = 1.0;
+  double ref_radius_m = 0.10;
+  double ref_yaw_deg = 10.0;
+  double nonref_radius_m = 0.5;
+  int max_samples = 400;
+};
+KnnExperiment runKnnLogExperiment(const CarmenLog& corrected, const KnnLogSetup& setup, const KnnSettings& settings);
+/// A CARMEN scan as a RangeScan (returns at or beyond max_range_m become invalid).
+RangeScan toRangeScan(const LaserScan2D& s, double max_range_m);
 
 }  // namespace vdbloc::twod
