@@ -306,18 +306,25 @@ struct Amcl::Impl {
   }
 
   double lfLogLik(const Pose2& T_map_laser, const Beams& b) const {
-    const double c = std::cos(T_map_laser.theta), sn = std::sin(T_map_laser.theta);
-    const double ox = (T_map_laser.x - field.originX()) / field.resolution();
-    const double oy = (T_map_laser.y - field.originY()) / field.resolution();
-    const double ir = 1.0 / field.resolution();
-    const int W = field.width(), H = field.height();
-    double sum = 0.0;
+    // endpoint in grid units: g = o + R e / res; float math, truncation with a bounds check on
+    // the (non-negative) coordinates
+    const float ir = static_cast<float>(1.0 / field.resolution());
+    const float c = static_cast<float>(std::cos(T_map_laser.theta)) * ir, sn = static_cast<float>(std::sin(T_map_laser.theta)) * ir;
+    const float ox = static_cast<float>((T_map_laser.x - field.originX()) / field.resolution());
+    const float oy = static_cast<float>((T_map_laser.y - field.originY()) / field.resolution());
+    const float W = static_cast<float>(field.width()), H = static_cast<float>(field.height());
+    const int Wi = field.width();
+    float sum = 0.f;
     const float* tab = lf_logp.data();
-    for (std::size_t k = 0; k < b.ex.size(); ++k) {
-      const double gx = ox + (c * b.ex[k] - sn * b.ey[k]) * ir;
-      const double gy = oy + (sn * b.ex[k] + c * b.ey[k]) * ir;
-      const int ix = static_cast<int>(std::floor(gx)), iy = static_cast<int>(std::floor(gy));
-      sum += (ix >= 0 && iy >= 0 && ix < W && iy < H) ? tab[static_cast<std::size_t>(iy) * W + ix] : lf_logp_outside;
+    const float* ex = b.ex.data();
+    const float* ey = b.ey.data();
+    const std::size_t n = b.ex.size();
+    for (std::size_t k = 0; k < n; ++k) {
+      const float gx = ox + c * ex[k] - sn * ey[k];
+      const float gy = oy + sn * ex[k] + c * ey[k];
+      const bool in = gx >= 0.f && gy >= 0.f && gx < W && gy < H;
+      sum += in ? tab[static_cast<std::size_t>(static_cast<int>(gy)) * static_cast<std::size_t>(Wi) + static_cast<std::size_t>(static_cast<int>(gx))]
+                : lf_logp_outside;
     }
     return sum;
   }
