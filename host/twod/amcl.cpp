@@ -703,7 +703,9 @@ AmclRunResult runAmcl(std::shared_ptr<const OccupancyGrid> map, const CarmenLog&
   // odometry for scans without a pose: latest ODOM at or before the stamp
   std::size_t oi = 0;
   double tsum = 0;
-  std::size_t conv_count = 0;
+  std::size_t conv_count = 0, conv_count_at = 0, conv_count_before = 0;
+  constexpr int kConvergedRun = 10;
+  int run_len = 0, run_start = -1;
   for (std::size_t k = 0; k < n; ++k) {
     const auto& sc = log.scans[k];
     Pose2 odom;
@@ -724,17 +726,29 @@ AmclRunResult runAmcl(std::shared_ptr<const OccupancyGrid> map, const CarmenLog&
     res.trajectory.push_back({sc.stamp, amcl.estimate()});
     res.covariances.push_back(amcl.covariance());
     res.updates.push_back(info);
-    if (amcl.converged()) {
-      if (res.converged_scan < 0) {
-        res.converged_scan = static_cast<int>(k);
-        res.converged_stamp = sc.stamp;
+    // converged_scan: start of the first run of kConvergedRun consecutive converged filter updates
+    // (a wrong mode can look converged for an update or two during global localization)
+    const bool conv = amcl.converged();
+    if (conv) ++conv_count;
+    if (info.filter_ran) {
+      if (conv) {
+        if (run_len++ == 0) run_start = static_cast<int>(k);
+        if (run_len >= kConvergedRun && res.converged_scan < 0) {
+          res.converged_scan = run_start;
+          res.converged_stamp = log.scans[static_cast<std::size_t>(run_start)].stamp;
+          conv_count_at = conv_count;
+          conv_count_before = 0;
+          for (int q = 0; q < run_start; ++q) conv_count_before += res.updates[static_cast<std::size_t>(q)].cluster_weight > 0.9 && res.updates[static_cast<std::size_t>(q)].std_xy_m < settings.converged_std_m;
+        }
+      } else {
+        run_len = 0;
       }
-      ++conv_count;
     }
     if (progress) progress(k + 1, n, ctx);
   }
   res.mean_update_ms = res.filter_updates > 0 ? tsum / res.filter_updates : 0.0;
-  res.converged_share = res.converged_scan >= 0 ? static_cast<double>(conv_count) / static_cast<double>(n - static_cast<std::size_t>(res.converged_scan)) : 0.0;
+  (void)conv_count_at;
+  res.converged_share = res.converged_scan >= 0 ? static_cast<double>(conv_count - conv_count_before) / static_cast<double>(n - static_cast<std::size_t>(res.converged_scan)) : 0.0;
   return res;
 }
 

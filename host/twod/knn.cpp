@@ -55,6 +55,7 @@ KnnSettings KnnSettings::fromYaml(const std::string& path) {
       else if (k == "icp_max_corr_m") s.icp_max_corr_m = kv.second.as<double>();
       else if (k == "min_matched_beams") s.min_matched_beams = kv.second.as<int>();
       else if (k == "refine_candidates") s.refine_candidates = kv.second.as<int>();
+      else if (k == "min_overlap") s.min_overlap = kv.second.as<double>();
       else throw ConfigError(path + ": unknown key '" + k + "'");
     } catch (const YAML::Exception&) {
       throw ConfigError(path + ": key '" + k + "' has a bad value");
@@ -165,7 +166,7 @@ Match matchNode(const KnnNode& n, const PreScan& s, double rot, KnnMetric metric
     inl += eu < st.inlier_m;
     ++c;
   }
-  if (c < st.min_matched_beams) return m;
+  if (c < st.min_matched_beams || c < st.min_overlap * static_cast<double>(s.a.size())) return m;
   m.beams = c;
   m.score = sum / c;  // stage 3: normalised by the matched beams (nodes see different beam counts)
   m.accuracy = static_cast<double>(inl) / c;
@@ -544,12 +545,17 @@ RangeScan toRangeScan(const LaserScan2D& s, double max_range_m) {
 
 KnnExperiment runKnnLogExperiment(const CarmenLog& log, const KnnLogSetup& su, const KnnSettings& st) {
   if (log.scans.empty()) throw InvalidInput(log.path + ": no scans");
+  const double htol = su.heading_tol_deg * M_PI / 180.0;
+  auto compatible = [&](const Pose2& a, const Pose2& b) { return std::abs(normalizeAngle(a.theta - b.theta)) <= htol; };
   std::vector<std::size_t> node_scan;
   for (std::size_t i = 0; i < log.scans.size(); ++i) {
     if (!log.scans[i].has_pose) throw InvalidInput(log.path + ": scans need poses for the KNN log experiment");
     const auto& p = log.scans[i].laser_pose;
     bool near = false;
-    for (auto k : node_scan) near |= std::hypot(log.scans[k].laser_pose.x - p.x, log.scans[k].laser_pose.y - p.y) < su.spacing_m;
+    for (auto k : node_scan) {
+      const auto& q = log.scans[k].laser_pose;
+      near |= std::hypot(q.x - p.x, q.y - p.y) < su.spacing_m && compatible(p, q);
+    }
     if (!near) node_scan.push_back(i);
   }
   KnnExperiment ex{KnnLocalizer(st), {}};
@@ -561,17 +567,21 @@ KnnExperiment runKnnLogExperiment(const CarmenLog& log, const KnnLogSetup& su, c
     int b = -1;
     double bd = 1e18;
     for (std::size_t k = 0; k < node_scan.size(); ++k) {
-      const double d = std::hypot(log.scans[node_scan[k]].laser_pose.x - p.x, log.scans[node_scan[k]].laser_pose.y - p.y);
-      if (d < bd) {
+      const auto& q = log.scans[node_scan[k]].laser_pose;
+      const double d = std::hypot(q.x - p.x, q.y - p.y);
+      if (d < bd && compatible(p, q)) {
         bd = d;
         b = static_cast<int>(k);
       }
     }
+    if (b < 0) continue;
     const auto bk = static_cast<std::size_t>(b);
     const double dyaw = std::abs(normalizeAngle(p.theta - log.scans[node_scan[bk]].laser_pose.theta)) * 180 / M_PI;
     const RangeScan rs = toRangeScan(log.scans[i], st.max_range_m);
-    if (bd <= su.ref_radius_m && dyaw <= su.ref_yaw_deg) {
-      if (i == node_scan[bk] || ref_count[bk]++ % 2 == 0) refs[bk].push_back(rs);
+    if (i == node_scan[bk]) {
+      refs[bk].push_back(rs);
+    } else if (bd <= su.ref_radius_m && dyaw <= su.ref_yaw_deg) {
+      if (ref_count[bk]++ % 2 == 0) refs[bk].push_back(rs);
       else ref_tests.push_back({rs, p, b});
     } else if (bd <= su.nonref_radius_m) {
       nonref.push_back({rs, p, b});

@@ -107,6 +107,7 @@ void setup(CLI::App& app) {
     l->callback([=] {
       KnnSettings st = cfg->empty() ? KnnSettings{} : KnnSettings::fromYaml(*cfg);
       st.max_range_m = *max_range;
+      if (cfg->empty()) st.rotation_search_deg = 46.0;  // samples are within heading_tol_deg of their node
       const auto ex = runKnnLogExperiment(readCarmenLog(*log), *su, st);
       output(ex, *out, *json, {{"experiment", "log"}, {"log", *log}, {"spacing_m", su->spacing_m}});
     });

@@ -58,6 +58,7 @@ struct KnnSettings {
   int icp_iterations = 30;          ///< refined stage 4
   double icp_max_corr_m = 0.5;
   int min_matched_beams = 20;
+  double min_overlap = 0.5;         ///< stage 3: a local map must match this share of the scan's valid beams
   int refine_candidates = 3;        ///< refined stage 4: ICP against the k best local maps (k-NN), best fitness wins
   static KnnSettings fromYaml(const std::string& path);
 };
@@ -171,13 +172,15 @@ KnnExperiment runKnnRoomExperiment(const KnnRoomSetup& setup, const KnnSettings&
                                    const SensorModel& sensor, const ScanNoise& noise);
 
 /// Real-data variant on a corrected CARMEN log (poses = ground truth): nodes every `spacing_m`
-/// along the trajectory (a scan becomes a node when no node lies within spacing_m); its reference
+/// along the trajectory (a scan becomes a node when no node with a heading within heading_tol_deg
+/// lies within spacing_m: corridors driven both ways get a node per direction); its reference
 /// scans are the scans within `ref_radius_m` / `ref_yaw_deg` of it (every other one; the rest are
 /// the reference test samples); non-reference samples are scans between ref_radius_m and
 /// `nonref_radius_m` from their nearest node (at most `max_samples` per set, evenly thinned).
 struct KnnLogSetup {
   double spacing_m = 1.0;
-  double ref_radius_m = 0.10;
+  double heading_tol_deg = 45.0;      ///< nodes per position and driving direction; samples match nodes within this
+  double ref_radius_m = 0.20;
   double ref_yaw_deg = 10.0;
   double nonref_radius_m = 0.5;
   int max_samples = 400;
