@@ -37,7 +37,8 @@ Pose3 rigidFromMatrix(const std::vector<double>& v) {
   if (v.size() == 16 && (M.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-9)
     throw InvalidInput("rigid transform: last row must be 0 0 0 1");
   const Eigen::Matrix3d R = M.block<3, 3>(0, 0);
-  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).norm() > 1e-6 || R.determinant() < 0)
+  // 1e-4 admits matrices printed with 6 digits (e.g. KITTI text); they are re-orthonormalised below
+  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).norm() > 1e-4 || R.determinant() < 0)
     throw InvalidInput("rigid transform: rotation part is not orthonormal with determinant +1");
   return orthonormalized(M);
 }

@@ -67,7 +67,7 @@ private:
 };
 
 /// Parses a rigid transform from a YAML-like list: 16 numbers (row-major 4x4, last row 0 0 0 1,
-/// orthonormal rotation within 1e-6) or 12 (row-major 3x4). Throws InvalidInput.
+/// orthonormal rotation within 1e-4, then re-orthonormalised) or 12 (row-major 3x4). Throws InvalidInput.
 Pose3 rigidFromMatrix(const std::vector<double>& values);
 
 }  // namespace vdbloc
