@@ -37,17 +37,31 @@ Sys ndtLinearizeCpu(const NdtLevel& L, const std::vector<Eigen::Vector4f>& src, 
     int vi, vj, vk;
     kern::voxelCoord(q.x(), q.y(), q.z(), inv, vi, vj, vk);
     const Eigen::Vector3d p = src[i].head<3>().cast<double>();
-    long hits = 0;
-    for (int o = 0; o < no; ++o) {
-      const int v = kern::voxelLookup(tab, vi + off[o][0], vj + off[o][1], vk + off[o][2]);
-      if (v < 0) continue;
-      const std::size_t u = static_cast<std::size_t>(v);
-      kern::linearizeNdt<double>(R, t, p, L.mean_d[u], L.icov[u], L.d1, L.d2, hessian, acc);
-      ++hits;
+    const Eigen::Vector3d qd = R * p + t;
+    Eigen::Vector3d g3 = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d M3 = Eigen::Matrix3d::Zero();
+    bool hit = false, contributed = false;
+    if (neighbor_mode == L.neighbor_mode) {  // precomputed neighbourhood: one lookup
+      const int* list = nullptr;
+      const int cnt = L.neighbors(vi, vj, vk, &list);
+      for (int c = 0; c < cnt; ++c) {
+        const std::size_t u = static_cast<std::size_t>(list[c]);
+        hit = true;
+        contributed |= kern::ndtAccumulateVoxel<double>(qd, L.mean_d[u], L.icov[u], L.d1, L.d2, acc.e, g3, M3,
+                                                         acc.r2, acc.r2_euclid);
+      }
+    } else {
+      for (int o = 0; o < no; ++o) {
+        const int v = kern::voxelLookup(tab, vi + off[o][0], vj + off[o][1], vk + off[o][2]);
+        if (v < 0) continue;
+        const std::size_t u = static_cast<std::size_t>(v);
+        hit = true;
+        contributed |= kern::ndtAccumulateVoxel<double>(qd, L.mean_d[u], L.icov[u], L.d1, L.d2, acc.e, g3, M3,
+                                                         acc.r2, acc.r2_euclid);
+      }
     }
-    // linearizeNdt counts one inlier per (point, voxel); count points instead
-    acc.inliers -= hits;
-    acc.inliers += hits > 0 ? 1 : 0;
+    if (hit) acc.inliers += 1;
+    if (contributed) kern::ndtPointToSystem<double>(R, p, g3, M3, hessian, acc);
   });
   return sys;
 }

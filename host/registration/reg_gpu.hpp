@@ -25,22 +25,41 @@ class GpuTarget {
 public:
   virtual ~GpuTarget() = default;
   virtual Backend backend() const = 0;
-  virtual void correspondences(const std::vector<Eigen::Vector4f>& src, const Pose3& T, double max_dist,
-                               std::vector<int>& corr) = 0;
-  virtual kern::LinearSystem<double> ndtLinearize(int level, const std::vector<Eigen::Vector4f>& src, const Pose3& T,
-                                                  int neighbor_mode, bool hessian) = 0;
+  /// Uploads the source once per alignment; the calls below use it.
+  virtual void setSource(const std::vector<Eigen::Vector4f>& src) = 0;
+  /// Exact nearest target point within max_dist of T * src[i], or -1.
+  virtual void correspondences(const Pose3& T, double max_dist, std::vector<int>& corr) = 0;
+  /// NDT score (e), gradient (b), Hessian (H, if hessian) and inliers at T for NDT level `level`
+  /// with the level's precomputed neighbourhood lists.
+  virtual kern::LinearSystem<double> ndtLinearize(int level, const Pose3& T, bool hessian) = 0;
 };
 
 /// Uploads the target. Throws BackendUnavailable when the backend is not built.
 std::shared_ptr<GpuTarget> makeGpuTarget(Backend b, const GpuTargetData& data);
 
-inline void gpuCorrespondences(GpuTarget& g, const std::vector<Eigen::Vector4f>& src, const Pose3& T, double max_dist,
-                               std::vector<int>& corr) {
-  g.correspondences(src, T, max_dist, corr);
+/// Sums per-workgroup float records (32 floats: H upper triangle 21, b 6, e, inliers) in double.
+inline kern::LinearSystem<double> sumPartials(const std::vector<float>& rec, std::size_t groups) {
+  kern::LinearSystem<double> s;
+  for (std::size_t g = 0; g < groups; ++g) {
+    const float* r = rec.data() + 32 * g;
+    int t = 0;
+    for (int a = 0; a < 6; ++a)
+      for (int b = a; b < 6; ++b) {
+        s.H(a, b) += r[t];
+        if (a != b) s.H(b, a) += r[t];
+        ++t;
+      }
+    for (int a = 0; a < 6; ++a) s.b(a) += r[21 + a];
+    s.e += r[27];
+    s.inliers += static_cast<long>(r[28] + 0.5f);
+  }
+  return s;
 }
-inline kern::LinearSystem<double> gpuNdtLinearize(GpuTarget& g, int level, const std::vector<Eigen::Vector4f>& src,
-                                                  const Pose3& T, const RegistrationSettings& s, bool hessian) {
-  return g.ndtLinearize(level, src, T, static_cast<int>(s.ndt_neighbors), hessian);
+/// Row-major [R | t] in float.
+inline void rigidRows(const Pose3& T, float* m12) {
+  const Eigen::Matrix4d M = T.matrix();
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 4; ++j) m12[i * 4 + j] = static_cast<float>(M(i, j));
 }
 
 // CPU NDT reference (host/registration/ndt_cpu.cpp)

@@ -33,13 +33,37 @@ struct NdtLevel {
   std::vector<Eigen::Matrix3d> icov;       // double copy for the CPU path
   std::vector<Eigen::Vector3d> mean_d;
   std::vector<Eigen::Vector3d> normal;     // smallest-eigenvalue direction (degeneracy report)
-  VoxelTable table;
+  VoxelTable table;                        // voxel coordinate -> Gaussian index
+  // Neighbourhood lists (CSR) for `neighbor_mode`: cell coordinate -> cell index c, whose
+  // Gaussians are cell_voxels[cell_start[c] .. cell_start[c+1]). One lookup per point instead of
+  // 7 or 27. Shared with the GPU paths.
+  int neighbor_mode = -1;
+  VoxelTable cell_table;
+  std::vector<int> cell_start;
+  std::vector<int> cell_voxels;
+  /// Gaussians scoring a point in cell (i, j, k): returns count and sets *first (or 0).
+  int neighbors(int i, int j, int k, const int** first) const {
+    const int c = cell_table.find(i, j, k);
+    if (c < 0) return 0;
+    *first = cell_voxels.data() + cell_start[static_cast<std::size_t>(c)];
+    return cell_start[static_cast<std::size_t>(c) + 1] - cell_start[static_cast<std::size_t>(c)];
+  }
 };
 
 /// Builds NDT voxels: Gaussians of the points of each voxel with >= min_points, covariance
 /// eigenvalues clamped to >= min_eigen_ratio * largest (PCL's regularisation).
 NdtLevel buildNdtLevel(const std::vector<Eigen::Vector4f>& pts, double resolution, int min_points,
-                       double min_eigen_ratio, double outlier_ratio);
+                       double min_eigen_ratio, double outlier_ratio, int neighbor_mode = 1);
+
+/// Target points bucketed in cells of edge `cell` (CSR, same table type as the NDT cells): the
+/// GPU correspondence search looks at the 27 cells around a query.
+struct PointGrid {
+  double cell = 1.0;
+  VoxelTable table;
+  std::vector<int> start;   // cells + 1
+  std::vector<int> points;  // point indices grouped by cell
+};
+PointGrid buildPointGrid(const std::vector<Eigen::Vector4f>& pts, double cell);
 
 /// Per-point covariance from k neighbours (kd-tree over the same points). With plane
 /// regularisation, eigenvalues are replaced by (eps, 1, 1) (GICP); normals = smallest eigenvector.

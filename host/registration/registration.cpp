@@ -171,7 +171,8 @@ void Registration::Impl::buildTarget() {
     for (double res : resolutions()) {
       if (!(res > 0.0)) throw InvalidInput("registration: NDT resolution must be > 0");
       ndt.push_back(reg::buildNdtLevel(tgt, res, std::max(3, s.ndt_min_points_per_voxel),
-                                       s.ndt_covariance_min_eigen_ratio, s.ndt_outlier_ratio));
+                                       s.ndt_covariance_min_eigen_ratio, s.ndt_outlier_ratio,
+                                       static_cast<int>(s.ndt_neighbors)));
       if (ndt.back().coords.size() < 3)
         throw InvalidInput("registration: NDT target has " + std::to_string(ndt.back().coords.size()) +
                            " voxels with >= " + std::to_string(s.ndt_min_points_per_voxel) +
@@ -201,7 +202,8 @@ void Registration::setSettings(const RegistrationSettings& settings) {
                               impl_->resolutions() != impl_->built_res ||
                               old.ndt_min_points_per_voxel != settings.ndt_min_points_per_voxel ||
                               old.ndt_covariance_min_eigen_ratio != settings.ndt_covariance_min_eigen_ratio ||
-                              old.ndt_outlier_ratio != settings.ndt_outlier_ratio;
+                              old.ndt_outlier_ratio != settings.ndt_outlier_ratio ||
+                              old.ndt_neighbors != settings.ndt_neighbors;
   if (target_changed && impl_->has_cloud) impl_->buildTarget();
   if (old.backend != settings.backend) impl_->gpu.reset();
 }
@@ -316,6 +318,14 @@ Pose3 levenbergMarquardt(const Problem& P, Pose3 T, int& iterations, bool& conve
   for (int it = 0; it < s.max_iterations; ++it) {
     iterations += 1;
     if (sys.inliers < 6) return T;
+    // converged when the Newton step itself (minimal damping) is below the eps: robust to the
+    // damping shrinking steps and to float noise in GPU-evaluated costs
+    Vec6 d0;
+    if (solveStep(sys.H, sys.b, s.dof, s.lm_initial_lambda, d0) && smallStep(d0, s)) {
+      T = retract(T, d0);
+      converged = true;
+      return T;
+    }
     bool accepted = false;
     Vec6 d = Vec6::Zero();
     double used_lambda = lambda;
@@ -347,11 +357,7 @@ Pose3 levenbergMarquardt(const Problem& P, Pose3 T, int& iterations, bool& conve
       converged = true;
       return T;
     }
-    // a small step only means convergence when it was not shrunk by damping
-    if (smallStep(d, s) && used_lambda <= 10.0 * s.lm_initial_lambda) {
-      converged = true;
-      return T;
-    }
+    (void)used_lambda;
   }
   return T;
 }
@@ -469,6 +475,11 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
       if (!gpu) gpu = makeGpuTarget(backend, GpuTargetData{&tgt, &ndt, s.max_correspondence_distance_m});
       g = gpu;
     }
+    std::unique_lock<std::mutex> gpu_lock(gpu_mutex, std::defer_lock);  // one alignment at a time per device target
+    if (g) {
+      gpu_lock.lock();
+      g->setSource(src);
+    }
 
     Problem P;
     P.s = &s;
@@ -490,7 +501,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     double corr_ms = 0.0, lin_ms = 0.0;
     auto correspondences = [&](const Pose3& T) {
       const auto t0 = Clock::now();
-      if (g) gpuCorrespondences(*g, src, T, s.max_correspondence_distance_m, corr);
+      if (g) g->correspondences(T, s.max_correspondence_distance_m, corr);
       else corrCpu(T, corr);
       corr_ms += msSince(t0);
     };
@@ -565,7 +576,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
       case RegistrationMethod::Ndt:
         P.eval = [&](const Pose3& T, bool hess) {
           const auto t0 = Clock::now();
-          Sys sys = g ? gpuNdtLinearize(*g, static_cast<int>(level - ndt.data()), src, T, s, hess)
+          Sys sys = g ? g->ndtLinearize(static_cast<int>(level - ndt.data()), T, hess)
                       : ndtLinearizeCpu(*level, src, T, static_cast<int>(s.ndt_neighbors), hess);
           lin_ms += msSince(t0);
           return sys;

@@ -26,7 +26,7 @@ void VoxelTable::build(const std::vector<Eigen::Vector3i>& coords) {
 }
 
 NdtLevel buildNdtLevel(const std::vector<Eigen::Vector4f>& pts, double resolution, int min_points,
-                       double min_eigen_ratio, double outlier_ratio) {
+                       double min_eigen_ratio, double outlier_ratio, int neighbor_mode) {
   NdtLevel L;
   L.resolution = resolution;
   kern::ndtConstants<double>(resolution, outlier_ratio, L.d1, L.d2);
@@ -82,7 +82,73 @@ NdtLevel buildNdtLevel(const std::vector<Eigen::Vector4f>& pts, double resolutio
     s = e;
   }
   L.table.build(L.coords);
+  // neighbourhood lists: Gaussian v scores the cells c with c - coord(v) in the offset set
+  // (the offsets are symmetric, so this is the same as "cell c looks at c + offsets")
+  int off[27][3];
+  const int no = ndtNeighborOffsets(neighbor_mode, off);
+  L.neighbor_mode = neighbor_mode;
+  struct Entry {
+    int i, j, k, v;
+  };
+  std::vector<Entry> entries;
+  entries.reserve(L.coords.size() * static_cast<std::size_t>(no));
+  for (std::size_t v = 0; v < L.coords.size(); ++v)
+    for (int o = 0; o < no; ++o)
+      entries.push_back({L.coords[v].x() + off[o][0], L.coords[v].y() + off[o][1], L.coords[v].z() + off[o][2],
+                         static_cast<int>(v)});
+  std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) {
+    if (a.i != b.i) return a.i < b.i;
+    if (a.j != b.j) return a.j < b.j;
+    if (a.k != b.k) return a.k < b.k;
+    return a.v < b.v;
+  });
+  std::vector<Eigen::Vector3i> cells;
+  L.cell_start.clear();
+  L.cell_voxels.resize(entries.size());
+  for (std::size_t e = 0; e < entries.size(); ++e) {
+    if (e == 0 || entries[e].i != entries[e - 1].i || entries[e].j != entries[e - 1].j ||
+        entries[e].k != entries[e - 1].k) {
+      cells.emplace_back(entries[e].i, entries[e].j, entries[e].k);
+      L.cell_start.push_back(static_cast<int>(e));
+    }
+    L.cell_voxels[e] = entries[e].v;
+  }
+  L.cell_start.push_back(static_cast<int>(entries.size()));
+  L.cell_table.build(cells);
   return L;
+}
+
+PointGrid buildPointGrid(const std::vector<Eigen::Vector4f>& pts, double cell) {
+  PointGrid G;
+  G.cell = cell;
+  const float inv = static_cast<float>(1.0 / cell);
+  struct Item {
+    int i, j, k, idx;
+  };
+  std::vector<Item> items(pts.size());
+  for (std::size_t n = 0; n < pts.size(); ++n) {
+    int i, j, k;
+    kern::voxelCoord(pts[n].x(), pts[n].y(), pts[n].z(), inv, i, j, k);
+    items[n] = {i, j, k, static_cast<int>(n)};
+  }
+  std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
+    if (a.i != b.i) return a.i < b.i;
+    if (a.j != b.j) return a.j < b.j;
+    if (a.k != b.k) return a.k < b.k;
+    return a.idx < b.idx;
+  });
+  std::vector<Eigen::Vector3i> cells;
+  G.points.resize(items.size());
+  for (std::size_t e = 0; e < items.size(); ++e) {
+    if (e == 0 || items[e].i != items[e - 1].i || items[e].j != items[e - 1].j || items[e].k != items[e - 1].k) {
+      cells.emplace_back(items[e].i, items[e].j, items[e].k);
+      G.start.push_back(static_cast<int>(e));
+    }
+    G.points[e] = items[e].idx;
+  }
+  G.start.push_back(static_cast<int>(items.size()));
+  G.table.build(cells);
+  return G;
 }
 
 void estimateCovariances(const std::vector<Eigen::Vector4f>& pts, const KdTree& tree, int k, double eps,

@@ -103,7 +103,7 @@ struct RegistrationSettings {
   double ndt_outlier_ratio = 0.55;           ///< Magnusson's mixture outlier ratio (PCL default)
   int ndt_min_points_per_voxel = 6;          ///< voxels with fewer points are dropped (PCL uses 6)
   double ndt_covariance_min_eigen_ratio = 0.01;  ///< covariance eigenvalues are clamped to >= ratio * max
-  NdtNeighbors ndt_neighbors = NdtNeighbors::Direct7;  ///< voxels that score each point
+  NdtNeighbors ndt_neighbors = NdtNeighbors::Direct27;  ///< voxels that score each point (27: smoothest score, fewest iterations)
 
   // --- direct (distance field) -------------------------------------------------------------
   double direct_max_distance_m = 0.5;  ///< points whose |distance| exceeds this are outliers

@@ -162,46 +162,68 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void ndtConstants(S resolution, S outlier_ratio, S&
   d2 = S(-2) * log((-log(c1 * exp(S(-0.5)) + c2) - d3) / d1);
 }
 
-/// NDT point-to-distribution term, cost f = d1 exp(-d2/2 x^T Si x), x = q - mean (d1 < 0, so
-/// f is the negative PCL score). Adds f, its gradient and (if want_hessian) its exact Hessian
-/// w.r.t. delta; also the Gauss-Newton pieces for the covariance (r2 += x^T Si x).
+/// NDT, per (point, voxel) term f = d1 exp(-d2/2 x^T Si x), x = q - mean (d1 < 0: f is the
+/// negative PCL score). The derivatives of every voxel term of one point share the point Jacobian
+/// J, so they are gathered in 3D first: g3 += c s and M3 += c (Si - d2 s s^T) with s = Si x and
+/// c = -d1 d2 exp(..) > 0; ndtPointToSystem() then adds J^T g3 and J^T M3 J + (second-order term)
+/// once per point. Returns true when the term contributed to the derivatives.
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool ndtAccumulateVoxel(const Eigen::Matrix<S, 3, 1>& q, const Eigen::Matrix<S, 3, 1>& mean,
+                                                     const Eigen::Matrix<S, 3, 3>& icov, S d1, S d2, S& e,
+                                                     Eigen::Matrix<S, 3, 1>& g3, Eigen::Matrix<S, 3, 3>& M3, S& r2,
+                                                     S& r2_euclid) {
+  const Eigen::Matrix<S, 3, 1> x = q - mean;
+  const Eigen::Matrix<S, 3, 1> Six = icov * x;
+  const S m = x.dot(Six);
+  r2 += m;
+  r2_euclid += x.squaredNorm();
+  // terms below e^-18 (1.5e-8) of the peak are dropped (score and derivatives): they change
+  // nothing measurable, and skipping the exp makes the 7/27-voxel neighbourhoods cheap
+  if (d2 * m * S(0.5) > S(18)) return false;
+  const S ex = exp(-d2 * m * S(0.5));
+  e += d1 * ex;
+  const S c = -d1 * d2 * ex;  // > 0
+  g3 += c * Six;
+  M3 += c * (icov - d2 * Six * Six.transpose());
+  return true;
+}
+
+/// Adds the gathered NDT derivatives of one point p (source frame) to the system:
+/// b += J^T g3, H += J^T M3 J + x^T Si d2q/dphi_i dphi_j (with u = R^T g3).
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE void ndtPointToSystem(const Eigen::Matrix<S, 3, 3>& R, const Eigen::Matrix<S, 3, 1>& p,
+                                                   const Eigen::Matrix<S, 3, 1>& g3, const Eigen::Matrix<S, 3, 3>& M3,
+                                                   bool want_hessian, LinearSystem<S>& sys) {
+  const Eigen::Matrix<S, 3, 6> J = pointJacobian<S>(R, p);
+  sys.b += J.transpose() * g3;
+  if (!want_hessian) return;
+  Eigen::Matrix<S, 6, 6> Hp = J.transpose() * M3 * J;
+  // second-order term: d2q/dphi_i dphi_j = R (E_i E_j + E_j E_i) p / 2, E_i = [e_i]x, and
+  // (E_i E_j + E_j E_i) p / 2 = (e_j p_i + e_i p_j) / 2 - delta_ij p, so with u = R^T g3:
+  const Eigen::Matrix<S, 3, 1> u = R.transpose() * g3;
+  const S up = u.dot(p);
+  for (int i = 0; i < 3; ++i) {
+    for (int j = i; j < 3; ++j) {
+      S v = S(0.5) * (u[j] * p[i] + u[i] * p[j]);
+      if (i == j) v -= up;
+      Hp(3 + i, 3 + j) += v;
+      if (i != j) Hp(3 + j, 3 + i) += v;
+    }
+  }
+  sys.H += Hp;
+}
+
+/// One NDT (point, voxel) term with its exact gradient and (if want_hessian) Hessian w.r.t. delta.
 template <typename S>
 VDBLOC_HOSTDEV VDBLOC_INLINE void linearizeNdt(const Eigen::Matrix<S, 3, 3>& R, const Eigen::Matrix<S, 3, 1>& t,
                                                const Eigen::Matrix<S, 3, 1>& p, const Eigen::Matrix<S, 3, 1>& mean,
                                                const Eigen::Matrix<S, 3, 3>& icov, S d1, S d2, bool want_hessian,
                                                LinearSystem<S>& sys) {
-  const Eigen::Matrix<S, 3, 1> x = R * p + t - mean;
-  const Eigen::Matrix<S, 3, 1> Six = icov * x;
-  const S m = x.dot(Six);
-  const S ex = exp(-d2 * m * S(0.5));
-  const S f = d1 * ex;
-  sys.e += f;
-  sys.r2 += m;
-  sys.r2_euclid += x.squaredNorm();
+  Eigen::Matrix<S, 3, 1> g3 = Eigen::Matrix<S, 3, 1>::Zero();
+  Eigen::Matrix<S, 3, 3> M3 = Eigen::Matrix<S, 3, 3>::Zero();
   sys.inliers += 1;
-  // contributions below e^-18 (1.5e-8) of the peak are dropped from the derivatives: they change
-  // nothing measurable and skipping them makes the 7/27-voxel neighbourhoods cheap
-  if (d2 * m * S(0.5) > S(18)) return;
-  const S c = -d1 * d2 * ex;  // > 0
-  const Eigen::Matrix<S, 3, 6> J = pointJacobian<S>(R, p);
-  const Eigen::Matrix<S, 6, 1> a = J.transpose() * Six;  // x^T Si J_i
-  sys.b += c * a;
-  if (!want_hessian) return;
-  Eigen::Matrix<S, 6, 6> Hp = J.transpose() * icov * J - d2 * a * a.transpose();
-  // second-order term x^T Si d2q/dphi_i dphi_j: d2q = R (E_i E_j + E_j E_i) p / 2
-  const Eigen::Matrix<S, 3, 1> u = R.transpose() * Six;  // so x^T Si R v = u^T v
-  // E_i E_j p = e_i x (e_j x p); symmetric part: (e_i (e_j.p) + e_j (e_i.p))/2 - delta_ij p ... use
-  // e_i x (e_j x p) = e_j (e_i . p) - p (e_i . e_j)
-  for (int i = 0; i < 3; ++i) {
-    for (int j = i; j < 3; ++j) {
-      // (E_i E_j + E_j E_i) p / 2 = (e_j p_i + e_i p_j) / 2 - delta_ij p
-      S v = S(0.5) * (u[j] * p[i] + u[i] * p[j]);
-      if (i == j) v -= u.dot(p);
-      Hp(3 + i, 3 + j) += v;
-      if (i != j) Hp(3 + j, 3 + i) += v;
-    }
-  }
-  sys.H += c * Hp;
+  if (ndtAccumulateVoxel<S>(R * p + t, mean, icov, d1, d2, sys.e, g3, M3, sys.r2, sys.r2_euclid))
+    ndtPointToSystem<S>(R, p, g3, M3, want_hessian, sys);
 }
 
 /// Direct method: residual r = d(q) from a distance field with gradient g at q.
