@@ -62,7 +62,7 @@ const float kBracketAhead = 2.0;
 const int kBackSteps = 12;
 const int kFalsiIters = 3;
 const int kExitSteps = 16;
-const float kMidpointBelowCos = 0.5;
+const float kMidpointBelowCos = 0.3;
 
 pnanovdb_buf_t buf;
 pnanovdb_readaccessor_t acc;

@@ -307,7 +307,8 @@ TEST(RaycastCpu, SubmapOnTheRealMap) {
     if (r.hit[i]) {
       ASSERT_GE(r.map_point[i], 0);
       const float dd = (m.points().point(std::size_t(r.map_point[i])) - r.point_map[i].head<3>()).norm();
-      ASSERT_LT(dd, m.surfelRadii()[std::size_t(r.map_point[i])] + 2.f * float(voxel));
+      // grazing hits may sit up to w / min_cos = 4 voxels along the ray from the surface point
+      ASSERT_LT(dd, m.surfelRadii()[std::size_t(r.map_point[i])] + 5.f * float(voxel));
       seen[std::size_t(r.map_point[i])] = 1;
     }
   for (auto k : sub.indices) ASSERT_TRUE(seen[k]);

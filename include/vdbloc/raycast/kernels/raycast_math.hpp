@@ -35,7 +35,7 @@ constexpr float kBracketAhead = 2.0f;  ///< bracket search ends this far past th
 constexpr int kBackSteps = 12;         ///< backward search for the outside, one voxel per step (grazing rays)
 constexpr int kFalsiIters = 3;         ///< Illinois regula-falsi iterations per crossing
 constexpr int kExitSteps = 16;         ///< shell exit search: up to 16 voxels past the entry
-constexpr float kMidpointBelowCos = 0.5f;  ///< below this incidence cosine: entry/exit midpoint, validated
+constexpr float kMidpointBelowCos = 0.3f;  ///< below this incidence cosine: entry/exit midpoint, validated
 
 /// Clips the index-space ray o + t d (|d| = 1) to the box [lo, hi + 1]. Returns false if empty.
 VDBLOC_HOSTDEV VDBLOC_INLINE bool clipToBox(const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, const int* lo,

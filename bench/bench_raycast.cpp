@@ -1,0 +1,246 @@
+// Virtual scanner throughput and latency (docs/benchmarks.md, ## raycast):
+//   rays/s per backend for VLP-16 (28,800 rays) and OS0-128 (131,072 rays), one pose and a batch of
+//   64, on hdl_map and on a map built from balm_seq scans + poses; the naive NanoVDB ZeroCrossing
+//   march on the same grid and rays in the same run; submap extraction latency (raycast vs radius
+//   crop); map build time and grid bytes per map point.
+// Data: $VDBLOC_DATA_DIR (else the configured ../shared/data); absent data -> the benchmark is
+// skipped with a message. Vulkan runs only on a non-CPU device unless VDBLOC_BENCH_VULKAN=1 (lavapipe
+// is far too slow for these ray counts). VDBLOC_BENCH_MAPS=hdl,balm picks the maps.
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <unordered_map>
+
+#include "vdbloc/core/transform.hpp"
+#include "vdbloc/io/point_cloud_io.hpp"
+#include "vdbloc/io/trajectory_io.hpp"
+#include "vdbloc/raycast/virtual_scanner.hpp"
+
+using namespace vdbloc;
+namespace fs = std::filesystem;
+
+namespace {
+
+fs::path dataDir() {
+  if (const char* e = std::getenv("VDBLOC_DATA_DIR")) return e;
+  return VDBLOC_BENCH_DATA_DIR;
+}
+
+struct BenchMap {
+  LevelSetMap map;
+  std::vector<Pose3> poses;  // 64 sensor poses
+  std::string error;         // non-empty: skip with this message
+  double build_ms = 0.0;
+  std::size_t input_points = 0;
+};
+
+/// Voxel-hash downsampling (one point per cell, the first).
+PointCloud downsample(const PointCloud& c, float cell) {
+  std::unordered_map<std::uint64_t, std::size_t> seen;
+  PointCloud out;
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    const Eigen::Vector3f p = c.point(i);
+    if (!p.allFinite()) continue;
+    const auto k = [&](float x) { return std::uint64_t(std::int64_t(std::floor(x / cell)) + (1 << 20)) & 0x1fffff; };
+    const std::uint64_t key = (k(p.x()) << 42) | (k(p.y()) << 21) | k(p.z());
+    if (seen.emplace(key, i).second) out.push_back(p);
+  }
+  return out;
+}
+
+BenchMap makeHdl() {
+  BenchMap b;
+  const fs::path f = dataDir() / "hdl_map/map2.pcd";
+  if (!fs::exists(f)) {
+    b.error = "hdl_map not found at " + f.string() + " (set VDBLOC_DATA_DIR)";
+    return b;
+  }
+  const PointCloud c = readPointCloud(f.string());
+  b.input_points = c.size();
+  LevelSetBuildSettings s;  // defaults: 5 cm
+  s.source = f.string();
+  const auto t0 = std::chrono::steady_clock::now();
+  b.map = LevelSetMap::build(c, s);
+  b.build_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  for (int k = 0; k < 64; ++k) {  // a ring of poses around the site centre, sensor 0.2 m up, varying heading
+    const double a = 2.0 * M_PI * k / 64.0;
+    b.poses.push_back(poseFromXYZRPY(6.0 * std::cos(a), 6.0 * std::sin(a), 0.2, 0.0, 0.0, a + 0.5));
+  }
+  return b;
+}
+
+BenchMap makeBalm() {
+  BenchMap b;
+  const fs::path dir = dataDir() / "balm_seq";
+  if (!fs::exists(dir / "poses.txt")) {
+    b.error = "balm_seq not found at " + dir.string() + " (set VDBLOC_DATA_DIR)";
+    return b;
+  }
+  const Trajectory traj = readTrajectory((dir / "poses.txt").string(), TrajectoryFormat::Balm);
+  PointCloud acc;
+  for (std::size_t i = 0; i < traj.size(); i += 10) {  // every 10th scan (2 Hz -> one per 5 s)
+    char name[32];
+    std::snprintf(name, sizeof name, "scan_%03zu.pcd", i);
+    ReadOptions ro;
+    ro.non_finite = NonFinitePolicy::Drop;
+    PointCloud s = readPointCloud((dir / name).string(), ro);
+    PointCloud near;  // stray returns at hundreds of metres (PEERS) are dropped
+    for (std::size_t k = 0; k < s.size(); ++k)
+      if (s.point(k).norm() < 60.f) near.push_back(s.point(k));
+    acc.append(transformCloud(near, traj[i].T));
+  }
+  const PointCloud ds = downsample(acc, 0.05f);
+  b.input_points = ds.size();
+  LevelSetBuildSettings s;
+  s.source = dir.string() + " (every 10th scan, 5 cm downsampled)";
+  const auto t0 = std::chrono::steady_clock::now();
+  b.map = LevelSetMap::build(ds, s);
+  b.build_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  for (std::size_t k = 0; k < 64; ++k) b.poses.push_back(traj[std::min(traj.size() - 1, k)].T);
+  return b;
+}
+
+const BenchMap& benchMap(const std::string& name) {
+  static std::mutex mu;
+  static std::map<std::string, std::unique_ptr<BenchMap>> cache;
+  std::lock_guard<std::mutex> lock(mu);
+  auto& slot = cache[name];
+  if (!slot) {
+    try {
+      slot = std::make_unique<BenchMap>(name == "hdl" ? makeHdl() : makeBalm());
+    } catch (const std::exception& e) {
+      slot = std::make_unique<BenchMap>();
+      slot->error = e.what();
+    }
+  }
+  return *slot;
+}
+
+bool backendRunnable(Backend b, std::string* why) {
+  if (b == Backend::Cuda) {
+    const auto s = cudaStatus();
+    if (!s.available) *why = "CUDA unavailable: " + s.reason;
+    return s.available;
+  }
+  if (b == Backend::Vulkan) {
+    const auto s = vulkanStatus(true);
+    if (!s.available) {
+      *why = "Vulkan unavailable: " + s.reason;
+      return false;
+    }
+    const char* e = std::getenv("VDBLOC_BENCH_VULKAN");
+    if (s.cpu_device && !(e && std::string(e) == "1")) {
+      *why = "Vulkan device is a CPU implementation (" + s.device + "); set VDBLOC_BENCH_VULKAN=1 to run";
+      return false;
+    }
+  }
+  return true;
+}
+
+void BM_Raycast(benchmark::State& st, std::string map_name, std::string sensor, int batch, Backend backend, bool naive) {
+  std::string why;
+  if (!backendRunnable(backend, &why)) return st.SkipWithError(why.c_str());
+  const BenchMap& bm = benchMap(map_name);
+  if (!bm.error.empty()) return st.SkipWithError(bm.error.c_str());
+  RaycastSettings rs;
+  rs.naive_zero_crossing = naive;
+  rs.want_points = false;  // ranges + normals: what particle filters / scan matching consume
+  rs.want_map_points = false;
+  VirtualScanner vs(bm.map, SensorModel::preset(sensor), backend, rs);
+  const std::vector<Pose3> poses(bm.poses.begin(), bm.poses.begin() + batch);
+  ScanResult r = vs.castBatch(poses);  // warm-up (uploads, pipeline JIT)
+  double kernel_ms = 0.0;
+  std::size_t hits = 0;
+  for (auto _ : st) {
+    r = vs.castBatch(poses);
+    kernel_ms += r.kernel_ms;
+    hits = r.hitCount();
+    benchmark::DoNotOptimize(r.range_m.data());
+  }
+  const double rays = double(r.size());
+  st.counters["rays"] = rays;
+  st.counters["hit_frac"] = double(hits) / rays;
+  st.counters["rays_per_s"] = benchmark::Counter(rays * double(st.iterations()), benchmark::Counter::kIsRate);
+  st.counters["kernel_Mrays_per_s"] = rays * double(st.iterations()) / (kernel_ms * 1e3);
+}
+
+void BM_Submap(benchmark::State& st, std::string map_name, Backend backend, bool radius_crop) {
+  std::string why;
+  if (!backendRunnable(backend, &why)) return st.SkipWithError(why.c_str());
+  const BenchMap& bm = benchMap(map_name);
+  if (!bm.error.empty()) return st.SkipWithError(bm.error.c_str());
+  const SensorModel s = SensorModel::preset("os0-128");
+  VirtualScanner vs(bm.map, s, backend);
+  Submap sub = radius_crop ? radiusCropSubmap(bm.map, bm.poses[0], 20.f) : vs.extractSubmap(bm.poses[0]);
+  double kernel_ms = 0.0;
+  std::size_t k = 0;
+  for (auto _ : st) {
+    const Pose3& T = bm.poses[k++ % bm.poses.size()];
+    sub = radius_crop ? radiusCropSubmap(bm.map, T, 20.f) : vs.extractSubmap(T);
+    kernel_ms += sub.kernel_ms;
+    benchmark::DoNotOptimize(sub.indices.data());
+  }
+  st.counters["points"] = double(sub.indices.size());
+  st.counters["kernel_ms"] = kernel_ms / double(st.iterations());
+}
+
+void BM_MapBuild(benchmark::State& st, std::string map_name) {
+  for (auto _ : st) {
+    const BenchMap& bm = benchMap(map_name);  // built once; the time is the first build's
+    if (!bm.error.empty()) return st.SkipWithError(bm.error.c_str());
+    st.SetIterationTime(bm.build_ms / 1e3);
+  }
+  const BenchMap& bm = benchMap(map_name);
+  if (!bm.error.empty()) return;
+  const LevelSetMapInfo& i = bm.map.info();
+  st.counters["build_s"] = bm.build_ms / 1e3;
+  st.counters["map_points"] = double(i.point_count);
+  st.counters["active_voxels"] = double(i.active_voxels);
+  st.counters["grid_MB"] = double(i.grid_bytes) / 1e6;
+  st.counters["grid_bytes_per_point"] = double(i.grid_bytes) / double(i.point_count);
+  st.counters["all_grids_bytes_per_point"] = double(i.grid_bytes + i.index_grid_bytes) / double(i.point_count);
+}
+
+struct Registrar {
+  Registrar() {
+    std::vector<std::string> maps = {"hdl", "balm"};
+    if (const char* e = std::getenv("VDBLOC_BENCH_MAPS")) {
+      maps.clear();
+      std::string s = e;
+      for (std::size_t p = 0; p <= s.size();) {
+        const std::size_t q = std::min(s.find(',', p), s.size());
+        if (q > p) maps.push_back(s.substr(p, q - p));
+        p = q + 1;
+      }
+    }
+    const std::pair<const char*, Backend> backends[] = {{"cpu", Backend::Cpu}, {"cuda", Backend::Cuda}, {"vulkan", Backend::Vulkan}};
+    for (const auto& m : maps) {
+      benchmark::RegisterBenchmark(("BM_MapBuild/" + m).c_str(), BM_MapBuild, m)
+          ->Iterations(1)->UseManualTime()->Unit(benchmark::kMillisecond);
+      for (const auto& [bname, b] : backends)
+        for (const char* sensor : {"vlp16", "os0-128"})
+          for (int batch : {1, 64})
+            for (bool naive : {false, true}) {
+              const std::string n = "BM_Raycast/" + m + "/" + sensor + "/poses:" + std::to_string(batch) + "/" + bname +
+                                    (naive ? "/naive_zero_crossing" : "/refined");
+              auto* bm = benchmark::RegisterBenchmark(n.c_str(), BM_Raycast, m, std::string(sensor), batch, b, naive);
+              bm->Unit(benchmark::kMillisecond)->UseRealTime();
+              if (b == Backend::Cpu && batch > 1) bm->Iterations(1);  // 1.8M-8.4M rays: one pass is enough
+            }
+      for (const auto& [bname, b] : backends)
+        benchmark::RegisterBenchmark(("BM_Submap/" + m + "/os0-128/raycast/" + bname).c_str(), BM_Submap, m, b, false)
+            ->Unit(benchmark::kMicrosecond)->UseRealTime();
+      benchmark::RegisterBenchmark(("BM_Submap/" + m + "/radius_crop_20m/cpu").c_str(), BM_Submap, m, Backend::Cpu, true)
+          ->Unit(benchmark::kMicrosecond)->UseRealTime();
+    }
+  }
+} registrar;
+
+}  // namespace
