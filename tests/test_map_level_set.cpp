@@ -155,6 +155,8 @@ TEST(MapLevelSet, CliBuildInfoRaycast) {
   EXPECT_DOUBLE_EQ(j["voxel_m"].get<double>(), 0.05);
   ASSERT_EQ(std::system((cli + " map info " + nvdb + " --json > " + js).c_str()), 0);
   EXPECT_GT(nlohmann::json::parse(readAll(js))["active_voxels"].get<std::size_t>(), 1000u);
+  ASSERT_EQ(std::system((cli + " info " + nvdb + " --json > " + js).c_str()), 0);
+  EXPECT_EQ(nlohmann::json::parse(readAll(js))["kind"], "vdbloc level-set map");
   ASSERT_EQ(std::system((cli + " raycast --map " + nvdb + " --sensor vlp16 --pose -3 0 0 0 0 0 --backend cpu -o " +
                          hits + " --json > " + js).c_str()), 0);
   j = nlohmann::json::parse(readAll(js));

@@ -5,6 +5,7 @@
 #include <iostream>
 
 #include "command.hpp"
+#include "info_handlers.hpp"
 #include "map_command.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
@@ -88,6 +89,15 @@ void setupInfo(CLI::App& app) {
   });
 }
 
+// `vdbloc info MAP.nvdb [--json]`
+bool nvdbInfo(const std::string& path, bool json) {
+  const LevelSetMap m = LevelSetMap::load(path);
+  if (json) std::cout << mapInfoJson(m, path).dump() << "\n";
+  else std::cout << mapInfoText(m, path);
+  return true;
+}
+
+VDBLOC_REGISTER_INFO_HANDLER(".nvdb", nvdbInfo);
 VDBLOC_REGISTER_COMMAND("map build", setupBuild);
 VDBLOC_REGISTER_COMMAND("map info", setupInfo);
 }  // namespace
