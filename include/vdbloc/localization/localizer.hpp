@@ -16,9 +16,13 @@
 ///    corrections do not oscillate, and it stayed within the time budget (optional rejection).
 /// 5. **publish**: the accepted match (status Ok), or the prediction (status Rejected / Lost) with
 ///    an inflated covariance. After `max_consecutive_rejections` rejections, **re-localize**: score
-///    many candidate poses around the last good one by comparing the scan's range image with
-///    batched virtual scans (VirtualScanner::castBatch), refine the best few by registration, and
-///    accept the best one that passes the gate (status Recovered).
+///    many candidate poses around the last good one (and the prediction) with batched virtual
+///    scans: the scan's own ray directions (search_rays subsampled points) are cast from every
+///    candidate in one VirtualScanner::castRays launch and the candidate is scored by the share of
+///    rays whose virtual range agrees with the measured one; coarse-to-fine (grid, then around the
+///    best few), then the best few are refined by registration and the best one passing the gate
+///    is accepted (status Recovered). Each failed attempt widens the search (search_growth), up to
+///    search_max_levels, so a kidnapped robot is found again.
 ///
 /// Frames: scans are in the LiDAR frame; published poses are T_world_lidar (world = map frame).
 /// Odometry is passed as T_odom_lidar (any fixed odom frame; only deltas are used).
@@ -101,7 +105,7 @@ struct LocalizerConfig {
   double submap_refresh_deg = 15.0;   ///< ... or turned this much since the last extraction [deg]
   int raycast_beam_stride = 1;        ///< raycast submap: use every n-th beam of the sensor model
   int raycast_column_stride = 2;      ///< raycast submap: use every n-th column
-  int raycast_dilate_voxels = 1;      ///< also take map points in voxels this close to a hit voxel
+  double map_voxel_m = 0.1;           ///< radius / whole submaps: the map points are downsampled once to this (0 = none) [m]
 
   // --- registration ------------------------------------------------------------------------
   RegistrationSettings registration = defaultRegistration();  ///< method and its settings
@@ -126,11 +130,13 @@ struct LocalizerConfig {
   double search_step_m = 0.5;         ///< candidate grid step [m]
   double search_yaw_range_deg = 30.0; ///< candidate yaw within +/- this of the last good yaw [deg]
   double search_yaw_step_deg = 10.0;  ///< candidate yaw step [deg]
-  int search_beam_stride = 2;         ///< candidate scoring: every n-th beam of the sensor model
-  int search_column_stride = 8;       ///< candidate scoring: every n-th column
   double search_range_tolerance_m = 0.3;  ///< a ray agrees when |observed - virtual range| < this [m]
   int search_refine_top_k = 3;        ///< best candidates refined by registration
-  int search_batch = 64;              ///< poses per castBatch call
+  int search_rays = 600;              ///< scan rays (subsampled scan points) cast per candidate
+  int search_keep = 5;                ///< coarse candidates kept for the fine stage of the search
+  double search_growth = 2.0;         ///< after each failed re-localization the search radius, step and yaw range grow by this
+  int search_max_levels = 4;          ///< ... at most this many times (then the largest search repeats)
+  double min_search_score = 0.3;      ///< a candidate whose ray agreement is below this is never refined
 
   // --- initialization ----------------------------------------------------------------------
   bool global_search = false;         ///< without an initial pose: search the whole map
@@ -214,9 +220,11 @@ public:
   LocalizationResult process(const PointCloud& scan_lidar, const std::optional<Pose3>& T_odom_lidar = std::nullopt);
 
   /// Scores candidate poses (T_world_lidar) against a scan with batched virtual scans: the share
-  /// of the scan's range-image rays whose virtual range agrees within search_range_tolerance_m.
+  /// of the scan's rays (search_rays subsampled points) whose virtual range agrees within
+  /// `tolerance_m` (<= 0: search_range_tolerance_m). One castRays launch for all candidates.
   /// Needs a level set. Exposed for tests and benchmarks.
-  std::vector<double> scoreCandidates(const PointCloud& scan_lidar, const std::vector<Pose3>& candidates) const;
+  std::vector<double> scoreCandidates(const PointCloud& scan_lidar, const std::vector<Pose3>& candidates,
+                                      double tolerance_m = 0.0) const;
 
 private:
   struct Impl;

@@ -1,0 +1,445 @@
+// The localization pipeline: predict -> submap -> register -> gate -> publish (+ recovery).
+#include "vdbloc/localization/localizer.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+
+#include "localization/search.hpp"
+#include "vdbloc/core/errors.hpp"
+#include "vdbloc/core/filters.hpp"
+#include "vdbloc/map/level_set_map.hpp"
+#include "vdbloc/raycast/virtual_scanner.hpp"
+
+namespace vdbloc {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double msSince(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+constexpr double kDeg = M_PI / 180.0;
+
+/// The motion `d` scaled by s (translation linear, rotation angle scaled about the same axis).
+Pose3 scaleMotion(const Pose3& d, double s) {
+  Eigen::AngleAxisd aa(d.rotation());
+  Pose3 out = Pose3::Identity();
+  out.linear() = Eigen::AngleAxisd(aa.angle() * s, aa.axis()).toRotationMatrix();
+  out.translation() = d.translation() * s;
+  return out;
+}
+
+/// The level-set map as a distance field (direct registration). u = phi + w is unsigned, which is
+/// what a least-squares point-to-surface residual needs.
+class LevelSetField final : public DistanceField {
+public:
+  explicit LevelSetField(std::shared_ptr<const LevelSetMap> m) : m_(std::move(m)) {}
+  bool sample(const Eigen::Vector3f& p, float& d, Eigen::Vector3f& g) const override {
+    if (!m_->inBand(p)) return false;
+    d = m_->sampleDistance(p, &g);
+    return g.squaredNorm() > 0.f;
+  }
+  float maxDistance() const override { return float(m_->bandWidth() + m_->halfThickness()); }
+
+private:
+  std::shared_ptr<const LevelSetMap> m_;
+};
+
+/// The sensor model with every n-th beam and column (same field of view).
+SensorModel strided(const SensorModel& s, int beam_stride, int column_stride) {
+  SensorModel r = s;
+  if (s.kind == SensorKind::DepthCamera) return r;
+  r.elevations_rad.clear();
+  for (std::size_t b = 0; b < s.elevations_rad.size(); b += std::size_t(beam_stride)) r.elevations_rad.push_back(s.elevations_rad[b]);
+  r.columns = std::max(1, s.columns / column_stride);
+  return r;
+}
+
+}  // namespace
+
+// -----------------------------------------------------------------------------------------------
+struct Localizer::Impl {
+  std::shared_ptr<const LocalizationMap> map;
+  SensorModel sensor;
+  LocalizerConfig cfg;
+  Registration reg;
+  std::unique_ptr<VirtualScanner> scanner;  // strided sensor; castRays for the search
+  PointCloud map_ds;                        // map points downsampled (radius / whole submaps)
+
+  // --- bounded state
+  bool initialized = false;
+  bool check_jump_next = false;
+  Pose3 T_last = Pose3::Identity();         // last published pose
+  Pose3 T_last_good = Pose3::Identity();    // last accepted pose
+  Eigen::Matrix<double, 6, 6> cov_last_good = Eigen::Matrix<double, 6, 6>::Identity() * 1e-4;
+  bool has_stamp = false;
+  double last_stamp = 0.0;
+  std::optional<Pose3> last_odom;
+  bool prev_accepted = false;
+  Pose3 vel_delta = Pose3::Identity();      // motion between the last two accepted scans
+  double vel_dt = 0.0;
+  bool has_velocity = false;
+  bool has_submap = false;
+  Pose3 T_submap = Pose3::Identity();
+  std::size_t submap_points = 0;
+  int consecutive_rejections = 0;
+  int search_level = 0;
+  Eigen::Vector3d last_correction = Eigen::Vector3d::Zero();
+  int reversal_run = 0;
+
+  Impl(std::shared_ptr<const LocalizationMap> m, const SensorModel& s, const LocalizerConfig& c)
+      : map(std::move(m)), sensor(s), cfg(c), reg(c.registration) {
+    if (!map || map->points.empty()) throw InvalidInput("Localizer: the map is empty");
+    sensor.validate();
+    if (cfg.submap == SubmapMode::Raycast && !map->level_set)
+      throw InvalidInput("Localizer: submap 'raycast' needs a level-set map (load a .nvdb or build one)");
+    if (cfg.registration.method == RegistrationMethod::Direct && !map->level_set)
+      throw InvalidInput("Localizer: method 'direct' needs a level-set map");
+    if (map->level_set) {
+      scanner = std::make_unique<VirtualScanner>(*map->level_set, strided(sensor, cfg.raycast_beam_stride, cfg.raycast_column_stride),
+                                                 cfg.backend);
+    }
+    map_ds = cfg.map_voxel_m > 0 ? voxelDownsample(map->points, cfg.map_voxel_m) : map->points;
+    if (cfg.registration.method == RegistrationMethod::Direct) {
+      reg.setTarget(std::make_shared<LevelSetField>(map->level_set));
+      has_submap = true;
+    } else if (cfg.submap == SubmapMode::Whole) {
+      PointCloud t = cfg.submap_voxel_m > 0 ? voxelDownsample(map_ds, cfg.submap_voxel_m) : map_ds;
+      submap_points = t.size();
+      reg.setTarget(t);
+      has_submap = true;
+    }
+  }
+
+  // ---------------------------------------------------------------------------------------------
+  Pose3 predict(double stamp, const std::optional<Pose3>& odom) const {
+    if (odom && cfg.use_odometry && last_odom) return T_last * (last_odom->inverse() * *odom);
+    if (cfg.constant_velocity && has_velocity && has_stamp && vel_dt > 0) {
+      const double dt = stamp - last_stamp;
+      if (dt > 0 && dt < 10.0 * vel_dt) return T_last * scaleMotion(vel_delta, dt / vel_dt);
+    }
+    return T_last;
+  }
+
+  /// Extracts the submap around T and makes it the registration target; returns its size.
+  std::size_t setSubmapAt(const Pose3& T) {
+    PointCloud target;
+    if (cfg.submap == SubmapMode::Raycast) {
+      RaycastSettings rs;
+      rs.want_normals = false;
+      scanner->setSettings(rs);
+      target = scanner->extractSubmap(T).cloud;
+    } else {
+      target = radiusCrop(map_ds, T.translation().cast<float>(), cfg.submap_radius_m);
+    }
+    if (cfg.submap_voxel_m > 0 && !target.empty()) target = voxelDownsample(target, cfg.submap_voxel_m);
+    submap_points = target.size();
+    T_submap = T;
+    has_submap = false;
+    if (target.size() < std::max<std::size_t>(cfg.registration.num_neighbors + 1, 20)) return target.size();
+    reg.setTarget(target);
+    has_submap = true;
+    return target.size();
+  }
+
+  bool needsRefresh(const Pose3& T) const {
+    if (cfg.submap == SubmapMode::Whole || cfg.registration.method == RegistrationMethod::Direct) return false;
+    if (!has_submap) return true;
+    const Pose3 d = T_submap.inverse() * T;
+    return d.translation().norm() > cfg.submap_refresh_m || rotationAngle(d) > cfg.submap_refresh_deg * kDeg;
+  }
+
+  /// Gate flags of a registration result started at T_pred.
+  std::uint32_t gate(const RegistrationResult& r, const Pose3& T_pred, bool check_jump) const {
+    std::uint32_t f = kGateNone;
+    if (cfg.require_converged && !r.converged) f |= kGateNotConverged;
+    if (r.inlier_ratio < cfg.min_inlier_ratio) f |= kGateInlierRatio;
+    if (!(r.rmse <= cfg.max_rmse_m)) f |= kGateRmse;
+    const Eigen::Matrix3d P = r.covariance.topLeftCorner<3, 3>();
+    if (P.allFinite() && P.norm() > 0) {
+      const double lmax = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(P, Eigen::EigenvaluesOnly).eigenvalues().maxCoeff();
+      if (!(std::sqrt(std::max(0.0, lmax)) <= cfg.max_position_std_m)) f |= kGateCovariance;
+    } else if (!P.allFinite()) {
+      f |= kGateCovariance;
+    }
+    if (!r.T_target_source.matrix().allFinite()) f |= kGateRmse;
+    if (check_jump) {
+      const Pose3 c = T_pred.inverse() * r.T_target_source;
+      if (c.translation().norm() > cfg.max_jump_m || rotationAngle(c) > cfg.max_jump_deg * kDeg) f |= kGateJump;
+    }
+    if (r.degeneracy.degenerate) f |= kGateDegenerate;
+    return f;
+  }
+
+  std::uint32_t rejectMask() const {
+    std::uint32_t m = ~std::uint32_t(0);
+    if (!cfg.reject_over_budget) m &= ~std::uint32_t(kGateTimeBudget);
+    if (!cfg.reject_degenerate) m &= ~std::uint32_t(kGateDegenerate);
+    return m;
+  }
+
+  Eigen::Matrix<double, 6, 6> inflated(int rejections) const {
+    Eigen::Matrix<double, 6, 6> c = cov_last_good;
+    const double g = cfg.rejected_std_growth_m * rejections;
+    c.topLeftCorner<3, 3>() += Eigen::Matrix3d::Identity() * g * g;
+    const double gr = 1.0 * kDeg * rejections;
+    c.bottomRightCorner<3, 3>() += Eigen::Matrix3d::Identity() * gr * gr;
+    return c;
+  }
+
+  // --- candidate scoring ------------------------------------------------------------------------
+  std::vector<double> score(const search::ScanRays& rays, const std::vector<Pose3>& cands, double tol) const {
+    RaycastSettings rs;
+    rs.want_points = false;
+    rs.want_normals = false;
+    rs.want_map_points = false;
+    scanner->setSettings(rs);
+    return search::scoreCandidates(*scanner, rays, cands, tol, float(cfg.scan_min_range_m), float(cfg.scan_max_range_m));
+  }
+
+  /// Registers the scan from each of the best candidates; returns the best match passing the gate.
+  std::optional<RegistrationResult> refine(const PointCloud& src, std::vector<search::Scored> best, int* tried) {
+    std::optional<RegistrationResult> found;
+    for (std::size_t k = 0; k < best.size() && int(k) < cfg.search_refine_top_k; ++k) {
+      if (best[k].score < cfg.min_search_score) break;
+      ++*tried;
+      if (cfg.submap != SubmapMode::Whole && cfg.registration.method != RegistrationMethod::Direct) setSubmapAt(best[k].T);
+      if (!has_submap) continue;
+      const auto r = reg.align(src, best[k].T);
+      const auto f = gate(r, best[k].T, false) & rejectMask();
+      spdlog::debug("recovery candidate {} score {:.3f} -> inliers {:.2f} rmse {:.3f} flags {}", k, best[k].score, r.inlier_ratio,
+                    r.rmse, gateFlagsToString(f));
+      if (f) continue;
+      if (!found || r.rmse / std::max(r.inlier_ratio, 1e-3) < found->rmse / std::max(found->inlier_ratio, 1e-3)) found = r;
+    }
+    return found;
+  }
+
+  /// Coarse-to-fine search around `centers` at `level`, then refinement.
+  std::optional<RegistrationResult> relocalize(const PointCloud& filtered, const PointCloud& src, const std::vector<Pose3>& centers,
+                                               int level, int* scored) {
+    const double g = std::pow(cfg.search_growth, level);
+    search::GridSpec coarse;
+    coarse.radius_m = cfg.search_radius_m * g;
+    coarse.step_m = cfg.search_step_m * g;
+    coarse.yaw_range_rad = std::min(M_PI, cfg.search_yaw_range_deg * g * kDeg);
+    coarse.yaw_step_rad = cfg.search_yaw_step_deg * kDeg;
+    return searchAndRefine(filtered, src, search::gridCandidates(centers, coarse), coarse, scored);
+  }
+
+  std::optional<RegistrationResult> searchAndRefine(const PointCloud& filtered, const PointCloud& src, const std::vector<Pose3>& cands,
+                                                    const search::GridSpec& coarse, int* scored) {
+    const auto rays = search::sampleRays(filtered, std::size_t(cfg.search_rays));
+    if (rays.size() < 10 || !scanner) return std::nullopt;
+    // Stage 1: the coarse grid, with a tolerance that forgives half a grid step.
+    const double tol1 = std::max(cfg.search_range_tolerance_m, 0.5 * coarse.step_m);
+    auto s1 = score(rays, cands, tol1);
+    *scored += int(cands.size());
+    auto best1 = search::topK(cands, s1, std::size_t(cfg.search_keep), 0.5 * coarse.step_m);
+    // Stage 2: a finer grid around each kept candidate.
+    search::GridSpec fine;
+    fine.radius_m = coarse.step_m;
+    fine.step_m = std::max(0.5 * coarse.step_m, 0.5 * cfg.search_step_m);
+    fine.yaw_range_rad = coarse.yaw_step_rad;
+    fine.yaw_step_rad = 0.5 * coarse.yaw_step_rad;
+    std::vector<Pose3> c2;
+    for (const auto& b : best1) c2.push_back(b.T);
+    const auto cands2 = search::gridCandidates(c2, fine);
+    const double tol2 = std::max(cfg.search_range_tolerance_m, 0.5 * fine.step_m);
+    const auto s2 = score(rays, cands2, tol2);
+    *scored += int(cands2.size());
+    auto best2 = search::topK(cands2, s2, std::size_t(cfg.search_refine_top_k), 0.5 * fine.step_m);
+    int tried = 0;
+    return refine(src, best2, &tried);
+  }
+
+  void accept(const Pose3& T, const Eigen::Matrix<double, 6, 6>& cov, double stamp) {
+    if (prev_accepted && has_stamp && stamp > last_stamp) {
+      vel_delta = T_last.inverse() * T;
+      vel_dt = stamp - last_stamp;
+      has_velocity = true;
+    }
+    T_last = T;
+    T_last_good = T;
+    Eigen::Matrix<double, 6, 6> c = cov;
+    if (!c.allFinite() || c.norm() == 0) c = Eigen::Matrix<double, 6, 6>::Identity() * 1e-4;
+    cov_last_good = c;
+    consecutive_rejections = 0;
+    search_level = 0;
+    prev_accepted = true;
+  }
+};
+
+// -----------------------------------------------------------------------------------------------
+Localizer::Localizer(std::shared_ptr<const LocalizationMap> map, const SensorModel& sensor, const LocalizerConfig& config)
+    : impl_(std::make_unique<Impl>(std::move(map), sensor, config)) {}
+Localizer::~Localizer() = default;
+Localizer::Localizer(Localizer&&) noexcept = default;
+Localizer& Localizer::operator=(Localizer&&) noexcept = default;
+
+const LocalizerConfig& Localizer::config() const noexcept { return impl_->cfg; }
+bool Localizer::initialized() const noexcept { return impl_->initialized; }
+
+void Localizer::setInitialPose(const Pose3& T) {
+  if (!T.matrix().allFinite()) throw InvalidInput("Localizer::setInitialPose: non-finite pose");
+  auto& s = *impl_;
+  s.initialized = true;
+  s.T_last = s.T_last_good = T;
+  s.check_jump_next = false;  // the first match may correct an uncertain initial pose freely
+  s.has_stamp = false;
+  s.last_odom.reset();
+  s.prev_accepted = false;
+  s.has_velocity = false;
+  s.consecutive_rejections = 0;
+  s.search_level = 0;
+  s.reversal_run = 0;
+  s.last_correction.setZero();
+  if (s.cfg.submap != SubmapMode::Whole && s.cfg.registration.method != RegistrationMethod::Direct) s.has_submap = false;
+}
+
+std::vector<double> Localizer::scoreCandidates(const PointCloud& scan, const std::vector<Pose3>& cands, double tol) const {
+  if (!impl_->scanner) throw InvalidInput("Localizer::scoreCandidates: the map has no level set");
+  const auto filtered = rangeFilter(scan, impl_->cfg.scan_min_range_m, impl_->cfg.scan_max_range_m);
+  const auto rays = search::sampleRays(filtered, std::size_t(impl_->cfg.search_rays));
+  return impl_->score(rays, cands, tol > 0 ? tol : impl_->cfg.search_range_tolerance_m);
+}
+
+std::optional<Pose3> Localizer::globalInitialize(const PointCloud& scan) {
+  auto& s = *impl_;
+  if (!s.scanner) throw InvalidInput("Localizer::globalInitialize: needs a level-set map");
+  const auto filtered = rangeFilter(scan, s.cfg.scan_min_range_m, s.cfg.scan_max_range_m);
+  if (filtered.size() < s.cfg.min_scan_points) return std::nullopt;
+  const auto src = s.cfg.scan_voxel_m > 0 ? voxelDownsample(filtered, s.cfg.scan_voxel_m) : filtered;
+  Eigen::Vector3f lo, hi;
+  s.map->points.bounds(lo, hi);
+  search::GridSpec spec;
+  spec.step_m = s.cfg.global_search_step_m;
+  spec.yaw_range_rad = M_PI;
+  spec.yaw_step_rad = s.cfg.global_search_yaw_step_deg * kDeg;
+  const auto cands = search::boxCandidates(lo.cast<double>(), hi.cast<double>(), s.cfg.global_search_z_m, spec);
+  int scored = 0;
+  // Only candidates in free space near the map are worth scoring: the scorer handles the rest.
+  auto r = s.searchAndRefine(filtered, src, cands, spec, &scored);
+  spdlog::info("global search: {} candidates scored, {}", scored, r ? "found" : "not found");
+  if (!r) return std::nullopt;
+  setInitialPose(r->T_target_source);
+  return r->T_target_source;
+}
+
+LocalizationResult Localizer::process(const PointCloud& scan, const std::optional<Pose3>& odom) {
+  auto& s = *impl_;
+  if (!s.initialized) throw InvalidInput("Localizer::process: no initial pose (setInitialPose or globalInitialize first)");
+  const auto t0 = Clock::now();
+  LocalizationResult out;
+  out.stamp = scan.stamp;
+  auto& ms = out.milliseconds;
+  for (const char* k : {"predict", "preprocess", "submap", "register", "gate", "recover"}) ms[k] = 0.0;
+
+  // 1. predict
+  auto t = Clock::now();
+  const Pose3 T_pred = s.predict(scan.stamp, odom);
+  out.T_world_lidar_predicted = T_pred;
+  ms["predict"] = msSince(t);
+
+  // 2. preprocess: range filter (drops NaN too), voxel downsampling
+  t = Clock::now();
+  const PointCloud filtered = scan.empty() ? PointCloud{} : rangeFilter(scan, s.cfg.scan_min_range_m, s.cfg.scan_max_range_m);
+  const PointCloud src = (s.cfg.scan_voxel_m > 0 && !filtered.empty()) ? voxelDownsample(filtered, s.cfg.scan_voxel_m) : filtered;
+  out.scan_points = src.size();
+  ms["preprocess"] = msSince(t);
+
+  std::uint32_t flags = kGateNone;
+  bool accepted = false;
+  RegistrationResult r;
+  if (src.size() < s.cfg.min_scan_points) {
+    flags |= kGateTooFewPoints;
+  } else {
+    // 3. submap (re-extracted only when the prediction left the last one's neighbourhood)
+    t = Clock::now();
+    if (s.needsRefresh(T_pred)) s.setSubmapAt(T_pred);
+    out.submap_points = s.submap_points;
+    ms["submap"] = msSince(t);
+    if (!s.has_submap) {
+      flags |= kGateTooFewPoints;
+    } else {
+      // 4. register
+      t = Clock::now();
+      r = s.reg.align(src, T_pred);
+      ms["register"] = msSince(t);
+      // 5. gate
+      t = Clock::now();
+      flags = s.gate(r, T_pred, s.check_jump_next);
+      const Eigen::Vector3d corr = r.T_target_source.translation() - T_pred.translation();
+      if (corr.norm() > s.cfg.oscillation_min_m && s.last_correction.norm() > s.cfg.oscillation_min_m &&
+          corr.dot(s.last_correction) < -0.5 * corr.norm() * s.last_correction.norm())
+        ++s.reversal_run;
+      else
+        s.reversal_run = 0;
+      s.last_correction = corr;
+      if (s.reversal_run >= s.cfg.oscillation_count) flags |= kGateOscillation;
+      if (msSince(t0) > s.cfg.time_budget_ms) flags |= kGateTimeBudget;
+      accepted = (flags & s.rejectMask()) == 0;
+      ms["gate"] = msSince(t);
+    }
+  }
+  out.fitness = r.fitness;
+  out.rmse_m = r.rmse;
+  out.inlier_ratio = r.inlier_ratio;
+  out.inliers = r.num_inliers;
+  out.iterations = r.iterations;
+  out.gate_flags = flags;
+
+  // 6. publish (and recover)
+  if (accepted) {
+    s.accept(r.T_target_source, r.covariance, scan.stamp);
+    s.check_jump_next = true;
+    out.status = LocalizationStatus::Ok;
+    out.T_world_lidar = s.T_last;
+    out.covariance = s.cov_last_good;
+  } else {
+    ++s.consecutive_rejections;
+    s.T_last = T_pred;
+    s.prev_accepted = false;
+    out.status = LocalizationStatus::Rejected;
+    out.T_world_lidar = T_pred;
+    out.covariance = s.inflated(s.consecutive_rejections);
+    if (s.consecutive_rejections >= s.cfg.max_consecutive_rejections && src.size() >= s.cfg.min_scan_points && s.scanner) {
+      t = Clock::now();
+      out.relocalized = true;
+      std::vector<Pose3> centers{T_pred};
+      if ((T_pred.translation() - s.T_last_good.translation()).norm() > 0.5 * s.cfg.search_step_m ||
+          rotationAngle(T_pred.inverse() * s.T_last_good) > s.cfg.search_yaw_step_deg * kDeg)
+        centers.push_back(s.T_last_good);
+      auto found = s.relocalize(filtered, src, centers, s.search_level, &out.candidates_scored);
+      if (found) {
+        s.accept(found->T_target_source, found->covariance, scan.stamp);
+        s.prev_accepted = false;  // no velocity across a recovery
+        s.has_velocity = false;
+        s.reversal_run = 0;
+        s.last_correction.setZero();
+        out.status = LocalizationStatus::Recovered;
+        out.T_world_lidar = s.T_last;
+        out.covariance = s.cov_last_good;
+        out.fitness = found->fitness;
+        out.rmse_m = found->rmse;
+        out.inlier_ratio = found->inlier_ratio;
+        out.inliers = found->num_inliers;
+        out.iterations = found->iterations;
+      } else {
+        out.status = LocalizationStatus::Lost;
+        s.search_level = std::min(s.search_level + 1, s.cfg.search_max_levels);
+      }
+      ms["recover"] = msSince(t);
+    }
+  }
+  s.has_stamp = true;
+  s.last_stamp = scan.stamp;
+  if (odom) s.last_odom = *odom;
+  ms["total"] = msSince(t0);
+  return out;
+}
+
+}  // namespace vdbloc

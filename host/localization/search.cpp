@@ -1,0 +1,128 @@
+#include "localization/search.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "vdbloc/core/errors.hpp"
+#include "vdbloc/raycast/virtual_scanner.hpp"
+
+namespace vdbloc::search {
+
+ScanRays sampleRays(const PointCloud& scan, std::size_t n) {
+  ScanRays r;
+  if (scan.empty() || n == 0) return r;
+  const double stride = std::max(1.0, double(scan.size()) / double(n));
+  for (double f = 0; f < double(scan.size()) && r.size() < n; f += stride) {
+    const Eigen::Vector3f p = scan.point(std::size_t(f));
+    const float d = p.norm();
+    if (!(d > 1e-3f) || !std::isfinite(d)) continue;
+    r.dirs.push_back(p / d);
+    r.ranges.push_back(d);
+  }
+  return r;
+}
+
+namespace {
+std::vector<double> yawOffsets(const GridSpec& s) {
+  std::vector<double> y;
+  if (s.yaw_range_rad >= M_PI - 1e-9) {
+    const int n = std::max(1, int(std::lround(2 * M_PI / s.yaw_step_rad)));
+    for (int i = 0; i < n; ++i) y.push_back(-M_PI + (i + 0.5) * 2 * M_PI / n);
+    return y;
+  }
+  const int n = int(std::floor(s.yaw_range_rad / s.yaw_step_rad + 1e-9));
+  for (int i = -n; i <= n; ++i) y.push_back(i * s.yaw_step_rad);
+  return y;
+}
+}  // namespace
+
+std::vector<Pose3> gridCandidates(const std::vector<Pose3>& centers, const GridSpec& s) {
+  if (!(s.step_m > 0) || !(s.yaw_step_rad > 0)) throw InvalidInput("gridCandidates: steps must be positive");
+  std::vector<Pose3> out;
+  const int n = int(std::floor(s.radius_m / s.step_m + 1e-9));
+  const auto yaws = yawOffsets(s);
+  for (const auto& c : centers)
+    for (int i = -n; i <= n; ++i)
+      for (int j = -n; j <= n; ++j) {
+        const double dx = i * s.step_m, dy = j * s.step_m;
+        if (dx * dx + dy * dy > s.radius_m * s.radius_m + 1e-9) continue;
+        for (double y : yaws) {
+          Pose3 T = c;
+          T.linear() = Eigen::AngleAxisd(y, Eigen::Vector3d::UnitZ()).toRotationMatrix() * c.linear();
+          T.translation() += Eigen::Vector3d(dx, dy, 0);
+          out.push_back(T);
+        }
+      }
+  return out;
+}
+
+std::vector<Pose3> boxCandidates(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, double z, const GridSpec& s) {
+  if (!(s.step_m > 0) || !(s.yaw_step_rad > 0)) throw InvalidInput("boxCandidates: steps must be positive");
+  std::vector<Pose3> out;
+  GridSpec full = s;
+  full.yaw_range_rad = M_PI;
+  const auto yaws = yawOffsets(full);
+  for (double x = lo.x() + 0.5 * s.step_m; x < hi.x(); x += s.step_m)
+    for (double y = lo.y() + 0.5 * s.step_m; y < hi.y(); y += s.step_m)
+      for (double a : yaws) out.push_back(poseFromXYZRPY(x, y, z, 0, 0, a));
+  return out;
+}
+
+std::vector<double> scoreCandidates(const VirtualScanner& scanner, const ScanRays& rays, const std::vector<Pose3>& cands,
+                                    double tol_m, float min_range_m, float max_range_m) {
+  std::vector<double> scores(cands.size(), 0.0);
+  const std::size_t m = rays.size();
+  if (m == 0 || cands.empty()) return scores;
+  // Chunks keep the ray buffers bounded (~32 MB) however many candidates there are.
+  const std::size_t chunk = std::max<std::size_t>(1, (1u << 20) / m);
+  std::vector<Eigen::Vector4f> o, d;
+  for (std::size_t c0 = 0; c0 < cands.size(); c0 += chunk) {
+    const std::size_t c1 = std::min(cands.size(), c0 + chunk);
+    o.clear();
+    d.clear();
+    o.reserve((c1 - c0) * m);
+    d.reserve((c1 - c0) * m);
+    for (std::size_t c = c0; c < c1; ++c) {
+      const Eigen::Matrix3f R = cands[c].rotation().cast<float>();
+      const Eigen::Vector3f t = cands[c].translation().cast<float>();
+      for (std::size_t i = 0; i < m; ++i) {
+        o.emplace_back(t.x(), t.y(), t.z(), 1.f);
+        const Eigen::Vector3f w = R * rays.dirs[i];
+        d.emplace_back(w.x(), w.y(), w.z(), 0.f);
+      }
+    }
+    const ScanResult res = scanner.castRays(o, d, min_range_m, max_range_m);
+    for (std::size_t c = c0; c < c1; ++c) {
+      std::size_t agree = 0;
+      for (std::size_t i = 0; i < m; ++i) {
+        const std::size_t k = (c - c0) * m + i;
+        if (res.hit[k] && std::abs(res.range_m[k] - rays.ranges[i]) < tol_m) ++agree;
+      }
+      scores[c] = double(agree) / double(m);
+    }
+  }
+  return scores;
+}
+
+std::vector<Scored> topK(const std::vector<Pose3>& cands, const std::vector<double>& scores, std::size_t k, double sep) {
+  std::vector<std::size_t> idx(cands.size());
+  std::iota(idx.begin(), idx.end(), 0);
+  std::stable_sort(idx.begin(), idx.end(), [&](std::size_t a, std::size_t b) { return scores[a] > scores[b]; });
+  std::vector<Scored> out;
+  for (std::size_t i : idx) {
+    if (out.size() >= k) break;
+    bool near = false;
+    for (const auto& o : out) {
+      const Pose3 d = o.T.inverse() * cands[i];
+      if (d.translation().norm() < sep && rotationAngle(d) < 5.0 * M_PI / 180.0) {
+        near = true;
+        break;
+      }
+    }
+    if (!near) out.push_back({cands[i], scores[i]});
+  }
+  return out;
+}
+
+}  // namespace vdbloc::search
