@@ -2,6 +2,7 @@
 #include <filesystem>
 
 #include "vdbloc/core/errors.hpp"
+#include "vdbloc/core/filters.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
 #include "vdbloc/localization/localizer.hpp"
 #include "vdbloc/map/level_set_map.hpp"
@@ -14,7 +15,8 @@ LocalizationMap LocalizationMap::fromPoints(PointCloud points, bool build_level_
   if (build_level_set) {
     LevelSetBuildSettings s;
     s.voxel_m = voxel_m;
-    m.level_set = std::make_shared<const LevelSetMap>(LevelSetMap::build(points, s));
+    // Surfels denser than the voxel add build time, not accuracy: thin to the voxel first.
+    m.level_set = std::make_shared<const LevelSetMap>(LevelSetMap::build(voxelDownsample(points, voxel_m), s));
   }
   m.points = std::move(points);
   m.points.frame_id = "map";

@@ -152,12 +152,39 @@ struct Localizer::Impl {
     return d.translation().norm() > cfg.submap_refresh_m || rotationAngle(d) > cfg.submap_refresh_deg * kDeg;
   }
 
-  /// Gate flags of a registration result started at T_pred.
-  std::uint32_t gate(const RegistrationResult& r, const Pose3& T_pred, bool check_jump) const {
+  struct Fit {
+    double ratio = -1.0, rmse_m = -1.0;
+  };
+  /// Fit of the scan at T to the map surface (level-set distance): inlier share and RMS distance.
+  Fit mapFit(const PointCloud& src, const Pose3& T) const {
+    Fit f;
+    if (!map->level_set || src.empty()) return f;
+    std::vector<Eigen::Vector4f> p(src.size());
+    const Eigen::Matrix3f R = T.rotation().cast<float>();
+    const Eigen::Vector3f t = T.translation().cast<float>();
+    for (std::size_t i = 0; i < src.size(); ++i) {
+      const Eigen::Vector3f q = R * src.points[i].head<3>() + t;
+      p[i] = Eigen::Vector4f(q.x(), q.y(), q.z(), 1.f);
+    }
+    std::vector<float> d(src.size());
+    map->level_set->sampleDistances(p.data(), p.size(), d.data(), nullptr);
+    std::size_t in = 0;
+    double sq = 0;
+    for (float v : d)
+      if (std::abs(v) <= cfg.fit_inlier_distance_m) ++in, sq += double(v) * v;
+    f.ratio = double(in) / double(src.size());
+    f.rmse_m = in ? std::sqrt(sq / double(in)) : cfg.fit_inlier_distance_m;
+    return f;
+  }
+
+  /// Gate flags of a registration result started at T_pred (fit: its map fit, when available).
+  std::uint32_t gate(const RegistrationResult& r, const Fit& fit, const Pose3& T_pred, bool check_jump) const {
     std::uint32_t f = kGateNone;
     if (cfg.require_converged && !r.converged) f |= kGateNotConverged;
-    if (r.inlier_ratio < cfg.min_inlier_ratio) f |= kGateInlierRatio;
-    if (!(r.rmse <= cfg.max_rmse_m)) f |= kGateRmse;
+    const double ratio = fit.ratio >= 0 ? fit.ratio : r.inlier_ratio;
+    const double rmse = fit.ratio >= 0 ? fit.rmse_m : r.rmse;
+    if (ratio < cfg.min_inlier_ratio) f |= kGateInlierRatio;
+    if (!(rmse <= cfg.max_rmse_m)) f |= kGateRmse;
     const Eigen::Matrix3d P = r.covariance.topLeftCorner<3, 3>();
     if (P.allFinite() && P.norm() > 0) {
       const double lmax = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(P, Eigen::EigenvaluesOnly).eigenvalues().maxCoeff();
@@ -201,37 +228,40 @@ struct Localizer::Impl {
   }
 
   /// Registers the scan from each of the best candidates; returns the best match passing the gate.
-  std::optional<RegistrationResult> refine(const PointCloud& src, std::vector<search::Scored> best, int* tried) {
+  std::optional<RegistrationResult> refine(const PointCloud& src, std::vector<search::Scored> best, int* tried, Fit* fit_out) {
     std::optional<RegistrationResult> found;
+    Fit found_fit;
     for (std::size_t k = 0; k < best.size() && int(k) < cfg.search_refine_top_k; ++k) {
       if (best[k].score < cfg.min_search_score) break;
       ++*tried;
       if (cfg.submap != SubmapMode::Whole && cfg.registration.method != RegistrationMethod::Direct) setSubmapAt(best[k].T);
       if (!has_submap) continue;
       const auto r = reg.align(src, best[k].T);
-      const auto f = gate(r, best[k].T, false) & rejectMask();
-      spdlog::debug("recovery candidate {} score {:.3f} -> inliers {:.2f} rmse {:.3f} flags {}", k, best[k].score, r.inlier_ratio,
-                    r.rmse, gateFlagsToString(f));
+      const auto fit = mapFit(src, r.T_target_source);
+      const auto f = gate(r, fit, best[k].T, false) & rejectMask();
+      spdlog::debug("recovery candidate {} score {:.3f} -> map inliers {:.2f} rmse {:.3f} flags {}", k, best[k].score, fit.ratio,
+                    fit.rmse_m, gateFlagsToString(f));
       if (f) continue;
-      if (!found || r.rmse / std::max(r.inlier_ratio, 1e-3) < found->rmse / std::max(found->inlier_ratio, 1e-3)) found = r;
+      if (!found || fit.ratio > found_fit.ratio) found = r, found_fit = fit;
     }
+    if (found && fit_out) *fit_out = found_fit;
     return found;
   }
 
   /// Coarse-to-fine search around `centers` at `level`, then refinement.
   std::optional<RegistrationResult> relocalize(const PointCloud& filtered, const PointCloud& src, const std::vector<Pose3>& centers,
-                                               int level, int* scored) {
+                                               int level, int* scored, Fit* fit_out) {
     const double g = std::pow(cfg.search_growth, level);
     search::GridSpec coarse;
     coarse.radius_m = cfg.search_radius_m * g;
     coarse.step_m = cfg.search_step_m * g;
     coarse.yaw_range_rad = std::min(M_PI, cfg.search_yaw_range_deg * g * kDeg);
     coarse.yaw_step_rad = cfg.search_yaw_step_deg * kDeg;
-    return searchAndRefine(filtered, src, search::gridCandidates(centers, coarse), coarse, scored);
+    return searchAndRefine(filtered, src, search::gridCandidates(centers, coarse), coarse, scored, fit_out);
   }
 
   std::optional<RegistrationResult> searchAndRefine(const PointCloud& filtered, const PointCloud& src, const std::vector<Pose3>& cands,
-                                                    const search::GridSpec& coarse, int* scored) {
+                                                    const search::GridSpec& coarse, int* scored, Fit* fit_out = nullptr) {
     const auto rays = search::sampleRays(filtered, std::size_t(cfg.search_rays));
     if (rays.size() < 10 || !scanner) return std::nullopt;
     // Stage 1: the coarse grid, with a tolerance that forgives half a grid step.
@@ -253,7 +283,7 @@ struct Localizer::Impl {
     *scored += int(cands2.size());
     auto best2 = search::topK(cands2, s2, std::size_t(cfg.search_refine_top_k), 0.5 * fine.step_m);
     int tried = 0;
-    return refine(src, best2, &tried);
+    return refine(src, best2, &tried, fit_out);
   }
 
   void accept(const Pose3& T, const Eigen::Matrix<double, 6, 6>& cov, double stamp) {
@@ -371,7 +401,10 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
       ms["register"] = msSince(t);
       // 5. gate
       t = Clock::now();
-      flags = s.gate(r, T_pred, s.check_jump_next);
+      const auto fit = s.mapFit(src, r.T_target_source);
+      out.map_inlier_ratio = fit.ratio;
+      out.map_rmse_m = fit.rmse_m;
+      flags = s.gate(r, fit, T_pred, s.check_jump_next);
       const Eigen::Vector3d corr = r.T_target_source.translation() - T_pred.translation();
       if (corr.norm() > s.cfg.oscillation_min_m && s.last_correction.norm() > s.cfg.oscillation_min_m &&
           corr.dot(s.last_correction) < -0.5 * corr.norm() * s.last_correction.norm())
@@ -413,7 +446,8 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
       if ((T_pred.translation() - s.T_last_good.translation()).norm() > 0.5 * s.cfg.search_step_m ||
           rotationAngle(T_pred.inverse() * s.T_last_good) > s.cfg.search_yaw_step_deg * kDeg)
         centers.push_back(s.T_last_good);
-      auto found = s.relocalize(filtered, src, centers, s.search_level, &out.candidates_scored);
+      Impl::Fit fit;
+      auto found = s.relocalize(filtered, src, centers, s.search_level, &out.candidates_scored, &fit);
       if (found) {
         s.accept(found->T_target_source, found->covariance, scan.stamp);
         s.prev_accepted = false;  // no velocity across a recovery
@@ -426,6 +460,8 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
         out.fitness = found->fitness;
         out.rmse_m = found->rmse;
         out.inlier_ratio = found->inlier_ratio;
+        out.map_inlier_ratio = fit.ratio;
+        out.map_rmse_m = fit.rmse_m;
         out.inliers = found->num_inliers;
         out.iterations = found->iterations;
       } else {

@@ -1,9 +1,10 @@
 // vdbloc demo --out DIR: the main demo. Generates the built-in Spot scenario (vdbloc sim), builds
-// the level-set map (vdbloc map build), localizes the scans with the default configuration and a
+// the level-set map (cached as DATA/map.nvdb), localizes the scans with the default configuration and a
 // small comparison matrix, evaluates against the exact ground truth, prints the table and where
 // the plots are. tools/demo.sh calls it. Flags: docs/localization.md.
 #include <fmt/format.h>
 
+#include <chrono>
 #include <filesystem>
 #include <iostream>
 
@@ -12,6 +13,7 @@
 #include "dataset.hpp"
 #include "localize_run.hpp"
 #include "vdbloc/core/errors.hpp"
+#include "vdbloc/map/level_set_map.hpp"
 
 namespace fs = std::filesystem;
 
@@ -54,15 +56,20 @@ void setup(CLI::App& app) {
       }
     }
     const auto paths = datasetPaths(data);
+    // The level-set map is built once and cached next to the dataset as map.nvdb.
     std::string map = paths.map_nvdb;
+    std::shared_ptr<const LocalizationMap> lmap;
     if (map.empty()) {
       map = data + "/map.nvdb";
-      std::cerr << "demo: building the level-set map " << map << "\n";
-      const auto cmdline = fmt::format("{} map build {} -o {} --voxel {}", shq(exe), shq(paths.map), shq(map), a->level_set_voxel_m);
-      if (runCommand(cmdline) != 0) {
-        std::cerr << "demo: `vdbloc map build` failed; building the level set in-process instead\n";
-        map = paths.map;
-      }
+      std::cerr << "demo: building the level-set map " << map << " (voxel " << a->level_set_voxel_m << " m)\n";
+      const auto t0 = std::chrono::steady_clock::now();
+      auto built = std::make_shared<LocalizationMap>(LocalizationMap::load(paths.map, true, a->level_set_voxel_m));
+      built->level_set->save(map);
+      std::cerr << fmt::format("demo: map built in {:.1f} s\n",
+                               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      lmap = built;
+    } else {
+      lmap = std::make_shared<LocalizationMap>(LocalizationMap::load(map, true, a->level_set_voxel_m));
     }
     LocalizeRunOptions base;
     base.map = map;
@@ -73,7 +80,7 @@ void setup(CLI::App& app) {
     base.level_set_voxel_m = a->level_set_voxel_m;
     base.progress = true;
     if (!a->config.empty()) base.config = loadLocalizerConfig(a->config);
-    base.preloaded_map = std::make_shared<LocalizationMap>(LocalizationMap::load(map, true, a->level_set_voxel_m));
+    base.preloaded_map = lmap;
 
     // 1. The default configuration.
     LocalizeRunOptions def = base;

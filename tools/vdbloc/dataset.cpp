@@ -65,9 +65,11 @@ Pose3 poseFromNode(const YAML::Node& n, const std::string& path) {
       const double d = M_PI / 180.0;
       return poseFromXYZRPY(t[0], t[1], t[2], r[0] * d, r[1] * d, r[2] * d);
     }
+    if (n["matrix_row_major"]) return poseFromNode(n["matrix_row_major"], path);
     Pose3 T = Pose3::Identity();
-    if (n["quaternion"]) {
-      const auto q = vec("quaternion", 4);
+    for (const char* qk : {"quaternion", "quaternion_xyzw"}) {
+      if (!n[qk]) continue;
+      const auto q = vec(qk, 4);
       T.linear() = Eigen::Quaterniond(q[3], q[0], q[1], q[2]).normalized().toRotationMatrix();
     }
     T.translation() = Eigen::Vector3d(t[0], t[1], t[2]);

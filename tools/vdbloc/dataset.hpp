@@ -23,7 +23,8 @@ struct Rig {
 };
 /// Reads rig.yaml: `sensor:` (preset name, or a mapping with SensorModel's YAML keys) and
 /// `T_base_lidar:` (16 numbers row-major, or {xyz: [..], rpy: [..]} in radians, or
-/// {xyz: [..], rpy_deg: [..]}, or {translation: [..], quaternion: [qx, qy, qz, qw]}).
+/// {xyz: [..], rpy_deg: [..]}, or {translation: [..], quaternion(_xyzw): [qx, qy, qz, qw]}, or
+/// {matrix_row_major: [16 numbers]}, as the simulator writes).
 /// Unknown top-level keys are ignored (the simulator writes more). Throws IoError / ConfigError.
 Rig readRig(const std::string& path);
 

@@ -145,6 +145,7 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
   if (o.loop < 1) throw InvalidInput("localize: --loop must be >= 1");
   if (o.odom_frame != "lidar" && o.odom_frame != "base") throw InvalidInput("localize: --odom-frame must be lidar or base");
   auto files = listScans(o.scans);
+  const std::size_t n_all = files.size();  // stamps and per-scan poses are matched over the whole folder
   if (o.max_scans > 0 && files.size() > o.max_scans) files.resize(o.max_scans);
   const std::size_t n = files.size();
 
@@ -153,13 +154,14 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
   Trajectory odom, gt;
   if (!o.odom.empty()) odom = readTrajectory(o.odom);
   if (!o.gt.empty()) gt = readTrajectory(o.gt);
-  const auto stamps = scanStamps(n, {&odom, &gt}, rig.sensor.rate_hz);
+  auto stamps = scanStamps(n_all, {&odom, &gt}, rig.sensor.rate_hz);
+  stamps.resize(n);
   auto odomAt = [&](std::size_t k) -> Pose3 {
-    Pose3 T = odom.size() == n ? odom[k].T : poseAt(odom, stamps[k]);
+    Pose3 T = odom.size() == n_all ? odom[k].T : poseAt(odom, stamps[k]);
     if (o.odom_frame == "base") T = T * rig.T_base_lidar;
     return T;
   };
-  auto gtAt = [&](std::size_t k) -> Pose3 { return gt.size() == n ? gt[k].T : poseAt(gt, stamps[k]); };
+  auto gtAt = [&](std::size_t k) -> Pose3 { return gt.size() == n_all ? gt[k].T : poseAt(gt, stamps[k]); };
 
   const auto rss0 = residentBytes();
   std::shared_ptr<const LocalizationMap> map = o.preloaded_map;
@@ -202,7 +204,7 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
   tum.s().precision(9);
   csv.s().precision(9);
   csv.s() << "index,stamp,x,y,z,qx,qy,qz,qw,var_x,var_y,var_z,var_roll,var_pitch,var_yaw,fitness,rmse_m,inlier_ratio,"
-             "inliers,iterations,status,gate_flags,relocalized,candidates,scan_points,submap_points,ms_predict,"
+             "map_inlier_ratio,map_rmse_m,inliers,iterations,status,gate_flags,relocalized,candidates,scan_points,submap_points,ms_predict,"
              "ms_preprocess,ms_submap,ms_register,ms_gate,ms_recover,ms_total,err_pos_m,err_rot_deg\n";
   const char* stages[] = {"predict", "preprocess", "submap", "register", "gate", "recover", "total"};
   std::map<std::string, MsHistogram> hist;
@@ -235,10 +237,10 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
       const auto& c = res.covariance;
       auto m = [&](const char* s) { return res.milliseconds.count(s) ? res.milliseconds.at(s) : 0.0; };
       csv.s() << fmt::format(
-          "{},{:.9f},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.4f},"
+          "{},{:.9f},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.4f},{:.4f},{:.5f},"
           "{},{},{},{},{},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.6g},{:.6g}\n",
           done, res.stamp, p.x(), p.y(), p.z(), q.x(), q.y(), q.z(), q.w(), c(0, 0), c(1, 1), c(2, 2), c(3, 3), c(4, 4), c(5, 5),
-          res.fitness, res.rmse_m, res.inlier_ratio, res.inliers, res.iterations, toString(res.status),
+          res.fitness, res.rmse_m, res.inlier_ratio, res.map_inlier_ratio, res.map_rmse_m, res.inliers, res.iterations, toString(res.status),
           gateFlagsToString(res.gate_flags), res.relocalized ? 1 : 0, res.candidates_scored, res.scan_points, res.submap_points,
           m("predict"), m("preprocess"), m("submap"), m("register"), m("gate"), m("recover"), m("total"), ep, er);
       for (const char* s : stages) hist[s].add(m(s));

@@ -112,8 +112,12 @@ struct LocalizerConfig {
 
   // --- gate --------------------------------------------------------------------------------
   bool require_converged = false;     ///< reject matches that hit max_iterations
+  /// With a level set, the match is judged by its fit to the map surface, independent of how
+  /// sparse the submap is: scan points within fit_inlier_distance_m of the surface are inliers.
+  /// Without one, the registration's own inlier ratio and RMSE are used.
+  double fit_inlier_distance_m = 0.2;
   double min_inlier_ratio = 0.5;      ///< reject below this inlier ratio
-  double max_rmse_m = 0.3;            ///< reject above this inlier RMSE [m]
+  double max_rmse_m = 0.1;            ///< reject above this inlier RMSE (map fit; 0.3 m is sensible for registration RMSE) [m]
   double max_position_std_m = 0.3;    ///< reject when sqrt(largest position covariance eigenvalue) exceeds this [m]
   double max_jump_m = 1.0;            ///< reject a correction (match vs prediction) larger than this [m] ...
   double max_jump_deg = 10.0;         ///< ... or turning more than this [deg]
@@ -170,6 +174,8 @@ struct LocalizationResult {
   double fitness = 0.0;                        ///< registration fitness
   double rmse_m = 0.0;                         ///< registration inlier RMSE [m]
   double inlier_ratio = 0.0;                   ///< registration inlier ratio
+  double map_inlier_ratio = -1.0;              ///< share of scan points within fit_inlier_distance_m of the map surface (-1: no level set)
+  double map_rmse_m = -1.0;                    ///< RMS surface distance of those points [m] (-1: no level set)
   std::size_t inliers = 0;                     ///< registration inliers
   int iterations = 0;                          ///< registration iterations
   std::size_t scan_points = 0;                 ///< scan points after filtering
@@ -185,7 +191,8 @@ struct LocalizationMap {
   std::shared_ptr<const LevelSetMap> level_set;  ///< optional (nullptr: no raycast, no virtual-scan recovery)
 
   /// Loads a map: a point cloud file (any readable format) or a .nvdb level-set map (which holds
-  /// its points). With `build_level_set` a level set is built from a point cloud at `voxel_m`.
+  /// its points). With `build_level_set` a level set is built from a point cloud at `voxel_m`
+  /// (from the points thinned to one per voxel; `points` keeps them all).
   static LocalizationMap load(const std::string& path, bool build_level_set = true, double voxel_m = 0.1);
   /// Builds from points (level set at voxel_m when build_level_set).
   static LocalizationMap fromPoints(PointCloud points, bool build_level_set = true, double voxel_m = 0.1);
