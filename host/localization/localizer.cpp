@@ -242,6 +242,7 @@ struct Localizer::Impl {
       spdlog::debug("recovery candidate {} score {:.3f} -> map inliers {:.2f} rmse {:.3f} flags {}", k, best[k].score, fit.ratio,
                     fit.rmse_m, gateFlagsToString(f));
       if (f) continue;
+      if (fit.ratio >= 0 && fit.ratio < cfg.recovery_min_inlier_ratio) continue;
       if (!found || fit.ratio > found_fit.ratio) found = r, found_fit = fit;
     }
     if (found && fit_out) *fit_out = found_fit;

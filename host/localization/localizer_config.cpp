@@ -131,6 +131,7 @@ const std::map<std::string, Field>& fields() {
       {"search_growth", plain(&LocalizerConfig::search_growth)},
       {"search_max_levels", plain(&LocalizerConfig::search_max_levels)},
       {"min_search_score", plain(&LocalizerConfig::min_search_score)},
+      {"recovery_min_inlier_ratio", plain(&LocalizerConfig::recovery_min_inlier_ratio)},
       {"global_search", plain(&LocalizerConfig::global_search)},
       {"global_search_step_m", plain(&LocalizerConfig::global_search_step_m)},
       {"global_search_yaw_step_deg", plain(&LocalizerConfig::global_search_yaw_step_deg)},

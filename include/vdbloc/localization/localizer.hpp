@@ -116,7 +116,7 @@ struct LocalizerConfig {
   /// sparse the submap is: scan points within fit_inlier_distance_m of the surface are inliers.
   /// Without one, the registration's own inlier ratio and RMSE are used.
   double fit_inlier_distance_m = 0.2;
-  double min_inlier_ratio = 0.5;      ///< reject below this inlier ratio
+  double min_inlier_ratio = 0.6;      ///< reject below this inlier ratio
   double max_rmse_m = 0.1;            ///< reject above this inlier RMSE (map fit; 0.3 m is sensible for registration RMSE) [m]
   double max_position_std_m = 0.3;    ///< reject when sqrt(largest position covariance eigenvalue) exceeds this [m]
   double max_jump_m = 1.0;            ///< reject a correction (match vs prediction) larger than this [m] ...
@@ -141,6 +141,7 @@ struct LocalizerConfig {
   double search_growth = 2.0;         ///< after each failed re-localization the search radius, step and yaw range grow by this
   int search_max_levels = 4;          ///< ... at most this many times (then the largest search repeats)
   double min_search_score = 0.3;      ///< a candidate whose ray agreement is below this is never refined
+  double recovery_min_inlier_ratio = 0.8;  ///< a re-localized pose must fit the map at least this well (stricter than tracking)
 
   // --- initialization ----------------------------------------------------------------------
   bool global_search = false;         ///< without an initial pose: search the whole map
