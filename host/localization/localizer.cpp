@@ -14,6 +14,7 @@
 #include "vdbloc/core/filters.hpp"
 #include "vdbloc/map/level_set_map.hpp"
 #include "vdbloc/raycast/virtual_scanner.hpp"
+#include "vdbloc/registration/level_set_field.hpp"
 
 namespace vdbloc {
 
@@ -31,22 +32,6 @@ Pose3 scaleMotion(const Pose3& d, double s) {
   out.translation() = d.translation() * s;
   return out;
 }
-
-/// The level-set map as a distance field (direct registration). u = phi + w is unsigned, which is
-/// what a least-squares point-to-surface residual needs.
-class LevelSetField final : public DistanceField {
-public:
-  explicit LevelSetField(std::shared_ptr<const LevelSetMap> m) : m_(std::move(m)) {}
-  bool sample(const Eigen::Vector3f& p, float& d, Eigen::Vector3f& g) const override {
-    if (!m_->inBand(p)) return false;
-    d = m_->sampleDistance(p, &g);
-    return g.squaredNorm() > 0.f;
-  }
-  float maxDistance() const override { return float(m_->bandWidth() + m_->halfThickness()); }
-
-private:
-  std::shared_ptr<const LevelSetMap> m_;
-};
 
 /// The sensor model with every n-th beam and column (same field of view).
 SensorModel strided(const SensorModel& s, int beam_stride, int column_stride) {
@@ -104,7 +89,7 @@ struct Localizer::Impl {
     }
     map_ds = cfg.map_voxel_m > 0 ? voxelDownsample(map->points, cfg.map_voxel_m) : map->points;
     if (cfg.registration.method == RegistrationMethod::Direct) {
-      reg.setTarget(std::make_shared<LevelSetField>(map->level_set));
+      reg.setTarget(std::make_shared<LevelSetDistanceField>(*map->level_set));
       has_submap = true;
     } else if (cfg.submap == SubmapMode::Whole) {
       PointCloud t = cfg.submap_voxel_m > 0 ? voxelDownsample(map_ds, cfg.submap_voxel_m) : map_ds;
