@@ -21,7 +21,7 @@ namespace {
 
 struct DemoArgs {
   std::string out, config, sensor = "vlp16", matrix = "quick", dataset, backends = "cpu";
-  int seed = 1, scans = 300;
+  int seed = 1, scans = 200, stride = 5;
   double level_set_voxel_m = 0.1;
   bool no_plots = false;
 };
@@ -32,6 +32,7 @@ void setup(CLI::App& app) {
   cmd->add_option("--out", a->out, "Output folder")->required();
   cmd->add_option("--seed", a->seed, "Scenario seed")->capture_default_str();
   cmd->add_option("--scans", a->scans, "Number of scans to simulate")->capture_default_str();
+  cmd->add_option("--stride", a->stride, "Keep every K-th sensor frame (5: 2 Hz, about 0.5 m apart)")->capture_default_str();
   cmd->add_option("--sensor", a->sensor, "Sensor: vlp16 | os0-128")->capture_default_str();
   cmd->add_option("--config", a->config, "LocalizerConfig YAML for the default run");
   cmd->add_option("--matrix", a->matrix, "quick (default config + gicp/ndt x raycast/radius + direct) | full | none")
@@ -50,8 +51,8 @@ void setup(CLI::App& app) {
       data = a->out + "/data";
       if (!fs::exists(data + "/groundtruth.tum")) {
         std::cerr << "demo: simulating the Spot scenario into " << data << "\n";
-        const auto cmdline = fmt::format("{} sim --out {} --seed {} --scans {} --sensor {}", shq(exe), shq(data), a->seed,
-                                         a->scans, shq(a->sensor));
+        const auto cmdline = fmt::format("{} sim --out {} --seed {} --scans {} --stride {} --sensor {} --force", shq(exe), shq(data),
+                                         a->seed, a->scans, a->stride, shq(a->sensor));
         if (runCommand(cmdline) != 0) throw InvalidInput("demo: `vdbloc sim` failed (see above)");
       }
     }

@@ -2,6 +2,7 @@
 //                 [--config F] --out DIR: map-based localization of a scan sequence.
 #include <fmt/format.h>
 
+#include <array>
 #include <iostream>
 
 #include "command.hpp"
@@ -77,13 +78,23 @@ void setup(CLI::App& app) {
   cmd->add_option("--ply", *ply, "Also write the aligned scans as one PLY (0.1 m voxels)");
   cmd->add_option("--loop", *loop, "Repeat the sequence N times, re-initialised each pass (long-run memory test)");
   cmd->add_flag("--no-progress", *quiet, "No progress bar");
-  cmd->callback([a, out, ply, loop, quiet] {
+  auto inj = std::make_shared<std::array<int, 3>>(std::array<int, 3>{0, 0, 30});
+  auto inj_seed = std::make_shared<unsigned>(1);
+  cmd->add_option("--inject-odom-jumps", (*inj)[0], "Forced failures: N odometry jumps (needs --gt and --odom)");
+  cmd->add_option("--inject-kidnaps", (*inj)[1], "Forced failures: N kidnappings (the scans jump ahead; needs --gt)");
+  cmd->add_option("--kidnap-skip", (*inj)[2], "Scans skipped by one kidnapping")->capture_default_str();
+  cmd->add_option("--inject-seed", *inj_seed, "Seed of the injections")->capture_default_str();
+  cmd->callback([a, out, ply, loop, quiet, inj, inj_seed] {
     auto o = resolveInputs(*a);
     o.out = *out;
     o.ply = *ply;
     o.loop = *loop;
     o.progress = !*quiet;
     o.label = "localize";
+    o.inject_odom_jumps = (*inj)[0];
+    o.inject_kidnaps = (*inj)[1];
+    o.kidnap_skip = (*inj)[2];
+    o.inject_seed = *inj_seed;
     const auto j = runLocalization(o);
     std::cout << fmt::format("{} scans: {} ok, {} rejected, {} recovered, {} lost; {:.2f} ms/scan (p95 {:.2f})\n",
                              j["steps"].get<std::size_t>(), j["status_counts"]["ok"].get<int>(),
@@ -95,6 +106,10 @@ void setup(CLI::App& app) {
                                j["metrics"]["ate_rmse_m"].get<double>(), j["metrics"]["ate_median_m"].get<double>(),
                                j["metrics"]["ate_max_m"].get<double>(), j["metrics"]["rpe_trans_m"].get<double>(),
                                j["metrics"]["rpe_rot_deg"].get<double>(), 100.0 * j["metrics"]["success_rate"].get<double>());
+    if (j.contains("injections"))
+      std::cout << fmt::format("forced failures: {} injected, {} detected at the scan, {} recovered within {} scans\n",
+                               j["injections"]["count"].get<int>(), j["injections"]["detected"].get<int>(),
+                               j["injections"]["recovered"].get<int>(), j["injections"]["recovery_window_scans"].get<int>());
     std::cout << "wrote " << *out << "/{trajectory.tum, per_scan.csv, summary.json}\n";
   });
 }

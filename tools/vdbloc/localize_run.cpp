@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <random>
 
 #include "command.hpp"
 #include "dataset.hpp"
@@ -217,12 +218,68 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
   const std::size_t total = n * std::size_t(o.loop);
   const double period = n > 1 ? (stamps.back() - stamps.front()) + (stamps[1] - stamps[0]) : 0.1;
   std::size_t done = 0;
+  // Forced failures: steps at which an odometry jump or a kidnapping happens (spread out, seeded).
+  struct Injection {
+    std::size_t step;
+    std::string kind;
+    Pose3 jump = Pose3::Identity();
+    std::string status;  // at the step
+    bool detected = false;
+    double err_after_m = -1.0;
+  };
+  std::vector<Injection> inj;
+  const int n_inj = o.inject_odom_jumps + o.inject_kidnaps;
+  if (n_inj > 0) {
+    if (gt.empty()) throw InvalidInput("localize: failure injection needs ground truth (--gt)");
+    if (o.inject_odom_jumps > 0 && odom.empty()) throw InvalidInput("localize: odometry jumps need --odom");
+    const std::size_t usable = n > std::size_t(o.inject_kidnaps * o.kidnap_skip) ? n - std::size_t(o.inject_kidnaps * o.kidnap_skip) : 0;
+    const std::size_t spacing = usable / std::size_t(n_inj + 1);
+    if (spacing < std::size_t(o.recovery_window + 2))
+      throw InvalidInput(fmt::format("localize: {} scans are too few for {} injections ({} apart, need {})", n, n_inj, spacing,
+                                     o.recovery_window + 2));
+    std::mt19937 rng(o.inject_seed);
+    std::uniform_real_distribution<double> U(0.0, 1.0);
+    std::vector<std::string> kinds;
+    for (int i = 0; i < o.inject_odom_jumps; ++i) kinds.push_back("odom_jump");
+    for (int i = 0; i < o.inject_kidnaps; ++i) kinds.push_back("kidnap");
+    std::shuffle(kinds.begin(), kinds.end(), rng);
+    for (int i = 0; i < n_inj; ++i) {
+      Injection e;
+      e.step = spacing * std::size_t(i + 1) + std::size_t(U(rng) * double(spacing / 3));
+      e.kind = kinds[std::size_t(i)];
+      const double a = 2 * M_PI * U(rng), m = 1.0 + U(rng), yaw = (5.0 + 15.0 * U(rng)) * (U(rng) < 0.5 ? -1 : 1) * M_PI / 180.0;
+      e.jump = poseFromXYZRPY(m * std::cos(a), m * std::sin(a), 0.0, 0.0, 0.0, yaw);
+      inj.push_back(e);
+    }
+  }
+  std::size_t next_inj = 0, skip = 0;
+  Pose3 J = Pose3::Identity();  // accumulated odometry jumps
+  Trajectory gt_steps;
+  std::vector<double> err_steps;  // per step (only with injections, bounded by the input)
+
   for (int pass = 0; pass < o.loop; ++pass) {
     loc.setInitialPose(T_init);
+    next_inj = 0;
+    skip = 0;
+    J = Pose3::Identity();
     for (std::size_t k = 0; k < n; ++k, ++done) {
-      PointCloud scan = readPointCloud(files[k], ro);
+      bool injected_here = false;
+      if (pass == 0 && next_inj < inj.size() && inj[next_inj].step == k) {
+        if (inj[next_inj].kind == "kidnap") skip += std::size_t(o.kidnap_skip);
+        else J = J * inj[next_inj].jump;
+        injected_here = true;
+      }
+      const std::size_t f = k + skip;  // file (and ground-truth) index of this step
+      if (f >= n) break;
+      PointCloud scan = readPointCloud(files[f], ro);
       scan.stamp = stamps[k] + pass * period;
-      const auto res = odom.empty() ? loc.process(scan) : loc.process(scan, odomAt(k));
+      const auto res = odom.empty() ? loc.process(scan) : loc.process(scan, odomAt(k) * J);
+      if (pass == 0 && !gt.empty()) gt_steps.push_back({scan.stamp, gtAt(f)});
+      if (injected_here) {
+        inj[next_inj].status = toString(res.status);
+        inj[next_inj].detected = res.status != LocalizationStatus::Ok;
+        ++next_inj;
+      }
       const Pose3& T = res.T_world_lidar;
       const Eigen::Quaterniond q(T.rotation());
       const Eigen::Vector3d p = T.translation();
@@ -230,9 +287,10 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
                              q.y(), q.z(), q.w());
       double ep = std::nan(""), er = std::nan("");
       if (!gt.empty()) {
-        const Pose3 E = gtAt(k).inverse() * T;
+        const Pose3 E = gtAt(f).inverse() * T;
         ep = E.translation().norm();
         er = rotationAngle(E) * 180.0 / M_PI;
+        if (pass == 0 && !inj.empty()) err_steps.push_back(ep);
       }
       const auto& c = res.covariance;
       auto m = [&](const char* s) { return res.milliseconds.count(s) ? res.milliseconds.at(s) : 0.0; };
@@ -295,13 +353,27 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
   if (!gt.empty()) {
     // Evaluate the first pass (the trajectory file streamed to disk, read back).
     Trajectory est = readTrajectory(o.out + "/trajectory.tum", TrajectoryFormat::Tum);
-    if (est.size() > n) est.resize(n);
-    Trajectory gts;
-    for (std::size_t k = 0; k < n; ++k) gts.push_back({stamps[k], gtAt(k)});
+    if (est.size() > gt_steps.size()) est.resize(gt_steps.size());
     TrajectoryMetricsSettings ms;
     ms.max_dt_s = 1e-6;
-    j["metrics"] = nlohmann::json::parse(toJson(evaluateTrajectory(est, gts, ms)));
+    j["metrics"] = nlohmann::json::parse(toJson(evaluateTrajectory(est, gt_steps, ms)));
     j["groundtruth"] = o.gt;
+  }
+  if (!inj.empty()) {
+    nlohmann::json list = nlohmann::json::array();
+    int detected = 0, recovered = 0, done_inj = 0;
+    for (std::size_t i = 0; i < inj.size(); ++i) {
+      if (inj[i].status.empty()) continue;  // not reached (kidnap skips ran past the end)
+      ++done_inj;
+      const std::size_t at = std::min(inj[i].step + std::size_t(o.recovery_window), err_steps.size() - 1);
+      inj[i].err_after_m = err_steps[at];
+      detected += inj[i].detected;
+      recovered += inj[i].err_after_m < 0.2;
+      list.push_back({{"step", inj[i].step}, {"kind", inj[i].kind}, {"status", inj[i].status}, {"detected", inj[i].detected},
+                      {"err_after_m", inj[i].err_after_m}});
+    }
+    j["injections"] = {{"count", done_inj}, {"detected", detected}, {"recovered", recovered},
+                       {"recovery_window_scans", o.recovery_window}, {"list", list}};
   }
   writeTextAtomic(o.out + "/summary.json", j.dump(2) + "\n");
   return j;

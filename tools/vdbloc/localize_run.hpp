@@ -29,6 +29,12 @@ struct LocalizeRunOptions {
   std::string ply;                 ///< optional PLY of the aligned scans (voxel 0.1 m)
   bool progress = true;            ///< progress bar on stderr (only when stderr is a terminal)
   std::string label;               ///< run name in the summary
+  // --- forced failures (for measuring detection and recovery; needs --gt)
+  int inject_odom_jumps = 0;       ///< odometry jumps (1-2 m sideways, 5-20 deg) at spread-out scans; persist afterwards
+  int inject_kidnaps = 0;          ///< kidnappings: the scan sequence jumps `kidnap_skip` scans ahead; odometry does not see it
+  int kidnap_skip = 30;            ///< scans skipped by one kidnapping
+  unsigned inject_seed = 1;        ///< seed of the injection times and sizes
+  int recovery_window = 10;        ///< a failure counts as recovered when the error is < 0.2 m this many scans later
   std::shared_ptr<const LocalizationMap> preloaded_map;  ///< reuse a loaded map across runs
 };
 
