@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <memory>
 
+#include "vdbloc/core/backend.hpp"
 #include "vdbloc/twod/amcl.hpp"
 #include "vdbloc/twod/knn.hpp"
 
@@ -77,11 +78,18 @@ void BM_AmclMeasurementBatch(benchmark::State& st) {
   std::vector<Pose2> poses;
   for (int i = 0; i < st.range(0); ++i) poses.push_back({0.9 + 1e-4 * (i % 100), -0.18 + 1e-4 * (i / 100 % 100), -0.45});
   const auto model = st.range(2) ? LaserModel::Beam : LaserModel::LikelihoodField;
+  const auto backend = st.range(3) ? vdbloc::Backend::Cuda : vdbloc::Backend::Cpu;
+  if (backend == vdbloc::Backend::Cuda && !vdbloc::cudaStatus().available) {
+    st.SkipWithError("no CUDA device");
+    return;
+  }
   const auto& scan = d.log.scans[2000];
-  for (auto _ : st) benchmark::DoNotOptimize(amcl.logLikelihoods(poses, scan, model));
+  for (auto _ : st) benchmark::DoNotOptimize(amcl.logLikelihoods(poses, scan, model, backend));
   st.counters["rays_per_s"] = benchmark::Counter(static_cast<double>(st.range(0) * st.range(1)), benchmark::Counter::kIsIterationInvariantRate);
 }
-BENCHMARK(BM_AmclMeasurementBatch)->Args({5000, 180, 0})->Args({5000, 180, 1})->Args({5000, 30, 1})
+// args: particles, beams, beam model?, cuda?
+BENCHMARK(BM_AmclMeasurementBatch)->Args({5000, 180, 0, 0})->Args({5000, 180, 1, 0})->Args({5000, 30, 1, 0})
+    ->Args({5000, 180, 0, 1})->Args({5000, 180, 1, 1})->Args({50000, 180, 1, 1})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_KnnLocalizeRoom(benchmark::State& st) {

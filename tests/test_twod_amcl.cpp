@@ -172,9 +172,16 @@ TEST(TwodAmcl, BeamAndLikelihoodModelsPreferTheTruePose) {
   const auto scan = simScan(*map, truth, rng);
   std::vector<Pose2> poses{truth, truth * Pose2(0.3, 0, 0), truth * Pose2(0, 0.3, 0), truth * Pose2(0, 0, 0.2)};
   for (auto m : {LaserModel::LikelihoodField, LaserModel::Beam}) {
-    const auto ll = amcl.logLikelihoods(poses, scan, m);
+    Backend used = Backend::Auto;
+    const auto ll = amcl.logLikelihoods(poses, scan, m, Backend::Cpu, &used);
+    EXPECT_EQ(used, Backend::Cpu);
     for (std::size_t i = 1; i < ll.size(); ++i) EXPECT_GT(ll[0], ll[i]) << "model " << static_cast<int>(m) << " pose " << i;
   }
+  // an explicit CUDA request without a device is an error, not a silent CPU run
+  if (!cudaStatus().available) {
+    EXPECT_THROW(amcl.logLikelihoods(poses, scan, LaserModel::Beam, Backend::Cuda), BackendUnavailable);
+  }
+  EXPECT_THROW(amcl.logLikelihoods(poses, scan, LaserModel::Beam, Backend::Vulkan), BackendUnavailable);
 }
 
 TEST(TwodAmcl, SettingsYaml) {

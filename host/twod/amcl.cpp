@@ -14,7 +14,12 @@
 #include <sstream>
 #include <unordered_map>
 
+#include "vdbloc/core/backend.hpp"
 #include "vdbloc/core/errors.hpp"
+#include "vdbloc/twod/kernels/amcl_math.hpp"
+#if VDBLOC_WITH_CUDA
+#include "twod/amcl_cuda.hpp"
+#endif
 
 namespace vdbloc::twod {
 
@@ -65,6 +70,7 @@ void forEachField(AmclSettings& s, F&& f) {
   f("refine_estimate", s.refine_estimate);
   f("converged_std_m", s.converged_std_m);
   f("threads", s.threads);
+  f("backend", s.backend);
   f("seed", s.seed);
 }
 
@@ -172,6 +178,7 @@ void AmclSettings::validate() const {
   req(beam_weight_exponent > 0, "beam_weight_exponent must be > 0");
   req(init_cov_xx >= 0 && init_cov_yy >= 0 && init_cov_aa >= 0, "initial covariances must be >= 0");
   req(threads >= 0, "threads must be >= 0");
+  req(backend == "cpu" || backend == "cuda" || backend == "auto", "backend must be cpu, cuda or auto");
 }
 
 // ---------------------------------------------------------------------------------- free functions
@@ -220,6 +227,9 @@ struct Amcl::Impl {
   AmclSettings s;
   LaserModel model = LaserModel::LikelihoodField;
   LikelihoodField field;
+  kern::GridView gv;
+  kern::BeamParams bp{};
+  Backend backend = Backend::Cpu;
   std::vector<float> lf_logp;   // per cell: log(z_hit g(d_occ) + z_semi g(d_semi) + z_rand / max_range)
   float lf_logp_outside = 0.f;
   std::vector<std::uint32_t> free_cells;  // candidates for uniform sampling (free, not semi)
@@ -260,6 +270,18 @@ struct Amcl::Impl {
     }
     const double dmax = s.laser_likelihood_max_dist;
     lf_logp_outside = static_cast<float>(std::log(s.z_hit * std::exp(-dmax * dmax * k_hit) + zr));
+    gv.cells = map->cells().data();
+    gv.lf_logp = lf_logp.data();
+    gv.width = map->width();
+    gv.height = map->height();
+    gv.res = static_cast<float>(map->resolution());
+    gv.origin_x = static_cast<float>(map->originX());
+    gv.origin_y = static_cast<float>(map->originY());
+    gv.lf_outside = lf_logp_outside;
+    bp = {static_cast<float>(s.z_hit), static_cast<float>(s.z_short), static_cast<float>(s.z_max), static_cast<float>(s.z_rand),
+          static_cast<float>(s.sigma_hit), static_cast<float>(s.lambda_short), static_cast<float>(s.z_semi),
+          static_cast<float>(s.sigma_semi), static_cast<float>(s.laser_max_range), any_semi && s.z_semi > 0 ? 1 : 0};
+    backend = parseBackend(s.backend);
     for (int iy = 0; iy < map->height(); ++iy)
       for (int ix = 0; ix < map->width(); ++ix)
         if (map->at(ix, iy) == CellClass::Free) free_cells.push_back(static_cast<std::uint32_t>(map->index(ix, iy)));
@@ -279,7 +301,7 @@ struct Amcl::Impl {
 
   // beams used: indices, angle cos/sin
   struct Beams {
-    std::vector<float> r, c, sn;  // range and direction (laser frame) of the kept beams
+    std::vector<float> r, c, sn, ang;  // range, direction and angle (laser frame) of the kept beams
     std::vector<float> ex, ey;    // endpoints in the laser frame (LF: valid returns only)
     std::vector<std::uint8_t> is_max;
   };
@@ -298,6 +320,7 @@ struct Amcl::Impl {
       b.r.push_back(mx ? static_cast<float>(s.laser_max_range) : r);
       b.c.push_back(static_cast<float>(std::cos(a)));
       b.sn.push_back(static_cast<float>(std::sin(a)));
+      b.ang.push_back(static_cast<float>(a));
       b.ex.push_back(b.r.back() * b.c.back());
       b.ey.push_back(b.r.back() * b.sn.back());
       b.is_max.push_back(mx);
@@ -305,66 +328,38 @@ struct Amcl::Impl {
     return b;
   }
 
-  double lfLogLik(const Pose2& T_map_laser, const Beams& b) const {
-    // endpoint in grid units: g = o + R e / res; float math, truncation with a bounds check on
-    // the (non-negative) coordinates
-    const float ir = static_cast<float>(1.0 / field.resolution());
-    const float c = static_cast<float>(std::cos(T_map_laser.theta)) * ir, sn = static_cast<float>(std::sin(T_map_laser.theta)) * ir;
-    const float ox = static_cast<float>((T_map_laser.x - field.originX()) / field.resolution());
-    const float oy = static_cast<float>((T_map_laser.y - field.originY()) / field.resolution());
-    const float W = static_cast<float>(field.width()), H = static_cast<float>(field.height());
-    const int Wi = field.width();
-    float sum = 0.f;
-    const float* tab = lf_logp.data();
-    const float* ex = b.ex.data();
-    const float* ey = b.ey.data();
-    const std::size_t n = b.ex.size();
-    for (std::size_t k = 0; k < n; ++k) {
-      const float gx = ox + c * ex[k] - sn * ey[k];
-      const float gy = oy + sn * ex[k] + c * ey[k];
-      const bool in = gx >= 0.f && gy >= 0.f && gx < W && gy < H;
-      sum += in ? tab[static_cast<std::size_t>(static_cast<int>(gy)) * static_cast<std::size_t>(Wi) + static_cast<std::size_t>(static_cast<int>(gx))]
-                : lf_logp_outside;
-    }
-    return sum;
+  double lfLogLik(const Pose2& T, const Beams& b) const {
+    return kern::lfLogLik(gv, static_cast<float>(T.x), static_cast<float>(T.y), static_cast<float>(T.theta), b.ex.data(),
+                          b.ey.data(), static_cast<int>(b.ex.size()));
   }
 
   double beamLogLik(const Pose2& T, const Beams& b) const {
-    const double zmax = s.laser_max_range;
-    const double norm_hit = 1.0 / (std::sqrt(2 * M_PI) * s.sigma_hit);
-    const double norm_semi = 1.0 / (std::sqrt(2 * M_PI) * s.sigma_semi);
-    const bool any_semi = s.z_semi > 0;
-    double sum = 0.0;
-    for (std::size_t k = 0; k < b.r.size(); ++k) {
-      const double a = T.theta + std::atan2(b.sn[k], b.c[k]);
-      CellClass hit;
-      // expected range to the first occupied cell (semi-occupied cells are transparent) ...
-      const double zs = map->castRay(T.x, T.y, a, zmax, false, hit);
-      // ... and to the first semi-occupied-or-occupied cell
-      double zsemi = zs;
-      CellClass hit2 = hit;
-      if (any_semi) zsemi = map->castRay(T.x, T.y, a, zmax, true, hit2);
-      const double z = b.r[k];
-      double p = 0.0;
-      if (b.is_max[k]) {
-        p += s.z_max;
-      } else {
-        const double dz = z - zs;
-        p += s.z_hit * norm_hit * std::exp(-dz * dz / (2 * s.sigma_hit * s.sigma_hit));
-        if (z < zs) p += s.z_short * s.lambda_short * std::exp(-s.lambda_short * z) / (1.0 - std::exp(-s.lambda_short * zs) + 1e-12);
-        if (any_semi && hit2 == CellClass::SemiOccupied && zsemi < zs) {
-          const double ds = z - zsemi;
-          p += s.z_semi * norm_semi * std::exp(-ds * ds / (2 * s.sigma_semi * s.sigma_semi));
-        }
-      }
-      p += s.z_rand / zmax;
-      sum += std::log(p);
-    }
-    return sum;
+    return kern::beamLogLik(gv, bp, static_cast<float>(T.x), static_cast<float>(T.y), static_cast<float>(T.theta), b.r.data(),
+                            b.ang.data(), b.is_max.data(), static_cast<int>(b.r.size()));
   }
 
-  std::vector<double> batch(const std::vector<Pose2>& poses, const Beams& b, LaserModel m) {
+  std::vector<double> batch(const std::vector<Pose2>& poses, const Beams& b, LaserModel m, Backend want = Backend::Cpu,
+                            Backend* used = nullptr) {
     std::vector<double> out(poses.size());
+    const Backend be = poses.empty() ? Backend::Cpu : resolveBackend(want);
+    if (used) *used = be;
+    if (be == Backend::Cuda) {
+#if VDBLOC_WITH_CUDA
+      std::vector<float> p3(3 * poses.size()), res(poses.size());
+      for (std::size_t i = 0; i < poses.size(); ++i) {
+        p3[3 * i] = static_cast<float>(poses[i].x);
+        p3[3 * i + 1] = static_cast<float>(poses[i].y);
+        p3[3 * i + 2] = static_cast<float>(poses[i].theta);
+      }
+      const bool beam = m == LaserModel::Beam;
+      cuda::twodLogLikelihoods(gv, map->cells().size(), bp, beam ? 1 : 0, p3.data(), poses.size(),
+                               beam ? b.r.data() : b.ex.data(), beam ? b.ang.data() : b.ey.data(), b.is_max.data(),
+                               static_cast<int>(b.r.size()), res.data());
+      for (std::size_t i = 0; i < poses.size(); ++i) out[i] = res[i];
+      return out;
+#endif
+    }
+    if (be == Backend::Vulkan) throw BackendUnavailable("Amcl: no Vulkan path for the measurement batch (cpu or cuda)");
     arena.execute([&] {
       tbb::parallel_for(tbb::blocked_range<std::size_t>(0, poses.size(), 64), [&](const auto& r) {
         for (std::size_t i = r.begin(); i != r.end(); ++i)
@@ -598,7 +593,7 @@ AmclUpdateInfo Amcl::update(const Pose2& odom_base, const LaserScan2D& scan) {
     std::vector<Pose2> poses(n);
     for (std::size_t i = 0; i < n; ++i) poses[i] = P[i].pose;
     std::vector<double> ll;
-    if (!beams.r.empty()) ll = I.batch(poses, beams, I.model);
+    if (!beams.r.empty()) ll = I.batch(poses, beams, I.model, I.backend);
     else ll.assign(n, 0.0);
     const double nb = std::max<double>(1.0, static_cast<double>(beams.r.size()));
     double lmax = -std::numeric_limits<double>::infinity();
@@ -686,11 +681,14 @@ const std::vector<Particle>& Amcl::particles() const { return impl_->particles; 
 const AmclSettings& Amcl::settings() const { return impl_->s; }
 const LikelihoodField& Amcl::field() const { return impl_->field; }
 
-std::vector<double> Amcl::logLikelihoods(const std::vector<Pose2>& laser_poses, const LaserScan2D& scan,
-                                         LaserModel model) const {
+std::vector<double> Amcl::logLikelihoods(const std::vector<Pose2>& laser_poses, const LaserScan2D& scan, LaserModel model,
+                                         Backend backend, Backend* used) const {
   auto beams = impl_->selectBeams(scan, impl_->s.max_beams, model == LaserModel::Beam);
-  if (beams.r.empty()) return std::vector<double>(laser_poses.size(), 0.0);
-  return impl_->batch(laser_poses, beams, model);
+  if (beams.r.empty()) {
+    if (used) *used = Backend::Cpu;
+    return std::vector<double>(laser_poses.size(), 0.0);
+  }
+  return impl_->batch(laser_poses, beams, model, backend, used);
 }
 
 // -------------------------------------------------------------------------------------- runAmcl

@@ -24,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "vdbloc/core/backend.hpp"
 #include "vdbloc/twod/carmen.hpp"
 #include "vdbloc/twod/occupancy_grid.hpp"
 
@@ -76,6 +77,7 @@ struct AmclSettings {
   double converged_std_m = 0.3;          ///< "converged": cluster std below this [m] and > 90 % of the weight in it
   // --- execution
   int threads = 0;                       ///< 0: all cores (TBB)
+  std::string backend = "cpu";           ///< measurement batch: "cpu" (TBB), "cuda" or "auto" (CUDA if a device answers)
   std::uint64_t seed = 42;
 
   /// Reads keys equal to the field names; unknown keys throw ConfigError naming file and key.
@@ -130,10 +132,11 @@ public:
   const AmclSettings& settings() const;
   const LikelihoodField& field() const;
 
-  /// Measurement log-likelihood of `scan` for each pose (the batch used by update()), multi-threaded.
-  /// Poses are laser poses (T_map_laser).
-  std::vector<double> logLikelihoods(const std::vector<Pose2>& laser_poses, const LaserScan2D& scan,
-                                     LaserModel model) const;
+  /// Measurement log-likelihood of `scan` for each pose (the batch used by update()): CPU (TBB) or
+  /// CUDA, same per-particle math (kernels/amcl_math.hpp). Poses are laser poses (T_map_laser).
+  /// `used` receives the backend that ran. Throws BackendUnavailable for an unavailable backend.
+  std::vector<double> logLikelihoods(const std::vector<Pose2>& laser_poses, const LaserScan2D& scan, LaserModel model,
+                                     Backend backend = Backend::Cpu, Backend* used = nullptr) const;
 
 private:
   struct Impl;

@@ -180,8 +180,8 @@ KnnExperiment runKnnRoomExperiment(const KnnRoomSetup& setup, const KnnSettings&
 struct KnnLogSetup {
   double spacing_m = 1.0;
   double heading_tol_deg = 45.0;      ///< nodes per position and driving direction; samples match nodes within this
-  double ref_radius_m = 0.20;
-  double ref_yaw_deg = 10.0;
+  double ref_radius_m = 0.05;
+  double ref_yaw_deg = 3.0;
   double nonref_radius_m = 0.5;
   int max_samples = 400;
 };
