@@ -83,6 +83,31 @@ TEST(FusionRig, BadYamlThrowsConfigErrorNamingFileAndKey) {
   EXPECT_THROW(rigidFromMatrix({1, 0, 0}), InvalidInput);
 }
 
+TEST(FusionRig, ReadsTheSimDatasetRig) {
+  const char* sim = R"(# vdbloc sim rig
+base_frame: base
+lidar_frame: lidar
+sensor:
+  name: vlp16
+  rate_hz: 10
+T_base_lidar:
+  translation: [0.1, 0, 0.3]
+  quaternion_xyzw: [0, 0, 0.70710678118654757, 0.70710678118654757]
+  matrix_row_major: [0, -1, 0, 0.1, 1, 0, 0, 0, 0, 0, 1, 0.3, 0, 0, 0, 1]
+)";
+  const SensorRig r = SensorRig::fromYamlString(sim, "rig.yaml");
+  EXPECT_EQ(r.baseFrame(), "base");
+  ASSERT_EQ(r.sensors().size(), 1u);
+  EXPECT_EQ(r.sensor("lidar").type, "vlp16");
+  EXPECT_DOUBLE_EQ(r.sensor("lidar").rate_hz, 10.0);
+  EXPECT_TRUE((r.T_base("lidar") * Eigen::Vector3d(1, 0, 0)).isApprox(Eigen::Vector3d(0.1, 1, 0.3), 1e-12));
+  std::string quat_only = sim;
+  quat_only = quat_only.substr(0, quat_only.find("  matrix_row_major"));
+  EXPECT_TRUE(SensorRig::fromYamlString(quat_only, "q.yaml").T_base("lidar").isApprox(r.T_base("lidar"), 1e-9));
+  EXPECT_THROW(SensorRig::fromYamlString("T_base_lidar:\n  translation: [0, 0]\n  quaternion_xyzw: [0, 0, 0, 1]\n", "bad.yaml"), ConfigError);
+  EXPECT_THROW(SensorRig::fromYamlString("T_base_lidar:\n  translation: [0, 0, 0]\n  quaternion_xyzw: [0, 0, 0, 2]\n", "bad.yaml"), ConfigError);
+}
+
 TEST(FusionSync, PairsNearestWithinToleranceOneToOne) {
   // lidar at 40 Hz, camera at 30 Hz over 1 s: every camera frame has a lidar scan within 1/80 s
   std::vector<double> cam, lidar;

@@ -83,7 +83,41 @@ SensorRig SensorRig::fromYamlString(const std::string& text, const std::string& 
   for (const auto& kv : root) {
     const std::string key = kv.first.as<std::string>();
     if (key == "base_frame") rig.base_frame_ = kv.second.as<std::string>();
-    else if (key != "sensors") throw ConfigError(src + ": unknown key '" + key + "'");
+    else if (key != "sensors" && key != "lidar_frame" && key != "sensor" && key != "T_base_lidar")
+      throw ConfigError(src + ": unknown key '" + key + "'");
+  }
+  if (root["T_base_lidar"]) {
+    // the rig.yaml of `vdbloc sim` datasets: one lidar, `sensor:` (SensorModel fields) and
+    // T_base_lidar {translation, quaternion_xyzw, matrix_row_major}
+    if (root["sensors"]) throw ConfigError(src + ": key 'T_base_lidar' and key 'sensors' exclude each other");
+    const YAML::Node t = root["T_base_lidar"];
+    if (!t.IsMap()) throw ConfigError(src + ": key 'T_base_lidar' must be a map");
+    RigSensor s;
+    s.name = root["lidar_frame"] ? root["lidar_frame"].as<std::string>() : "lidar";
+    s.type = "lidar";
+    if (root["sensor"] && root["sensor"].IsMap()) {
+      if (root["sensor"]["name"]) s.type = root["sensor"]["name"].as<std::string>();
+      if (root["sensor"]["rate_hz"]) s.rate_hz = root["sensor"]["rate_hz"].as<double>();
+    }
+    try {
+      if (t["matrix_row_major"]) {
+        s.T_base_sensor = rigidFromMatrix(numbers(t["matrix_row_major"], src, "T_base_lidar.matrix_row_major", 0));
+      } else {
+        const auto tr = numbers(t["translation"], src, "T_base_lidar.translation", 3);
+        const auto q = numbers(t["quaternion_xyzw"], src, "T_base_lidar.quaternion_xyzw", 4);
+        const Eigen::Quaterniond qq(q[3], q[0], q[1], q[2]);
+        if (std::abs(qq.norm() - 1.0) > 1e-6) throw InvalidInput("quaternion is not unit length");
+        s.T_base_sensor = Pose3::Identity();
+        s.T_base_sensor.linear() = qq.normalized().toRotationMatrix();
+        s.T_base_sensor.translation() = Eigen::Vector3d(tr[0], tr[1], tr[2]);
+      }
+      rig.add(s);
+    } catch (const InvalidInput& e) {
+      throw ConfigError(src + ": key 'T_base_lidar': " + e.what());
+    } catch (const YAML::Exception& e) {
+      throw ConfigError(src + ": key 'T_base_lidar': " + e.what());
+    }
+    return rig;
   }
   const YAML::Node list = root["sensors"];
   if (!list || !list.IsSequence()) throw ConfigError(src + ": key 'sensors' must be a list");

@@ -17,6 +17,8 @@
 ///       xyz: [0.145, 0.0, 0.3]
 ///       rpy_deg: [-90, 0, -90] # optical -> body; or T_base_sensor: [16 numbers, row-major]
 /// @endcode
+/// The `rig.yaml` of `vdbloc sim` datasets (`base_frame`, `lidar_frame`, `sensor:`, `T_base_lidar:`
+/// with `matrix_row_major` or `translation` + `quaternion_xyzw`) is read as a one-lidar rig.
 #pragma once
 
 #include <string>
