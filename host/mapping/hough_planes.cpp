@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <numeric>
 #include <random>
 #include <sstream>
@@ -551,7 +552,7 @@ void makePatches(const MergedPlane& mp, int plane_id, const std::vector<Eigen::V
   for (std::size_t i = 0; i < m; ++i) comp_pts[static_cast<std::size_t>(comp[static_cast<std::size_t>(cell_of[i])])].push_back(static_cast<std::uint32_t>(i));
   for (std::size_t ci = 0; ci < comps.size(); ++ci) {
     const double area = static_cast<double>(comps[ci].size()) * cell * cell;
-    if (area < s.min_patch_area_m2 || comp_pts[ci].size() < 3) continue;
+    if (area < s.min_patch_area_m2 || comp_pts[ci].size() < static_cast<std::size_t>(std::max(3, s.min_patch_points))) continue;
     std::vector<V2> poly, mesh;
     std::vector<std::array<std::uint32_t, 3>> tris;
     bool mesh_is_poly = true;
@@ -793,6 +794,24 @@ PlaneMap extractPlanes(const PointCloud& cloud, const HoughPlaneSettings& s) {
       }
     }
     m.inliers = std::move(keep);
+  }
+  // each point belongs to one plane only: the one it lies closest to (strips of a neighbouring
+  // plane within the inlier distance of this one are not part of its patches)
+  {
+    std::vector<float> best(P.size(), std::numeric_limits<float>::infinity());
+    std::vector<std::int32_t> owner(P.size(), -1);
+    for (std::size_t k = 0; k < merged.size(); ++k)
+      for (auto i : merged[k].inliers) {
+        const float dd = static_cast<float>(std::abs(merged[k].n.dot(getp(i)) - merged[k].d));
+        if (dd < best[i]) {
+          best[i] = dd;
+          owner[i] = static_cast<std::int32_t>(k);
+        }
+      }
+    for (std::size_t k = 0; k < merged.size(); ++k) {
+      auto& in = merged[k].inliers;
+      in.erase(std::remove_if(in.begin(), in.end(), [&](std::uint32_t i) { return owner[i] != static_cast<std::int32_t>(k); }), in.end());
+    }
   }
   map.merged_planes = merged.size();
   map.milliseconds["merge"] = msSince(t);

@@ -15,7 +15,7 @@
 namespace {
 struct Opts {
   std::string map, out;
-  bool json = false, synthetic = false, vh = false, convex = false;
+  bool json = false, synthetic = false, vh = false, convex = false, list = false;
   vdbloc::HoughPlaneSettings s;
   double spacing = 0.05;
 };
@@ -41,6 +41,7 @@ void setup(CLI::App& app) {
   cmd->add_flag("--vertical-horizontal", o->vh, "Only horizontal and vertical planes");
   cmd->add_flag("--convex", o->convex, "Convex hulls instead of concave raster contours");
   cmd->add_flag("--json", o->json, "Print one JSON object");
+  cmd->add_flag("--list", o->list, "With --json: include every patch (normal, d, centroid, area, points, vertices)");
   cmd->callback([o] {
     using namespace vdbloc;
     o->s.orientation = o->vh ? PlaneOrientation::VerticalHorizontal : PlaneOrientation::Any;
@@ -66,6 +67,15 @@ void setup(CLI::App& app) {
                      {"model_bytes", pm.modelBytes()}, {"cloud_bytes", pm.cloudBytes()},
                      {"compression", pm.modelBytes() ? double(pm.cloudBytes()) / double(pm.modelBytes()) : 0.0},
                      {"milliseconds", pm.milliseconds}};
+    if (o->list) {
+      nlohmann::json arr = nlohmann::json::array();
+      for (const auto& p : pm.patches)
+        arr.push_back({{"normal", {p.normal.x(), p.normal.y(), p.normal.z()}}, {"d", p.d},
+                       {"centroid", {p.centroid.x(), p.centroid.y(), p.centroid.z()}}, {"area_m2", p.area_m2},
+                       {"points", p.num_points}, {"rms_m", p.rms_m}, {"polygon_vertices", p.polygon.size()},
+                       {"triangles", p.triangles.size()}, {"plane_id", p.plane_id}});
+      j["patch_list"] = arr;
+    }
     if (o->synthetic) {
       const PlaneEvaluation e = evaluatePlanes(pm, truth);
       j["evaluation"] = {{"truth_planes", e.truth_planes}, {"detected", e.detected}, {"recall", e.recall},

@@ -46,6 +46,7 @@ struct HoughPlaneSettings {
   double merge_distance_m = 0.12;      ///< ... and whose offsets differ less are merged
   double patch_cell_m = 0.2;           ///< raster cell of the inliers in the plane (patch boundary)
   double min_patch_area_m2 = 0.5;      ///< smaller patches are dropped
+  int min_patch_points = 20;           ///< patches with fewer inliers are dropped
   bool concave = true;                 ///< concave raster contour (true) or convex hull (false)
   double simplify_m = 0.15;            ///< Douglas-Peucker tolerance of the boundary polygon
   int num_threads = 0;                 ///< 0 = all cores (TBB)
