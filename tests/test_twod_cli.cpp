@@ -44,6 +44,15 @@ TEST(TwodCli, AmclJsonContractOnAcesSlice) {
   while (std::getline(tum, line)) ++n;
   EXPECT_EQ(n, 600);
   EXPECT_TRUE(std::filesystem::exists(out / "metrics.json"));
+  std::ifstream cov(out / "covariance.txt");
+  int nc = 0;
+  double t, cxx, cxy, cxt, cyy, cyt, ctt;
+  while (cov >> t >> cxx >> cxy >> cxt >> cyy >> cyt >> ctt) {
+    ++nc;
+    EXPECT_GE(cxx, 0.0);
+    EXPECT_GE(ctt, 0.0);
+  }
+  EXPECT_EQ(nc, 600);
   EXPECT_TRUE(std::filesystem::exists(out / "config.yaml"));
 }
 

@@ -67,6 +67,15 @@ void run(const Opts& o) {
     tum << p.stamp << " " << p.pose.x << " " << p.pose.y << " 0 0 0 " << std::sin(p.pose.theta / 2) << " "
         << std::cos(p.pose.theta / 2) << "\n";
   cli::writeTextAtomic((std::filesystem::path(o.out) / "trajectory.tum").string(), tum.str());
+  // covariance of the published cluster (x, y, theta) per scan: t cxx cxy cxt cyy cyt ctt
+  std::ostringstream cov;
+  cov << std::setprecision(8);
+  for (std::size_t k = 0; k < res.trajectory.size(); ++k) {
+    const auto& C = res.covariances[k];
+    cov << std::fixed << std::setprecision(6) << res.trajectory[k].stamp << std::scientific << std::setprecision(6) << " "
+        << C(0, 0) << " " << C(0, 1) << " " << C(0, 2) << " " << C(1, 1) << " " << C(1, 2) << " " << C(2, 2) << "\n";
+  }
+  cli::writeTextAtomic((std::filesystem::path(o.out) / "covariance.txt").string(), cov.str());
   cli::writeTextAtomic((std::filesystem::path(o.out) / "config.yaml").string(), s.toYaml());
 
   nlohmann::json j{{"map", o.map}, {"log", o.log}, {"scans", res.trajectory.size()},
@@ -128,7 +137,7 @@ void setup(CLI::App& app) {
   c->add_option("--reference", o->reference, "corrected CARMEN log of the same run (scans matched by ranges)");
   c->add_option("--config", o->config, "AmclSettings YAML (keys = field names)");
   c->add_option("--set", o->set, "override a setting: key=value (repeatable)");
-  c->add_option("--out", o->out, "output folder (trajectory.tum, metrics.json, config.yaml)")->required();
+  c->add_option("--out", o->out, "output folder (trajectory.tum, covariance.txt, metrics.json, config.yaml)")->required();
   c->add_option("--max-scans", o->max_scans, "process only the first N scans");
   c->add_flag("--json", o->json, "print the metrics as one JSON object");
   c->add_flag("--progress", o->progress, "progress bar on stderr even when it is not a terminal");
