@@ -232,3 +232,96 @@ TEST(TwodAmcl, RealAcesSliceFromUniformStart) {
   ASSERT_GT(a.n, 20u);
   EXPECT_LT(a.trans_mean_m, 0.1);
 }
+
+namespace {
+// A 16 m x 6 m hall with a hedge (semi-occupied) along its middle; the hedge returns a beam with
+// probability 0.5 (else the beam passes through to what lies behind).
+struct HedgeWorld {
+  std::shared_ptr<OccupancyGrid> map;
+  std::shared_ptr<OccupancyGrid> solid;  // the hedge as occupied, for the simulator's first hit
+};
+HedgeWorld hedgeWorld() {
+  HedgeWorld w;
+  w.map = std::make_shared<OccupancyGrid>(320, 120, 0.05, 0.0, 0.0, CellClass::Free);
+  auto box = [&](OccupancyGrid& g, double x0, double y0, double x1, double y1, CellClass c) {
+    for (int iy = 0; iy < g.height(); ++iy)
+      for (int ix = 0; ix < g.width(); ++ix) {
+        double x, y;
+        g.cellToWorld(ix, iy, x, y);
+        if (x >= x0 && x <= x1 && y >= y0 && y <= y1) g.set(ix, iy, c);
+      }
+  };
+  for (auto* g : {w.map.get()}) {
+    box(*g, 0, 0, 16, 0.1, CellClass::Occupied);
+    box(*g, 0, 5.9, 16, 6, CellClass::Occupied);
+    box(*g, 0, 0, 0.1, 6, CellClass::Occupied);
+    box(*g, 15.9, 0, 16, 6, CellClass::Occupied);
+    box(*g, 3, 4.5, 3.5, 5.9, CellClass::Occupied);
+    box(*g, 9, 0.1, 9.4, 1.0, CellClass::Occupied);
+    box(*g, 12, 4.8, 12.6, 5.9, CellClass::Occupied);
+    box(*g, 2, 2.9, 14, 3.3, CellClass::SemiOccupied);  // the hedge
+  }
+  w.solid = std::make_shared<OccupancyGrid>(*w.map);
+  for (int iy = 0; iy < w.solid->height(); ++iy)
+    for (int ix = 0; ix < w.solid->width(); ++ix)
+      if (w.solid->at(ix, iy) == CellClass::SemiOccupied) w.solid->set(ix, iy, CellClass::Occupied);
+  return w;
+}
+double runHedge(const HedgeWorld& w, double z_semi, double& max_err) {
+  AmclSettings s;
+  s.global_localization = false;
+  s.init_x = 1.0;
+  s.init_y = 1.5;
+  s.init_theta = 0.0;
+  s.z_semi = z_semi;
+  s.update_min_d = 0.1;
+  s.seed = 9;
+  Amcl amcl(w.map, s);
+  std::mt19937_64 rng(21);
+  std::normal_distribution<double> n01;
+  std::bernoulli_distribution returns(0.5);
+  Pose2 odom, prev(1.0, 1.5, 0.0);
+  double sum = 0;
+  max_err = 0;
+  int n = 0;
+  for (int k = 0; k <= 120; ++k) {
+    const Pose2 truth(1.0 + 0.1 * k, 1.5 + 0.6 * std::sin(0.05 * k), 0.03 * std::cos(0.05 * k));
+    const Pose2 d = between(prev, truth);
+    odom = odom * Pose2(d.x * (1 + 0.02 * n01(rng)), d.y + 0.005 * n01(rng), d.theta + 0.005 * n01(rng));
+    prev = truth;
+    LaserScan2D scan;
+    scan.angle_min_rad = -M_PI / 2;
+    scan.angle_increment_rad = M_PI / 180;
+    for (int i = 0; i < 180; ++i) {
+      const double a = truth.theta + scan.angle(static_cast<std::size_t>(i));
+      CellClass hit;
+      double r = w.solid->castRay(truth.x, truth.y, a, 20.0, true, hit);
+      if (hit == CellClass::Occupied && w.map->classAt(truth.x + (r + 0.03) * std::cos(a), truth.y + (r + 0.03) * std::sin(a)) ==
+                                            CellClass::SemiOccupied && !returns(rng))
+        r = w.map->castRay(truth.x, truth.y, a, 20.0, false, hit);  // through the hedge
+      scan.ranges.push_back(static_cast<float>(r + 0.025 + 0.01 * n01(rng)));
+    }
+    amcl.update(odom, scan);
+    for (const auto& p : amcl.particles())
+      if (w.map->classAt(p.pose.x, p.pose.y) == CellClass::SemiOccupied) ADD_FAILURE() << "particle in the hedge";
+    if (k >= 20) {
+      const Pose2 e = between(truth, amcl.estimate());
+      sum += std::hypot(e.x, e.y);
+      max_err = std::max(max_err, std::hypot(e.x, e.y));
+      ++n;
+    }
+  }
+  return sum / n;
+}
+}  // namespace
+
+TEST(TwodAmcl, SemiOccupiedHedgeTracking) {
+  const auto w = hedgeWorld();
+  double max_semi, max_plain;
+  const double e_semi = runHedge(w, 0.3, max_semi);   // hedge returns explained by the z_semi component
+  const double e_plain = runHedge(w, 0.0, max_plain); // hedge returns scored as clutter (z_rand)
+  std::printf("[ hedge ] mean error with semi model %.4f m (max %.3f), without %.4f m (max %.3f)\n", e_semi, max_semi,
+              e_plain, max_plain);
+  EXPECT_LT(e_semi, 0.05);
+  EXPECT_LT(max_semi, 0.2);
+}
