@@ -141,6 +141,7 @@ void BM_Registration_vdbloc(benchmark::State& st, int which, RegistrationMethod 
   st.counters["iters"] = r.iterations;
   st.counters["converged"] = r.converged;
   st.counters["target_ms"] = reg.targetBuildMilliseconds();
+  st.counters["optimize_ms"] = r.milliseconds["optimize"];
   st.counters["src_pts"] = static_cast<double>(P.source.size());
 }
 
@@ -338,6 +339,9 @@ void BM_RegGpu(benchmark::State& st, RegistrationMethod m, Backend b) {
   }
   setError(st, r.T_target_source, C.T_gt);
   st.counters["iters"] = r.iterations;
+  st.counters["optimize_ms"] = r.milliseconds["optimize"];
+  st.counters["report_ms"] = r.milliseconds["report"];
+  st.counters["source_ms"] = r.milliseconds["source"];
   st.counters["src_pts"] = static_cast<double>(C.source.size());
   st.counters["tgt_pts"] = static_cast<double>(C.target.size());
 }
