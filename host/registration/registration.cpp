@@ -633,8 +633,10 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     double r2 = fin.r2;
     long mres = fin.inliers;
     if (m == RegistrationMethod::Icp || m == RegistrationMethod::Gicp) mres = 3 * fin.inliers;
+    long ndt_gn_inliers = 0;
     if (m == RegistrationMethod::Ndt) {
       const Sys gn = ndtGaussNewtonCpu(*level, src, T);
+      ndt_gn_inliers = gn.inliers;
       H_gn = gn.H;
       r2 = gn.r2;
       mres = 3 * gn.inliers;
@@ -672,7 +674,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     fillReport(res, fin, H_gn, r2, mres, geo.H, s, rot_scale);
     if (m == RegistrationMethod::Ndt) {
       // inliers: points whose containing voxel holds a Gaussian
-      res.num_inliers = ndtInlierCount(*level, src, T);
+      res.num_inliers = static_cast<std::size_t>(std::max<long>(0, ndt_gn_inliers));
       res.inlier_ratio = double(res.num_inliers) / double(n);
     }
     res.milliseconds["report"] = msSince(t_rep);
