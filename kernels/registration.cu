@@ -99,6 +99,7 @@ __global__ void ndtKernel(NdtArgs a) {
     __syncthreads();
   }
   if (lid < 29) a.partial[blockIdx.x * kRecord + lid] = sh[lid][0];
+  if (lid >= 29 && lid < kRecord) a.partial[blockIdx.x * kRecord + lid] = 0.f;
 }
 
 struct CorrArgs {
@@ -142,6 +143,115 @@ __global__ void corrKernel(CorrArgs a) {
         }
       }
   a.corr[i] = best_i;
+}
+
+struct IcpArgs {
+  const float4* src;
+  const float* src_cov;  // 6 per point (xx xy xz yy yz zz), GICP
+  int n;
+  Rigid T;
+  const float4* tgt;
+  const float4* tgt_normal;  // point-to-plane
+  const float* tgt_cov;      // 6 per point, GICP
+  kern::VoxelTableView cells;
+  const int* start;
+  const int* pts;
+  float inv_cell, max_d2, scale;
+  int mode, robust;
+  int* corr;
+  float* partial;
+};
+
+__device__ inline Eigen::Matrix3f unpackCov(const float* c) {
+  Eigen::Matrix3f C;
+  C << c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5];
+  return C;
+}
+
+// Fused: nearest neighbour (as corrKernel) + ICP / point-to-plane / GICP factor (kern::, the CPU
+// code in float) + block reduction (31 values per 128 points).
+__global__ void icpKernel(IcpArgs a) {
+  __shared__ float sh[31][kBlock];
+  const int lid = threadIdx.x;
+  const int i = blockIdx.x * kBlock + lid;
+  float v[31];
+#pragma unroll
+  for (int k = 0; k < 31; ++k) v[k] = 0.f;
+  if (i < a.n) {
+    const float4 s = a.src[i];
+    const Eigen::Vector3f p(s.x, s.y, s.z);
+    Eigen::Matrix3f R;
+    Eigen::Vector3f t;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) R(r, c) = a.T.m[r * 4 + c];
+      t(r) = a.T.m[r * 4 + 3];
+    }
+    const Eigen::Vector3f q = R * p + t;
+    int ci, cj, ck;
+    kern::voxelCoord(q.x(), q.y(), q.z(), a.inv_cell, ci, cj, ck);
+    float best = a.max_d2;
+    int best_i = -1;
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -1; dz <= 1; ++dz) {
+          const int cell = kern::voxelLookup(a.cells, ci + dx, cj + dy, ck + dz);
+          if (cell < 0) continue;
+          for (int k = a.start[cell]; k < a.start[cell + 1]; ++k) {
+            const int j = a.pts[k];
+            const float4 tp = a.tgt[j];
+            const float ddx = tp.x - q.x(), ddy = tp.y - q.y(), ddz = tp.z - q.z();
+            const float d2 = ddx * ddx + ddy * ddy + ddz * ddz;
+            if (d2 < best || (d2 == best && best_i >= 0 && j < best_i)) {
+              best = d2;
+              best_i = j;
+            }
+          }
+        }
+    a.corr[i] = best_i;
+    if (best_i >= 0) {
+      const float4 tp = a.tgt[best_i];
+      const Eigen::Vector3f target(tp.x, tp.y, tp.z);
+      kern::LinearSystem<float> sys;
+      if (a.mode == 0) {
+        kern::linearizePointToPoint<float>(R, t, p, target, a.robust, a.scale, sys);
+      } else if (a.mode == 1) {
+        const float4 nn = a.tgt_normal[best_i];
+        kern::linearizePointToPlane<float>(R, t, p, target, Eigen::Vector3f(nn.x, nn.y, nn.z), a.robust, a.scale, sys);
+      } else {
+        kern::linearizeGicp<float>(R, t, p, unpackCov(a.src_cov + 6 * i), target, unpackCov(a.tgt_cov + 6 * best_i),
+                                   a.robust, a.scale, sys);
+      }
+      int u = 0;
+      for (int r = 0; r < 6; ++r)
+        for (int c = r; c < 6; ++c) v[u++] = sys.H(r, c);
+      for (int r = 0; r < 6; ++r) v[21 + r] = sys.b(r);
+      v[27] = sys.e;
+      v[28] = 1.f;
+      v[29] = sys.r2;
+      v[30] = sys.r2_euclid;
+    }
+  }
+#pragma unroll
+  for (int k = 0; k < 31; ++k) sh[k][lid] = v[k];
+  __syncthreads();
+  for (int stride = kBlock / 2; stride > 0; stride >>= 1) {
+    if (lid < stride)
+      for (int k = 0; k < 31; ++k) sh[k][lid] += sh[k][lid + stride];
+    __syncthreads();
+  }
+  if (lid < 31) a.partial[blockIdx.x * kRecord + lid] = sh[lid][0];
+  if (lid == 31) a.partial[blockIdx.x * kRecord + lid] = 0.f;
+}
+
+std::vector<float> packCovs(const std::vector<Eigen::Matrix3d>& c) {
+  std::vector<float> o(6 * c.size());
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    const auto& M = c[i];
+    float* d = o.data() + 6 * i;
+    d[0] = float(M(0, 0)); d[1] = float(M(0, 1)); d[2] = float(M(0, 2));
+    d[3] = float(M(1, 1)); d[4] = float(M(1, 2)); d[5] = float(M(2, 2));
+  }
+  return o;
 }
 
 /// A device allocation freed on destruction.
@@ -216,9 +326,42 @@ public:
       pts_host_ = d.points;
       tgt_.upload(*d.points);
       buildGrid(d.max_correspondence_distance_m);
+      if (d.normals) {
+        std::vector<Eigen::Vector4f> nn(d.normals->size());
+        for (std::size_t i = 0; i < nn.size(); ++i) nn[i] << (*d.normals)[i].cast<float>(), 0.f;
+        tgt_normal_.upload(nn);
+        has_normals_ = true;
+      }
+      if (d.covs) {
+        tgt_cov_.upload(packCovs(*d.covs));
+        has_covs_ = true;
+      }
     }
   }
   Backend backend() const override { return Backend::Cuda; }
+  bool hasFusedLinearize() const override { return true; }
+  void setSourceCovariances(const std::vector<Eigen::Matrix3d>& c) override { src_cov_.upload(packCovs(c)); }
+
+  kern::LinearSystem<double> icpLinearize(int mode, const Pose3& T, double max_dist, int robust, double scale,
+                                          std::vector<int>& corr) override {
+    if (!pts_host_) throw InvalidInput("registration (cuda): no target points");
+    if (mode == 1 && !has_normals_) throw InvalidInput("registration (cuda): point-to-plane without target normals");
+    if (mode == 2 && (!has_covs_ || src_cov_.count < 6 * n_))
+      throw InvalidInput("registration (cuda): GICP without covariances");
+    if (max_dist != grid_cell_) buildGrid(max_dist);
+    corr.resize(n_);
+    if (n_ == 0) return {};
+    IcpArgs a{src_.ptr, src_cov_.ptr, static_cast<int>(n_), toRigid(T), tgt_.ptr, tgt_normal_.ptr, tgt_cov_.ptr,
+              kern::VoxelTableView{gkeys_.ptr, gvals_.ptr, grid_mask_}, gstart_.ptr, gpts_.ptr,
+              static_cast<float>(1.0 / grid_cell_), static_cast<float>(max_dist * max_dist),
+              static_cast<float>(scale), mode, robust, corr_.ptr, partial_.ptr};
+    icpKernel<<<static_cast<unsigned>(blocks_), kBlock>>>(a);
+    check(cudaGetLastError(), "icpKernel launch");
+    check(cudaMemcpy(host_partial_.data(), partial_.ptr, blocks_ * kRecord * sizeof(float), cudaMemcpyDeviceToHost),
+          "cudaMemcpy D2H");
+    check(cudaMemcpy(corr.data(), corr_.ptr, n_ * sizeof(int), cudaMemcpyDeviceToHost), "cudaMemcpy D2H");
+    return sumPartials(host_partial_, blocks_);
+  }
 
   void setSource(const std::vector<Eigen::Vector4f>& src) override {
     n_ = src.size();
@@ -270,7 +413,9 @@ private:
 
   std::vector<CudaLevel> levels_;
   const std::vector<Eigen::Vector4f>* pts_host_ = nullptr;
-  DevBuf<float4> tgt_, src_;
+  DevBuf<float4> tgt_, src_, tgt_normal_;
+  DevBuf<float> tgt_cov_, src_cov_;
+  bool has_normals_ = false, has_covs_ = false;
   DevBuf<int> gkeys_, gvals_, gstart_, gpts_, corr_;
   DevBuf<float> partial_;
   std::vector<float> host_partial_;

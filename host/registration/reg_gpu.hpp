@@ -18,6 +18,8 @@ struct GpuTargetData {
   const std::vector<Eigen::Vector4f>* points = nullptr;
   const std::vector<NdtLevel>* ndt = nullptr;
   double max_correspondence_distance_m = 1.0;
+  const std::vector<Eigen::Vector3d>* normals = nullptr;  ///< target normals (point-to-plane), optional
+  const std::vector<Eigen::Matrix3d>* covs = nullptr;     ///< target GICP covariances, optional
 };
 
 /// A target resident on a device.
@@ -32,6 +34,15 @@ public:
   /// NDT score (e), gradient (b), Hessian (H, if hessian) and inliers at T for NDT level `level`
   /// with the level's precomputed neighbourhood lists.
   virtual kern::LinearSystem<double> ndtLinearize(int level, const Pose3& T, bool hessian) = 0;
+  /// Fused nearest neighbour + ICP/plane/GICP factor + reduction on the device (mode 0 icp,
+  /// 1 point-to-plane, 2 GICP; GICP needs setSourceCovariances). Fills corr. Only backends that
+  /// return true from hasFusedLinearize() implement it.
+  virtual bool hasFusedLinearize() const { return false; }
+  virtual void setSourceCovariances(const std::vector<Eigen::Matrix3d>&) {}
+  virtual kern::LinearSystem<double> icpLinearize(int /*mode*/, const Pose3& /*T*/, double /*max_dist*/, int /*robust*/,
+                                                  double /*scale*/, std::vector<int>& /*corr*/) {
+    return {};
+  }
 };
 
 /// Uploads the target. Throws BackendUnavailable when the backend is not built.
@@ -52,6 +63,8 @@ inline kern::LinearSystem<double> sumPartials(const std::vector<float>& rec, std
     for (int a = 0; a < 6; ++a) s.b(a) += r[21 + a];
     s.e += r[27];
     s.inliers += static_cast<long>(r[28] + 0.5f);
+    s.r2 += r[29];
+    s.r2_euclid += r[30];
   }
   return s;
 }

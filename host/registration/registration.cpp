@@ -470,16 +470,30 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     const double scale = s.robust_scale;
     const float max_d2 = static_cast<float>(s.max_correspondence_distance_m * s.max_correspondence_distance_m);
     std::shared_ptr<GpuTarget> g;
+    std::vector<int> corr(n, -1);
+    double corr_ms = 0.0, lin_ms = 0.0;
     if (backend != Backend::Cpu) {
       std::lock_guard<std::mutex> lk(gpu_mutex);
-      if (!gpu) gpu = makeGpuTarget(backend, GpuTargetData{&tgt, &ndt, s.max_correspondence_distance_m});
+      if (!gpu)
+        gpu = makeGpuTarget(backend, GpuTargetData{&tgt, &ndt, s.max_correspondence_distance_m,
+                                                   tgt_normal.empty() ? nullptr : &tgt_normal,
+                                                   tgt_cov.empty() ? nullptr : &tgt_cov});
       g = gpu;
     }
     std::unique_lock<std::mutex> gpu_lock(gpu_mutex, std::defer_lock);  // one alignment at a time per device target
     if (g) {
       gpu_lock.lock();
       g->setSource(src);
+      if (m == RegistrationMethod::Gicp && g->hasFusedLinearize()) g->setSourceCovariances(src_cov);
     }
+    const bool fused = g && g->hasFusedLinearize() &&
+                       (m == RegistrationMethod::Icp || m == RegistrationMethod::IcpPlane || m == RegistrationMethod::Gicp);
+    auto fusedEval = [&](const Pose3& T, int mode) {
+      const auto t0 = Clock::now();
+      Sys sys = g->icpLinearize(mode, T, s.max_correspondence_distance_m, robust, scale, corr);
+      lin_ms += msSince(t0);
+      return sys;
+    };
 
     Problem P;
     P.s = &s;
@@ -497,8 +511,6 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
         }
       });
     };
-    std::vector<int> corr(n, -1);
-    double corr_ms = 0.0, lin_ms = 0.0;
     auto correspondences = [&](const Pose3& T) {
       const auto t0 = Clock::now();
       if (g) g->correspondences(T, s.max_correspondence_distance_m, corr);
@@ -509,6 +521,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     switch (m) {
       case RegistrationMethod::Icp:
         P.eval = [&](const Pose3& T, bool) {
+          if (fused) return fusedEval(T, 0);
           if (g) correspondences(T);
           const auto t0 = Clock::now();
           const Mat3 R = T.linear();
@@ -531,6 +544,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
         break;
       case RegistrationMethod::IcpPlane:
         P.eval = [&](const Pose3& T, bool) {
+          if (fused) return fusedEval(T, 1);
           if (g) correspondences(T);
           const auto t0 = Clock::now();
           const Mat3 R = T.linear();
@@ -553,6 +567,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
         break;
       case RegistrationMethod::Gicp:
         P.eval = [&](const Pose3& T, bool) {
+          if (fused) return fusedEval(T, 2);
           if (g) correspondences(T);
           const auto t0 = Clock::now();
           const Mat3 R = T.linear();
