@@ -331,6 +331,7 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
           const int r = refineMachine(o, d, h.t0, t0, pc.refine != 0, t_m, n, tw);
           if (r == 1) return t_m >= tmin_m && t_m <= tmax_m;
           if (r == 2) t_skip = tw + kBracketAhead + 1.0;
+          else if (r == 0 && pc.refine != 0) t_skip = h.t0 + kBracketAhead;
         }
       } else {
         armed = true;

@@ -241,6 +241,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
               // the first surface ends the ray: one closer than tmin_m blocks it, as on a real sensor
               if (surfaceHit(acc, P, o, d, tw, g, t_m, n, true)) return t_m >= tmin_m && t_m <= tmax_m;
               t_skip = tw + kBracketAhead + 1.0f;  // a grazing brush of the shell: look further on
+            } else {
+              t_skip = hdda.time() + kBracketAhead;  // the interpolated field was searched up to here
             }
           }
         }
