@@ -83,6 +83,16 @@ TEST(FusionRig, BadYamlThrowsConfigErrorNamingFileAndKey) {
   EXPECT_THROW(rigidFromMatrix({1, 0, 0}), InvalidInput);
 }
 
+TEST(FusionRig, ExampleFileMatchesExampleRobot) {
+  const SensorRig f = SensorRig::fromYaml(std::string(vdbloc::test::configuredSourceDir()) + "/docs/examples/robot_rig.yaml");
+  const SensorRig r = SensorRig::exampleRobot();
+  ASSERT_EQ(f.sensors().size(), r.sensors().size());
+  for (const auto& s : r.sensors()) {
+    EXPECT_TRUE(f.T_base(s.name).isApprox(s.T_base_sensor, 1e-12)) << s.name;
+    EXPECT_EQ(f.sensor(s.name).rate_hz, s.rate_hz);
+  }
+}
+
 TEST(FusionRig, ReadsTheSimDatasetRig) {
   const char* sim = R"(# vdbloc sim rig
 base_frame: base
