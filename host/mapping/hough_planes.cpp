@@ -553,6 +553,12 @@ void makePatches(const MergedPlane& mp, int plane_id, const std::vector<Eigen::V
   for (std::size_t ci = 0; ci < comps.size(); ++ci) {
     const double area = static_cast<double>(comps[ci].size()) * cell * cell;
     if (area < s.min_patch_area_m2 || comp_pts[ci].size() < static_cast<std::size_t>(std::max(3, s.min_patch_points))) continue;
+    // a surface fills its raster; scattered points that happen to lie in the plane (clutter,
+    // vegetation) leave most closed cells empty
+    std::size_t filled = 0;
+    for (auto c : comps[ci]) filled += occ[static_cast<std::size_t>(c)] ? 1 : 0;
+    const double fill = static_cast<double>(filled) / static_cast<double>(comps[ci].size());
+    if (fill < s.min_fill_ratio) continue;
     std::vector<V2> poly, mesh;
     std::vector<std::array<std::uint32_t, 3>> tris;
     bool mesh_is_poly = true;

@@ -36,6 +36,7 @@ void setup(CLI::App& app) {
   cmd->add_option("--min-points", o->s.min_points, "Inliers a plane needs in a section")->capture_default_str();
   cmd->add_option("--inlier", o->s.inlier_distance_m, "Inlier distance [m]")->capture_default_str();
   cmd->add_option("--min-area", o->s.min_patch_area_m2, "Smallest patch [m^2]")->capture_default_str();
+  cmd->add_option("--min-fill", o->s.min_fill_ratio, "Share of a patch's raster cells that must hold points")->capture_default_str();
   cmd->add_option("--cell", o->s.patch_cell_m, "Patch raster cell [m]")->capture_default_str();
   cmd->add_option("--threads", o->s.num_threads, "Threads (0 = all)")->capture_default_str();
   cmd->add_flag("--vertical-horizontal", o->vh, "Only horizontal and vertical planes");

@@ -47,6 +47,7 @@ struct HoughPlaneSettings {
   double patch_cell_m = 0.2;           ///< raster cell of the inliers in the plane (patch boundary)
   double min_patch_area_m2 = 0.5;      ///< smaller patches are dropped
   int min_patch_points = 20;           ///< patches with fewer inliers are dropped
+  double min_fill_ratio = 0.0;         ///< share of a patch's (closed) raster cells that must hold inliers (0 = off)
   bool concave = true;                 ///< concave raster contour (true) or convex hull (false)
   double simplify_m = 0.15;            ///< Douglas-Peucker tolerance of the boundary polygon
   int num_threads = 0;                 ///< 0 = all cores (TBB)
