@@ -123,14 +123,18 @@ RegistrationSettings settings(RegistrationMethod m, int which, Backend b) {
 }
 
 // ---- vdbloc --------------------------------------------------------------------------------
-void BM_Registration_vdbloc(benchmark::State& st, int which, RegistrationMethod m, Backend b) {
+void BM_Registration_vdbloc(benchmark::State& st, int which, RegistrationMethod m, Backend b, int threads = 0,
+                            double translation_eps_m = 1e-4) {
   const Pair& P = pairFor(which);
   if (!P.ok) {
     st.SkipWithError("data not found (VDBLOC_BENCH_DATA_DIR)");
     return;
   }
   if (!backendOk(st, b)) return;
-  Registration reg(settings(m, which, b));
+  RegistrationSettings rs = settings(m, which, b);
+  rs.num_threads = threads;
+  rs.translation_eps_m = translation_eps_m;
+  Registration reg(rs);
   reg.setTarget(P.target);
   RegistrationResult r;
   for (auto _ : st) {
@@ -358,6 +362,21 @@ REG_CASE(kitti_gicp_vulkan, 0, RegistrationMethod::Gicp, Backend::Vulkan);
 REG_CASE(kitti_ndt_vulkan, 0, RegistrationMethod::Ndt, Backend::Vulkan);
 REG_CASE(kitti_gicp_cuda, 0, RegistrationMethod::Gicp, Backend::Cuda);
 REG_CASE(kitti_ndt_cuda, 0, RegistrationMethod::Ndt, Backend::Cuda);
+// one thread: CPU time comparable with PCL's single-threaded NDT/GICP on a shared machine
+#define REG_CASE1(name, which, m)                                                                \
+  BENCHMARK_CAPTURE(BM_Registration_vdbloc, name, which, m, Backend::Cpu, 1)                     \
+      ->Unit(benchmark::kMillisecond)->MinTime(0.5)
+REG_CASE1(kitti_icp_cpu_1thread, 0, RegistrationMethod::Icp);
+REG_CASE1(kitti_icp_plane_cpu_1thread, 0, RegistrationMethod::IcpPlane);
+REG_CASE1(kitti_gicp_cpu_1thread, 0, RegistrationMethod::Gicp);
+REG_CASE1(kitti_ndt_cpu_1thread, 0, RegistrationMethod::Ndt);
+REG_CASE1(room_gicp_cpu_1thread, 1, RegistrationMethod::Gicp);
+// small_gicp's default convergence (1e-3 m, 0.1 deg), for the like-for-like ratio
+BENCHMARK_CAPTURE(BM_Registration_vdbloc, kitti_gicp_cpu_1thread_eps1mm, 0, RegistrationMethod::Gicp, Backend::Cpu, 1, 1e-3)
+    ->Unit(benchmark::kMillisecond)->MinTime(0.5);
+BENCHMARK_CAPTURE(BM_Registration_vdbloc, kitti_gicp_cpu_eps1mm, 0, RegistrationMethod::Gicp, Backend::Cpu, 0, 1e-3)
+    ->Unit(benchmark::kMillisecond)->MinTime(0.5);
+REG_CASE1(room_ndt_cpu_1thread, 1, RegistrationMethod::Ndt);
 REG_CASE(room_icp_cpu, 1, RegistrationMethod::Icp, Backend::Cpu);
 REG_CASE(room_icp_plane_cpu, 1, RegistrationMethod::IcpPlane, Backend::Cpu);
 REG_CASE(room_gicp_cpu, 1, RegistrationMethod::Gicp, Backend::Cpu);

@@ -4,7 +4,7 @@
 Both clouds are voxel-downsampled at 0.25 m with the same centroid rule as vdbloc's
 voxelDownsample (floor(p / leaf) voxels, centroid per voxel); identity start; GICP with k = 10
 covariances, max correspondence 1.0 m, 2 threads, target prebuilt (kd-tree + covariances) and the
-per-alignment time covering the source kd-tree, source covariances and the registration (as in
+per-alignment time (wall, and process CPU time: all threads) covering the source kd-tree, source covariances and the registration (as in
 PEERS.md). Prints one JSON object per configuration.
 
     python3 tools/bench_small_gicp.py [--data ../shared/data] [--repeats 30] [--threads 2]
@@ -82,9 +82,11 @@ def main():
 
     for label, teps in (("default eps (1e-3 m, 0.1 deg)", 1e-3), ("eps as vdbloc (1e-4 m, 0.1 deg)", 1e-4)):
         times = []
+        cpu = []
         res = None
         for r in range(a.repeats + 2):
             t0 = time.perf_counter()
+            c0 = time.process_time()
             source = small_gicp.PointCloud(src)
             source_tree = small_gicp.KdTree(source, num_threads=a.threads)
             small_gicp.estimate_covariances(source, source_tree, num_neighbors=10, num_threads=a.threads)
@@ -92,12 +94,15 @@ def main():
                                    max_correspondence_distance=1.0, num_threads=a.threads,
                                    max_iterations=64, translation_epsilon=teps)
             dt = (time.perf_counter() - t0) * 1e3
+            dc = (time.process_time() - c0) * 1e3
             if r >= 2:  # warm-up
                 times.append(dt)
+                cpu.append(dc)
         et, er = pose_error(res.T_target_source, gt)
         print(json.dumps({"peer": "small_gicp " + getattr(small_gicp, "__version__", "1.0.1"), "method": "GICP",
                           "settings": label, "src_pts": int(src.shape[0]), "tgt_pts": int(tgt.shape[0]),
                           "threads": a.threads, "median_ms": statistics.median(times), "min_ms": min(times),
+                          "median_cpu_ms": statistics.median(cpu),
                           "iterations": int(res.iterations), "err_m": et, "err_deg": er}))
 
 
