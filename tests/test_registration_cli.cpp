@@ -64,7 +64,7 @@ TEST(RegistrationCli, KittiNdtJson) {
 TEST(RegistrationCli, BadInputIsOneLineAndExitOne) {
   if (!fs::exists(vdbloc::test::cliPath())) GTEST_SKIP() << "CLI not built";
   const auto d = vdbloc::test::dataDir() / "kitti_pair";
-  for (const std::string args : {std::string("/nonexistent.ply /nonexistent2.ply --json"),
+  for (const std::string& args : {std::string("/nonexistent.ply /nonexistent2.ply --json"),
                                  (d / "source.ply").string() + " " + (d / "target.ply").string() + " --method sift",
                                  (d / "source.ply").string() + " " + (d / "target.ply").string() + " --method direct",
                                  (d / "source.ply").string() + " " + (d / "target.ply").string() + " --voxel -1"}) {
