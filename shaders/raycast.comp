@@ -340,7 +340,7 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
       armed = true;
     }
     if (!hddaStep(h)) break;
-    ijk = ivec3(floor(o + d * (h.t0 + 1.0001)));
+    ijk = h.voxel;
     need_probe = !(h.dim == 1 && in_leaf && leafOrigin(ijk) == leaf_origin);
   }
   return false;

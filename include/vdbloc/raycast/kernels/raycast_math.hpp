@@ -215,7 +215,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
 
   using RayT = nanovdb::Ray<float>;
   const RayT ray(o, d, t0, t1);
-  nanovdb::Coord ijk = nanovdb::RoundDown<nanovdb::Coord>(ray(t0));
+  // positions as o + d * t (nanovdb::Ray::operator() calls fmaf: a libm call without -mfma)
+  nanovdb::Coord ijk = nanovdb::RoundDown<nanovdb::Coord>(o + d * t0);
   // The leaf the march is in (null outside leaves): voxel reads and "still in this leaf" tests
   // go to it directly, without a tree lookup per step.
   using LeafPtr = const_leaf_ptr<AccT>;
@@ -253,7 +254,9 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
       armed = true;
     }
     if (!hdda.step()) break;
-    ijk = nanovdb::RoundDown<nanovdb::Coord>(ray(hdda.time() + 1.0001f));
+    // the voxel / node the ray has just entered (exact integer stepping; no probe position, unlike
+    // ZeroCrossing's ray(t + 1.0001))
+    ijk = hdda.voxel();
     if (!(hdda.dim() == 1 && leaf && (ijk & ~7) == leaf->origin())) {
       leaf = acc.probeLeaf(ijk);
       dim = leaf ? (leaf->minimum() >= 0.0f ? 8u : 1u) : acc.getDim(ijk, ray);
