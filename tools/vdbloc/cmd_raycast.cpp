@@ -52,6 +52,7 @@ void setup(CLI::App& app) {
     writePointCloud(o->out, hits, wo);
     if (o->json) {
       nlohmann::json j{{"rays", r.size()}, {"hits", r.hitCount()}, {"poses", poses.size()}, {"ms", r.ms},
+                       {"kernel_ms", r.kernel_ms},
                        {"backend", toString(r.backend)}, {"sensor", vs.sensor().name}, {"output", o->out}};
       std::cout << j.dump() << "\n";
     } else {
