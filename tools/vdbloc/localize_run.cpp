@@ -129,6 +129,13 @@ private:
   std::size_t n_ = 0;
 };
 
+/// Gate flag names joined by '|' (commas would split the CSV field).
+std::string csvFlags(std::uint32_t f) {
+  std::string s = gateFlagsToString(f);
+  std::replace(s.begin(), s.end(), ',', '|');
+  return s;
+}
+
 void progressBar(std::size_t done, std::size_t total, double ms_per_scan, const std::string& status) {
   const int width = 30;
   const int fill = total ? int(double(width) * double(done) / double(total)) : width;
@@ -299,7 +306,7 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
           "{},{},{},{},{},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.6g},{:.6g}\n",
           done, res.stamp, p.x(), p.y(), p.z(), q.x(), q.y(), q.z(), q.w(), c(0, 0), c(1, 1), c(2, 2), c(3, 3), c(4, 4), c(5, 5),
           res.fitness, res.rmse_m, res.inlier_ratio, res.map_inlier_ratio, res.map_rmse_m, res.inliers, res.iterations, toString(res.status),
-          gateFlagsToString(res.gate_flags), res.relocalized ? 1 : 0, res.candidates_scored, res.scan_points, res.submap_points,
+          csvFlags(res.gate_flags), res.relocalized ? 1 : 0, res.candidates_scored, res.scan_points, res.submap_points,
           m("predict"), m("preprocess"), m("submap"), m("register"), m("gate"), m("recover"), m("total"), ep, er);
       for (const char* s : stages) hist[s].add(m(s));
       ++status_count[toString(res.status)];
