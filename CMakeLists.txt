@@ -46,8 +46,13 @@ file(GLOB_RECURSE VDBLOC_SHADERS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/s
 
 add_library(vdbloc SHARED ${VDBLOC_HOST_SOURCES})
 add_library(vdbloc::vdbloc ALIAS vdbloc)
+# Backend availability lives in a generated header, not on the command line, so that objects that
+# do not look at it are identical between CUDA/Vulkan and CPU-only builds (ccache hits).
+configure_file(${CMAKE_CURRENT_SOURCE_DIR}/cmake/config.hpp.in
+               ${CMAKE_CURRENT_BINARY_DIR}/generated/include/vdbloc/config.hpp @ONLY)
 target_include_directories(vdbloc
-  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+         $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/generated/include> $<INSTALL_INTERFACE:include>
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/host ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(vdbloc
   PUBLIC Eigen3::Eigen
@@ -61,18 +66,17 @@ if(VDBLOC_WITH_VULKAN)
   vdbloc_embed_shaders(vdbloc ${VDBLOC_SHADERS})
   target_sources(vdbloc PRIVATE ${VDBLOC_VULKAN_SOURCES})
   target_link_libraries(vdbloc PRIVATE Vulkan::Vulkan)
-  target_compile_definitions(vdbloc PUBLIC VDBLOC_WITH_VULKAN=1)
 endif()
 if(VDBLOC_WITH_CUDA)
   add_library(vdbloc_cuda STATIC ${VDBLOC_CUDA_SOURCES})
   target_include_directories(vdbloc_cuda PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include
+                             ${CMAKE_CURRENT_BINARY_DIR}/generated/include
                              ${CMAKE_CURRENT_SOURCE_DIR}/host /usr/include /usr/include/eigen3)
   target_compile_options(vdbloc_cuda PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:--expt-relaxed-constexpr
     -diag-suppress=20012,20011,20013,20014,20015 -Xcompiler=-fPIC,-Wall>)
   set_target_properties(vdbloc_cuda PROPERTIES POSITION_INDEPENDENT_CODE ON CUDA_SEPARABLE_COMPILATION OFF)
   target_link_libraries(vdbloc_cuda PRIVATE CUDA::cudart_static)
   target_link_libraries(vdbloc PRIVATE vdbloc_cuda CUDA::cudart_static)
-  target_compile_definitions(vdbloc PUBLIC VDBLOC_WITH_CUDA=1)
 endif()
 
 # ---------------------------------------------------------------------------------------------

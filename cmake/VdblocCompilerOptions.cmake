@@ -1,6 +1,6 @@
 function(vdbloc_set_warnings target)
   target_compile_options(${target} PRIVATE
-    $<$<COMPILE_LANGUAGE:CXX>:-Wall -Wextra -Wno-deprecated-declarations -Wno-missing-field-initializers>)
+    $<$<COMPILE_LANGUAGE:CXX>:-Wall -Wextra -Wno-deprecated-declarations -Wno-missing-field-initializers -Werror=undef>)
 endfunction()
 
 # -DVDBLOC_SANITIZE=address,undefined instruments all host C/C++ code (CUDA device code is not

@@ -12,30 +12,8 @@
 namespace fs = std::filesystem;
 
 namespace {
-struct CliRun {
-  int rc;
-  std::string out, err;
-};
-
-CliRun runCli(const std::string& args, const fs::path& dir) {
-  if (!fs::exists(vdbloc::test::cliPath())) {
-    ADD_FAILURE() << "CLI not built at " << vdbloc::test::cliPath() << " (build vdbloc_cli or set VDBLOC_CLI)";
-    return {-1, {}, {}};
-  }
-  const std::string errf = (dir / "stderr.txt").string();
-  const std::string cmd = vdbloc::test::cliPath() + " " + args + " 2>" + errf;
-  CliRun r{0, {}, {}};
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (!p) return {-1, {}, "popen failed"};
-  std::array<char, 4096> buf;
-  std::size_t k;
-  while ((k = std::fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), k);
-  const int st = ::pclose(p);
-  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  std::ifstream e(errf);
-  r.err.assign(std::istreambuf_iterator<char>(e), {});
-  return r;
-}
+using vdbloc::test::CliRun;
+using vdbloc::test::runCli;
 
 std::size_t lineCount(const std::string& s) { return static_cast<std::size_t>(std::count(s.begin(), s.end(), '\n')); }
 }  // namespace

@@ -2,6 +2,12 @@
 #pragma once
 
 #include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <fstream>
+#include <iterator>
 
 #include <cstdlib>
 #include <filesystem>
@@ -41,6 +47,33 @@ inline std::filesystem::path scratchDir(const std::string& name) {
   std::filesystem::remove_all(p);
   std::filesystem::create_directories(p);
   return p;
+}
+
+/// Result of running the vdbloc CLI.
+struct CliRun {
+  int rc = -1;
+  std::string out, err;
+};
+
+/// Runs `vdbloc ARGS` (shell syntax), capturing stdout and stderr (stderr via a file in `dir`).
+inline CliRun runCli(const std::string& args, const std::filesystem::path& dir) {
+  if (!std::filesystem::exists(cliPath())) {
+    ADD_FAILURE() << "CLI not built at " << cliPath() << " (build vdbloc_cli or set VDBLOC_CLI)";
+    return {};
+  }
+  const std::string errf = (dir / "stderr.txt").string();
+  const std::string cmd = cliPath() + " " + args + " 2>" + errf;
+  CliRun r;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (!p) return {-1, {}, "popen failed"};
+  std::array<char, 4096> buf;
+  std::size_t k;
+  while ((k = std::fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), k);
+  const int st = ::pclose(p);
+  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  std::ifstream e(errf);
+  r.err.assign(std::istreambuf_iterator<char>(e), {});
+  return r;
 }
 
 }  // namespace vdbloc::test

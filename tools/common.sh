@@ -5,6 +5,8 @@ ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
 BUILD_DIR=${BUILD_DIR:-build}
 JOBS=${JOBS:-$(nproc)}
+# ccache (when installed) keys on paths relative to the checkout, so the CPU-only build reuses objects.
+export CCACHE_BASEDIR="$ROOT"
 
 "$ROOT/tools/deps.sh"
 

@@ -1,5 +1,6 @@
 // Internal: host-callable entry points implemented in kernels/*.cu (only when VDBLOC_WITH_CUDA).
 #pragma once
+#include "vdbloc/config.hpp"
 #include <cstddef>
 #include <string>
 

@@ -1,5 +1,6 @@
 // Internal: the raycast entry points of the GPU backends (kernels/raycast.cu, host/vulkan/raycast_vk.cpp).
 #pragma once
+#include "vdbloc/config.hpp"
 
 #include <cstddef>
 #include <cstdint>

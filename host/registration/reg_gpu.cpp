@@ -1,4 +1,5 @@
 #include "registration/reg_gpu.hpp"
+#include "vdbloc/config.hpp"
 
 #include "vdbloc/core/errors.hpp"
 

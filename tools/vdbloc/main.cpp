@@ -55,8 +55,16 @@ int main(int argc, char** argv) {
   for (auto& c : reg) c.setup(app);
   try {
     app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
+  } catch (const CLI::CallForHelp& e) {
     return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    // Bad arguments: one line on stderr, exit 1 (the command-line contract).
+    std::fprintf(stderr, "vdbloc: error: %s (see --help)\n", e.what());
+    return 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "vdbloc: error: %s\n", e.what());
     return 1;

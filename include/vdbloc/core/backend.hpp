@@ -11,6 +11,8 @@
 #include <string>
 #include <string_view>
 
+#include "vdbloc/config.hpp"
+
 namespace vdbloc {
 
 enum class Backend { Cpu, Cuda, Vulkan, Auto };
