@@ -9,16 +9,7 @@ namespace {
 using Sys = kern::LinearSystem<double>;
 template <typename F>
 Sys reduceN(std::size_t n, const F& f) {
-  return tbb::parallel_reduce(
-      tbb::blocked_range<std::size_t>(0, n, 128), Sys(),
-      [&](const tbb::blocked_range<std::size_t>& r, Sys acc) {
-        for (std::size_t i = r.begin(); i != r.end(); ++i) f(i, acc);
-        return acc;
-      },
-      [](Sys a, const Sys& b) {
-        a.add(b);
-        return a;
-      });
+  return reduceSystems(n, f);
 }
 }  // namespace
 

@@ -7,10 +7,31 @@
 #include <cstdint>
 #include <vector>
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_reduce.h>
+
 #include "registration/kdtree.hpp"
 #include "vdbloc/registration/kernels/registration_math.hpp"
 
 namespace vdbloc::reg {
+
+/// Sums per-point linear systems in parallel. Deterministic: the range is split the same way on
+/// every run and partial sums are joined in a fixed order, so results (and hence iteration counts
+/// and convergence) do not depend on thread scheduling.
+template <typename F>
+kern::LinearSystem<double> reduceSystems(std::size_t n, const F& per_point) {
+  using Sys = kern::LinearSystem<double>;
+  return tbb::parallel_deterministic_reduce(
+      tbb::blocked_range<std::size_t>(0, n, 256), Sys(),
+      [&](const tbb::blocked_range<std::size_t>& r, Sys acc) {
+        for (std::size_t i = r.begin(); i != r.end(); ++i) per_point(i, acc);
+        return acc;
+      },
+      [](Sys a, const Sys& b) {
+        a.add(b);
+        return a;
+      });
+}
 
 /// Open-addressing voxel table (see kern::VoxelTableView).
 struct VoxelTable {

@@ -115,16 +115,7 @@ void checkCloud(const PointCloud& c, const char* what, std::size_t min_points) {
 
 template <typename F>
 Sys reduce(std::size_t n, const F& per_point) {
-  return tbb::parallel_reduce(
-      tbb::blocked_range<std::size_t>(0, n, 128), Sys(),
-      [&](const tbb::blocked_range<std::size_t>& r, Sys acc) {
-        for (std::size_t i = r.begin(); i != r.end(); ++i) per_point(i, acc);
-        return acc;
-      },
-      [](Sys a, const Sys& b) {
-        a.add(b);
-        return a;
-      });
+  return reduceSystems(n, per_point);
 }
 
 }  // namespace reg
@@ -343,7 +334,9 @@ Pose3 levenbergMarquardt(const Problem& P, Pose3 T, int& iterations, bool& conve
       if (std::getenv("VDBLOC_REG_DEBUG"))
         std::fprintf(stderr, "it %d inner %d e %.6f -> %.6f |b| %.3e lambda %.1e |dt| %.4f |dr| %.5f inl %ld\n", it, inner,
                      sys.e, sys2.e, sys.b.norm(), lambda, d.head<3>().norm(), d.tail<3>().norm(), sys2.inliers);
-      if (sys2.inliers >= 6 && sys2.e <= sys.e) {
+      // strict decrease only: an (almost) zero step under heavy damping leaves the cost equal and
+      // would otherwise be "accepted" forever without progress
+      if (sys2.inliers >= 6 && sys2.e < sys.e) {
         T = T2;
         sys = sys2;
         lambda = std::max(lambda * 0.1, s.lm_initial_lambda);
@@ -354,6 +347,11 @@ Pose3 levenbergMarquardt(const Problem& P, Pose3 T, int& iterations, bool& conve
     }
     // no decrease even with heavy damping: a (local) minimum
     if (!accepted) {
+      converged = true;
+      return T;
+    }
+    // the accepted (damped) step is below the eps: no further progress at this damping
+    if (smallStep(d, s)) {
       converged = true;
       return T;
     }
