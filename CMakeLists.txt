@@ -76,7 +76,8 @@ if(VDBLOC_WITH_CUDA)
     -diag-suppress=20012,20011,20013,20014,20015 -Xcompiler=-fPIC,-Wall>)
   set_target_properties(vdbloc_cuda PROPERTIES POSITION_INDEPENDENT_CODE ON CUDA_SEPARABLE_COMPILATION OFF)
   target_link_libraries(vdbloc_cuda PRIVATE CUDA::cudart_static)
-  target_link_libraries(vdbloc PRIVATE vdbloc_cuda CUDA::cudart_static)
+  # LINK_ONLY: the host objects get no CUDA include flags, so they are identical to a CPU-only build's
+  target_link_libraries(vdbloc PRIVATE $<LINK_ONLY:vdbloc_cuda> $<LINK_ONLY:CUDA::cudart_static>)
 endif()
 
 # ---------------------------------------------------------------------------------------------

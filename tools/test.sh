@@ -11,13 +11,13 @@ ctest --test-dir "$BUILD_DIR" -LE cuda --output-on-failure -j "$JOBS" --timeout 
 
 if [ "${VDBLOC_SKIP_NOGPU_BUILD:-0}" != "1" ]; then
   echo "test.sh: build with VDBLOC_CUDA=OFF VDBLOC_VULKAN=OFF"
-  NOGPU="$BUILD_DIR/nogpu"
+  NOGPU="$BUILD_DIR-nogpu"  # same depth as $BUILD_DIR: identical relative paths, so ccache reuses objects
   if [ ! -f "$NOGPU/CMakeCache.txt" ]; then
     cmake -S . -B "$NOGPU" -G Ninja -DCMAKE_BUILD_TYPE=Release -DVDBLOC_CUDA=OFF -DVDBLOC_VULKAN=OFF \
       -DVDBLOC_BUILD_BENCH=OFF >/dev/null
   fi
   cmake --build "$NOGPU" -j "$JOBS" --target vdbloc_tests vdbloc_cli
-  "$NOGPU/tests/vdbloc_tests" --gtest_filter='Backend*:Transform*'
+  ctest --test-dir "$NOGPU" -LE cuda --output-on-failure -j "$JOBS" --timeout 900
   "$NOGPU/tools/vdbloc" backends
 fi
 echo "test.sh: done"
