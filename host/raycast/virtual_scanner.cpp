@@ -240,33 +240,25 @@ Submap VirtualScanner::extractSubmap(const Pose3& T) const {
     s.ms = msSince(t0);
     return s;
   }
+  // one pose, the sensor's rays: the same batch for the device and the CPU path
+  const kern::Rigid3f R = toRigid3f(T);
+  detail::RayBatch b;
+  b.poses = &R;
+  b.n_poses = 1;
+  b.dirs = impl_->dirs.front().data();
+  b.n_rays = impl_->dirs.size();
+  b.min_range = impl_->sensor.min_range_m;
+  b.max_range = impl_->sensor.max_range_m;
+  b.params = impl_->params();
   if (impl_->device) {
-    const kern::Rigid3f R = toRigid3f(T);
-    detail::RayBatch b;
-    b.poses = &R;
-    b.n_poses = 1;
-    b.dirs = impl_->dirs.front().data();
-    b.n_rays = impl_->dirs.size();
-    b.min_range = impl_->sensor.min_range_m;
-    b.max_range = impl_->sensor.max_range_m;
-    b.params = impl_->params();
     s.indices.resize(m.points().size());
     const std::size_t k = impl_->device->submap(b, s.indices.data(), &s.hits);
     s.indices.resize(k);
     s.kernel_ms = impl_->device->lastKernelMs();
   } else {
-    const kern::Rigid3f R = toRigid3f(T);
     std::vector<std::int32_t> mp(impl_->dirs.size(), -1);
     std::vector<std::uint8_t> hit(impl_->dirs.size(), 0);
     std::vector<float> range(impl_->dirs.size(), 0.f);
-    detail::RayBatch b;
-    b.poses = &R;
-    b.n_poses = 1;
-    b.dirs = impl_->dirs.front().data();
-    b.n_rays = impl_->dirs.size();
-    b.min_range = impl_->sensor.min_range_m;
-    b.max_range = impl_->sensor.max_range_m;
-    b.params = impl_->params();
     b.params.refine = 1;
     detail::RayOutputs o;
     o.hit = hit.data();
