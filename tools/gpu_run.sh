@@ -14,9 +14,9 @@ mkdir -p "$OUT"
   vdbloc backends
 } 2>&1 | tee "$OUT/machine.txt"
 echo "== CUDA tests (label cuda)"
-vdbloc_gpu_tests --gtest_output=json:"$OUT/gpu_tests.json" 2>&1 | tail -40 | tee "$OUT/gpu_tests.log"
+timeout 180 vdbloc_gpu_tests --gtest_output=json:"$OUT/gpu_tests.json" 2>&1 | tee "$OUT/gpu_tests.log" | tail -40
 echo "== Vulkan-on-GPU tests"
-vdbloc_tests --gtest_filter='*Vulkan*' 2>&1 | tail -25 | tee "$OUT/vulkan_tests.log"
+timeout 150 vdbloc_tests --gtest_filter='*Vulkan*' 2>&1 | tee "$OUT/vulkan_tests.log" | tail -25
 echo "== benchmarks"
-vdbloc_bench --benchmark_filter="${1:-.}" --benchmark_min_time=0.2 --benchmark_out="$OUT/bench.json" \
-  --benchmark_out_format=json 2>&1 | grep -v '^\*\*\*WARNING' | tail -80 | tee "$OUT/bench.log"
+timeout "${BENCH_TIMEOUT:-300}" vdbloc_bench --benchmark_filter="${1:-.}" --benchmark_min_time=0.2 --benchmark_out="$OUT/bench.json" \
+  --benchmark_out_format=json 2>&1 | grep -v '^\*\*\*WARNING' | tee "$OUT/bench.log" | tail -100
