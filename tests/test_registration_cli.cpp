@@ -11,26 +11,10 @@
 namespace fs = std::filesystem;
 
 namespace {
-struct CliResult {
-  int rc = -1;
-  std::string out, err;
-};
+using CliResult = vdbloc::test::CliRun;
 CliResult runRegister(const std::string& args) {
-  CliResult r;
   const auto dir = vdbloc::test::scratchDir("reg_cli");
-  const std::string errf = (dir / "stderr.txt").string();
-  const std::string cmd = vdbloc::test::cliPath() + " register " + args + " 2>" + errf;
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  std::size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
-  const int st = ::pclose(p);
-  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  std::ifstream f(errf);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  r.err = ss.str();
+  CliResult r = vdbloc::test::runCli("register " + args, dir);
   fs::remove_all(dir);
   return r;
 }

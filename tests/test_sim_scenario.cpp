@@ -81,27 +81,8 @@ std::string slurp(const fs::path& p) {
   return std::string(std::istreambuf_iterator<char>(f), {});
 }
 
-struct CliRun {
-  int rc;
-  std::string out, err;
-};
-CliRun runCli(const std::string& args, const fs::path& dir) {
-  if (!fs::exists(vdbloc::test::cliPath())) {
-    ADD_FAILURE() << "CLI not built at " << vdbloc::test::cliPath();
-    return {-1, {}, {}};
-  }
-  const std::string errf = (dir / "stderr.txt").string();
-  FILE* p = ::popen((vdbloc::test::cliPath() + " " + args + " 2>" + errf).c_str(), "r");
-  if (!p) return {-1, {}, "popen failed"};
-  CliRun r{0, {}, {}};
-  std::array<char, 4096> buf;
-  std::size_t k;
-  while ((k = std::fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), k);
-  const int st = ::pclose(p);
-  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  r.err = slurp(errf);
-  return r;
-}
+using vdbloc::test::CliRun;
+using vdbloc::test::runCli;
 
 /// One generated small dataset shared by the folder tests.
 class SimDataset : public ::testing::Test {
@@ -149,7 +130,9 @@ TEST(SimSensors, ScanPointsLieOnSurfaces) {
       ASSERT_LE(scan.intensity[i], 255.f);
       // the ring is the beam whose elevation matches the point's
       const double el = std::asin(scan.point(i).z() / r);
-      if (i % 50 == 0) EXPECT_NEAR(el, sensor.elevations_rad[scan.ring[i]], 0.02) << name;
+      if (i % 50 == 0) {
+        EXPECT_NEAR(el, sensor.elevations_rad[scan.ring[i]], 0.02) << name;
+      }
       d.push_back(scene.distance(T * scan.point(i).cast<double>()));
     }
     const double sigma = sensor.range_noise_sigma_m;

@@ -11,18 +11,13 @@
 namespace {
 struct Run {
   int rc = -1;
-  std::string out;
+  std::string out;  ///< stdout followed by stderr
 };
 Run run(const std::string& args) {
-  Run r;
-  const std::string cmd = vdbloc::test::cliPath() + " " + args + " 2>&1";
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), static_cast<int>(buf.size()), p)) r.out += buf.data();
-  const int st = ::pclose(p);
-  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
+  const auto dir = vdbloc::test::scratchDir("twod_cli_run");
+  const vdbloc::test::CliRun c = vdbloc::test::runCli(args, dir);
+  std::filesystem::remove_all(dir);
+  return {c.rc, c.out + c.err};
 }
 }  // namespace
 

@@ -66,6 +66,35 @@ Eigen::Matrix3d frameFromAxis(const Eigen::Vector3d& a) {
   R.col(2) = z;
   return R;
 }
+
+/// 1 / d per axis with zeros replaced by +-1e300 (a ray parallel to a slab then gets +-huge
+/// distances instead of 0 * inf = NaN).
+inline Eigen::Vector3d safeInverse(const Eigen::Vector3d& d) {
+  Eigen::Vector3d inv;
+  for (int i = 0; i < 3; ++i) inv[i] = d[i] == 0.0 ? std::copysign(1e300, d[i]) : 1.0 / d[i];
+  return inv;
+}
+
+/// Slab test of a ray against the box [lo, hi] with a finite inverse direction (safeInverse).
+/// On a hit in (t_min, t_max): t, the face axis and whether it is the entry face (false: the
+/// origin is inside and the ray leaves through `axis`).
+inline bool slabHit(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, const Eigen::Vector3d& o,
+                    const Eigen::Vector3d& inv_d, double t_min, double t_max, double& t, int& axis, bool& entry) {
+  double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
+  int a0 = -1, a1 = -1;
+  for (int i = 0; i < 3; ++i) {
+    double ta = (lo[i] - o[i]) * inv_d[i], tb = (hi[i] - o[i]) * inv_d[i];
+    if (ta > tb) std::swap(ta, tb);
+    if (ta > t0) { t0 = ta; a0 = i; }
+    if (tb < t1) { t1 = tb; a1 = i; }
+  }
+  if (t0 > t1) return false;
+  if (t0 > t_min) { t = t0; axis = a0; entry = true; }
+  else if (t1 > t_min) { t = t1; axis = a1; entry = false; }  // origin inside: exit face
+  else return false;
+  return t < t_max && axis >= 0;
+}
+
 }  // namespace
 
 Primitive Primitive::cylinder(const Eigen::Vector3d& p0, const Eigen::Vector3d& p1, double radius, float refl,
@@ -126,26 +155,10 @@ bool Primitive::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& 
   const Eigen::Vector3d d = rotation.transpose() * dir;
   switch (kind) {
     case PrimitiveKind::Box: {
-      double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
-      int a0 = -1, a1 = -1;
-      for (int i = 0; i < 3; ++i) {
-        if (d[i] == 0.0) {
-          if (std::abs(o[i]) > half[i]) return false;
-          continue;
-        }
-        const double inv = 1.0 / d[i];
-        double ta = (-half[i] - o[i]) * inv, tb = (half[i] - o[i]) * inv;
-        if (ta > tb) std::swap(ta, tb);
-        if (ta > t0) { t0 = ta; a0 = i; }
-        if (tb < t1) { t1 = tb; a1 = i; }
-        if (t0 > t1) return false;
-      }
       double t;
       int axis;
-      if (t0 > t_min) { t = t0; axis = a0; }
-      else if (t1 > t_min) { t = t1; axis = a1; }  // origin inside: exit face
-      else return false;
-      if (t >= t_max || axis < 0) return false;
+      bool entry;
+      if (!slabHit(-half, half, o, safeInverse(d), t_min, t_max, t, axis, entry)) return false;
       const double c = o[axis] + t * d[axis];
       Eigen::Vector3d nl = Eigen::Vector3d::Zero();
       nl[axis] = c > 0 ? 1.0 : -1.0;
@@ -289,36 +302,15 @@ inline double rayBox(const Eigen::AlignedBox3d& b, const Eigen::Vector3d& o, con
   return t0 <= t1 ? t0 : std::numeric_limits<double>::infinity();
 }
 
-/// 1 / d per axis with zeros replaced by +-1e300 (a ray parallel to a slab then gets +-huge
-/// distances instead of 0 * inf = NaN).
-inline Eigen::Vector3d safeInverse(const Eigen::Vector3d& d) {
-  Eigen::Vector3d inv;
-  for (int i = 0; i < 3; ++i) inv[i] = d[i] == 0.0 ? std::copysign(1e300, d[i]) : 1.0 / d[i];
-  return inv;
-}
-
 /// Axis-aligned box with precomputed (finite) inverse direction: walls, floors, steps.
 inline bool alignedBox(const Primitive& p, const Eigen::Vector3d& o, const Eigen::Vector3d& inv_d, double t_min, double t_max,
                        double& t_out, Eigen::Vector3d& n_out) {
-  double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
-  int a0 = -1, a1 = -1;
-  for (int i = 0; i < 3; ++i) {
-    const double lo = p.center[i] - p.half[i], hi = p.center[i] + p.half[i];
-    double ta = (lo - o[i]) * inv_d[i], tb = (hi - o[i]) * inv_d[i];
-    if (ta > tb) std::swap(ta, tb);
-    if (ta > t0) { t0 = ta; a0 = i; }
-    if (tb < t1) { t1 = tb; a1 = i; }
-  }
-  if (t0 > t1) return false;
   double t;
   int axis;
-  if (t0 > t_min) { t = t0; axis = a0; }
-  else if (t1 > t_min) { t = t1; axis = a1; }  // origin inside: exit face
-  else return false;
-  if (t >= t_max || axis < 0) return false;
+  bool entry;
+  if (!slabHit(p.center - p.half, p.center + p.half, o, inv_d, t_min, t_max, t, axis, entry)) return false;
   n_out = Eigen::Vector3d::Zero();
   // entry face: normal against the ray; exit face: along it
-  const bool entry = t == t0;
   n_out[axis] = (inv_d[axis] > 0) == entry ? -1.0 : 1.0;
   t_out = t;
   return true;

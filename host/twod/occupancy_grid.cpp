@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "vdbloc/core/errors.hpp"
+#include "vdbloc/twod/kernels/amcl_math.hpp"
 
 namespace fs = std::filesystem;
 
@@ -61,35 +62,11 @@ float OccupancyGrid::castRay(double x, double y, double angle, double max_range_
 
 float OccupancyGrid::castRay(double x, double y, double angle, double max_range_m, bool semi_blocks,
                              CellClass& hit) const noexcept {
-  hit = CellClass::Free;
-  const double dx = std::cos(angle), dy = std::sin(angle);
-  const double gx = (x - origin_x_) / resolution_, gy = (y - origin_y_) / resolution_;
-  int ix = static_cast<int>(std::floor(gx)), iy = static_cast<int>(std::floor(gy));
-  const int step_x = dx > 0 ? 1 : -1, step_y = dy > 0 ? 1 : -1;
-  const double inf = std::numeric_limits<double>::infinity();
-  const double tdx = dx != 0 ? std::abs(1.0 / dx) : inf, tdy = dy != 0 ? std::abs(1.0 / dy) : inf;
-  double tmx = dx != 0 ? (dx > 0 ? (ix + 1 - gx) : (gx - ix)) * tdx : inf;
-  double tmy = dy != 0 ? (dy > 0 ? (iy + 1 - gy) : (gy - iy)) * tdy : inf;
-  const double tmax = max_range_m / resolution_;
-  double t = 0.0;
-  while (t <= tmax) {
-    if (!inBounds(ix, iy)) break;  // rays leaving the map hit nothing
-    const auto c = at(ix, iy);
-    if (c == CellClass::Occupied || (semi_blocks && c == CellClass::SemiOccupied)) {
-      hit = c;
-      return static_cast<float>(t * resolution_);
-    }
-    if (tmx < tmy) {
-      t = tmx;
-      tmx += tdx;
-      ix += step_x;
-    } else {
-      t = tmy;
-      tmy += tdy;
-      iy += step_y;
-    }
-  }
-  return static_cast<float>(max_range_m);
+  std::uint8_t h = kern::kFree;
+  const double r = kern::gridRayMarch<double>(cells_.data(), width_, height_, resolution_, origin_x_, origin_y_, x, y,
+                                              angle, max_range_m, semi_blocks, &h);
+  hit = static_cast<CellClass>(h);
+  return static_cast<float>(r);
 }
 
 // ------------------------------------------------------------------------------------------ PGM

@@ -47,27 +47,42 @@ VDBLOC_HOSTDEV VDBLOC_INLINE float lfLogLik(const GridView& g, float x, float y,
   return sum;
 }
 
-/// Range to the first occupied (or, with semi_blocks, semi-occupied) cell along the ray, or
-/// max_range. *hit receives the class of the stopping cell (kFree when nothing was hit).
-VDBLOC_HOSTDEV VDBLOC_INLINE float castRay(const GridView& g, float x, float y, float angle, float max_range,
-                                           bool semi_blocks, std::uint8_t* hit) {
+namespace detail {
+VDBLOC_HOSTDEV VDBLOC_INLINE float mfloor(float v) { return floorf(v); }
+VDBLOC_HOSTDEV VDBLOC_INLINE double mfloor(double v) { return floor(v); }
+VDBLOC_HOSTDEV VDBLOC_INLINE float mabs(float v) { return fabsf(v); }
+VDBLOC_HOSTDEV VDBLOC_INLINE double mabs(double v) { return fabs(v); }
+VDBLOC_HOSTDEV VDBLOC_INLINE void msincos(float a, float* s, float* c) { *s = sinf(a); *c = cosf(a); }
+VDBLOC_HOSTDEV VDBLOC_INLINE void msincos(double a, double* s, double* c) { *s = sin(a); *c = cos(a); }
+}  // namespace detail
+
+/// Amanatides-Woo march through a row-major class grid (origin at the lower-left corner of cell
+/// (0, 0)): range to the first occupied (or, with semi_blocks, semi-occupied) cell along the ray,
+/// or max_range. *hit receives the class of the stopping cell (kFree when nothing was hit). Real is
+/// float for the AMCL batch (CPU and CUDA) and double for OccupancyGrid::castRay.
+template <typename Real>
+VDBLOC_HOSTDEV VDBLOC_INLINE Real gridRayMarch(const std::uint8_t* cells, int width, int height, Real res,
+                                               Real origin_x, Real origin_y, Real x, Real y, Real angle,
+                                               Real max_range, bool semi_blocks, std::uint8_t* hit) {
   *hit = kFree;
-  const float dx = cosf(angle), dy = sinf(angle);
-  const float gx = (x - g.origin_x) / g.res, gy = (y - g.origin_y) / g.res;
-  int ix = static_cast<int>(floorf(gx)), iy = static_cast<int>(floorf(gy));
-  const int step_x = dx > 0.f ? 1 : -1, step_y = dy > 0.f ? 1 : -1;
-  const float big = 1e30f;
-  const float tdx = dx != 0.f ? fabsf(1.f / dx) : big, tdy = dy != 0.f ? fabsf(1.f / dy) : big;
-  float tmx = dx != 0.f ? (dx > 0.f ? (static_cast<float>(ix + 1) - gx) : (gx - static_cast<float>(ix))) * tdx : big;
-  float tmy = dy != 0.f ? (dy > 0.f ? (static_cast<float>(iy + 1) - gy) : (gy - static_cast<float>(iy))) * tdy : big;
-  const float tmax = max_range / g.res;
-  float t = 0.f;
+  Real dx, dy;
+  detail::msincos(angle, &dy, &dx);
+  const Real gx = (x - origin_x) / res, gy = (y - origin_y) / res;
+  int ix = static_cast<int>(detail::mfloor(gx)), iy = static_cast<int>(detail::mfloor(gy));
+  const int step_x = dx > Real(0) ? 1 : -1, step_y = dy > Real(0) ? 1 : -1;
+  const Real big = Real(1e30);
+  const Real tdx = dx != Real(0) ? detail::mabs(Real(1) / dx) : big;
+  const Real tdy = dy != Real(0) ? detail::mabs(Real(1) / dy) : big;
+  Real tmx = dx != Real(0) ? (dx > Real(0) ? (static_cast<Real>(ix + 1) - gx) : (gx - static_cast<Real>(ix))) * tdx : big;
+  Real tmy = dy != Real(0) ? (dy > Real(0) ? (static_cast<Real>(iy + 1) - gy) : (gy - static_cast<Real>(iy))) * tdy : big;
+  const Real tmax = max_range / res;
+  Real t = Real(0);
   while (t <= tmax) {
-    if (ix < 0 || iy < 0 || ix >= g.width || iy >= g.height) break;
-    const std::uint8_t c = g.cells[static_cast<std::size_t>(iy) * static_cast<std::size_t>(g.width) + static_cast<std::size_t>(ix)];
+    if (ix < 0 || iy < 0 || ix >= width || iy >= height) break;  // rays leaving the map hit nothing
+    const std::uint8_t c = cells[static_cast<std::size_t>(iy) * static_cast<std::size_t>(width) + static_cast<std::size_t>(ix)];
     if (c == kOccupied || (semi_blocks && c == kSemi)) {
       *hit = c;
-      return t * g.res;
+      return t * res;
     }
     if (tmx < tmy) {
       t = tmx;
@@ -80,6 +95,13 @@ VDBLOC_HOSTDEV VDBLOC_INLINE float castRay(const GridView& g, float x, float y, 
     }
   }
   return max_range;
+}
+
+/// gridRayMarch over the AMCL grid view, in float.
+VDBLOC_HOSTDEV VDBLOC_INLINE float castRay(const GridView& g, float x, float y, float angle, float max_range,
+                                           bool semi_blocks, std::uint8_t* hit) {
+  return gridRayMarch<float>(g.cells, g.width, g.height, g.res, g.origin_x, g.origin_y, x, y, angle, max_range,
+                             semi_blocks, hit);
 }
 
 /// Beam-model log-likelihood (Probabilistic Robotics Table 6.1 + the semi-occupied component) of
