@@ -1,113 +1,22 @@
 // Parity of the Vulkan registration hot paths (lavapipe in CI) with the CPU reference:
-// correspondences, NDT score/gradient/Hessian, and final poses.
-#include <gtest/gtest.h>
-
-#include "registration/reg_gpu.hpp"
-#include "registration_test_data.hpp"
-#include "vdbloc/core/transform.hpp"
-#include "vdbloc/registration/registration.hpp"
+// correspondences, NDT score/gradient/Hessian, and final poses (checks shared with CUDA).
+#include "registration_gpu_parity.hpp"
+#include "test_support.hpp"
 
 using namespace vdbloc;
-
-namespace {
-// The shader works in float32 and reduces 128 points per workgroup in float; the CPU works in
-// double. Per-point relative rounding ~1e-6 and sums of ~1e4 terms give ~1e-4 relative; the e^-18
-// cut-off can flip for terms at the margin (each < 2e-8 of a peak). Hence 1e-3 relative.
-constexpr double kNdtParityRel = 1e-3;
-// Nearest neighbours: exact on both sides, but float distance ties/rounding may pick another
-// point at the same distance: mismatches must be rare and at (float-)equal distance.
-constexpr double kCorrMismatchMax = 0.005;
-constexpr float kCorrDistTol = 1e-4f;  // [m^2]
-// Final poses: same algorithm, float vs double derivatives -> sub-millimetre differences.
-constexpr double kPoseParityM = 2e-3;
-constexpr double kPoseParityDeg = 0.02;
-
-struct Scene {
-  PointCloud target, source;
-  Pose3 T_true;
-};
-const Scene& scene() {
-  static const Scene s = [] {
-    Scene c;
-    c.target = test::syntheticRoom(1, 0.1);
-    c.T_true = poseFromXYZRPY(0.25, -0.15, 0.04, 0.01, -0.01, 0.06);
-    c.source = transformCloud(test::syntheticRoom(2, 0.2, 0.005), c.T_true.inverse());
-    return c;
-  }();
-  return s;
-}
-}  // namespace
+using namespace vdbloc::test::reg_parity;
 
 TEST(RegistrationVulkan, NdtScoreGradientHessianMatchCpu) {
   VDBLOC_REQUIRE_VULKAN();
-  const Scene& S = scene();
-  std::vector<reg::NdtLevel> levels;
-  levels.push_back(reg::buildNdtLevel(S.target.points, 1.0, 6, 0.01, 0.55, 2));
-  levels.push_back(reg::buildNdtLevel(S.target.points, 0.5, 6, 0.01, 0.55, 1));
-  auto g = reg::makeGpuTarget(Backend::Vulkan, reg::GpuTargetData{&S.target.points, &levels, 1.0});
-  g->setSource(S.source.points);
-  for (int li = 0; li < 2; ++li) {
-    for (const Pose3& T : {Pose3::Identity(), S.T_true, poseFromXYZRPY(0.1, 0.0, 0.0, 0.0, 0.0, 0.02)}) {
-      const auto cpu = reg::ndtLinearizeCpu(levels[static_cast<std::size_t>(li)], S.source.points, T,
-                                            levels[static_cast<std::size_t>(li)].neighbor_mode, true);
-      const auto gpu = g->ndtLinearize(li, T, true);
-      EXPECT_EQ(cpu.inliers, gpu.inliers);
-      EXPECT_NEAR(gpu.e, cpu.e, kNdtParityRel * std::abs(cpu.e));
-      EXPECT_LT((gpu.b - cpu.b).norm(), kNdtParityRel * cpu.b.norm() + 1e-6) << cpu.b.transpose() << "\n"
-                                                                             << gpu.b.transpose();
-      EXPECT_LT((gpu.H - cpu.H).norm(), kNdtParityRel * cpu.H.norm()) << cpu.H << "\n\n" << gpu.H;
-      const auto gpu_nh = g->ndtLinearize(li, T, false);
-      EXPECT_EQ(gpu_nh.H.norm(), 0.0);
-      EXPECT_NEAR(gpu_nh.e, gpu.e, 1e-9 * std::abs(gpu.e));
-    }
-  }
+  expectNdtParity(Backend::Vulkan);
 }
 
 TEST(RegistrationVulkan, CorrespondencesMatchCpuKdTree) {
   VDBLOC_REQUIRE_VULKAN();
-  const Scene& S = scene();
-  for (double max_d : {1.0, 0.3}) {
-    auto g = reg::makeGpuTarget(Backend::Vulkan, reg::GpuTargetData{&S.target.points, nullptr, max_d});
-    g->setSource(S.source.points);
-    reg::KdTree tree;
-    tree.build(S.target.points.data(), S.target.size());
-    const Pose3 T = poseFromXYZRPY(0.2, -0.1, 0.0, 0.0, 0.0, 0.04);
-    std::vector<int> corr;
-    g->correspondences(T, max_d, corr);
-    ASSERT_EQ(corr.size(), S.source.size());
-    std::size_t mismatch = 0, found = 0;
-    for (std::size_t i = 0; i < S.source.size(); ++i) {
-      const Eigen::Vector3f q = (T * S.source.point(i).cast<double>()).cast<float>();
-      float d2;
-      const int c = tree.nearest(q, float(max_d * max_d), &d2);
-      found += c >= 0;
-      if (c == corr[i]) continue;
-      ++mismatch;
-      ASSERT_GE(c, 0);
-      ASSERT_GE(corr[i], 0);
-      const float dg = (S.target.point(static_cast<std::size_t>(corr[i])) - q).squaredNorm();
-      EXPECT_NEAR(dg, d2, kCorrDistTol);
-    }
-    EXPECT_GT(found, S.source.size() / 2);
-    EXPECT_LE(double(mismatch), kCorrMismatchMax * double(S.source.size())) << mismatch << " mismatches";
-  }
+  expectCorrespondenceParity(Backend::Vulkan);
 }
 
 TEST(RegistrationVulkan, FinalPoseMatchesCpu) {
   VDBLOC_REQUIRE_VULKAN();
-  Scene S = scene();  // a sparser source keeps the lavapipe run short
-  S.source = transformCloud(test::syntheticRoom(3, 0.35, 0.005), S.T_true.inverse());
-  for (RegistrationMethod m : {RegistrationMethod::Ndt, RegistrationMethod::Gicp}) {
-    RegistrationSettings s;
-    s.method = m;
-    const auto cpu = registerPointClouds(S.source, S.target, s);
-    s.backend = Backend::Vulkan;
-    const auto vk = registerPointClouds(S.source, S.target, s);
-    EXPECT_EQ(vk.backend, Backend::Vulkan);
-    const auto [et, er] = test::poseError(cpu.T_target_source, vk.T_target_source);
-    EXPECT_LT(et, kPoseParityM) << toString(m);
-    EXPECT_LT(er, kPoseParityDeg) << toString(m);
-    EXPECT_EQ(vk.converged, cpu.converged) << toString(m) << " iterations cpu " << cpu.iterations << " vulkan " << vk.iterations;
-    EXPECT_LT(test::poseError(vk.T_target_source, S.T_true).first, 0.02) << toString(m);
-  }
+  expectFinalPoseParity(Backend::Vulkan);
 }

@@ -1,0 +1,118 @@
+// Parity checks of the GPU registration hot paths (CUDA and Vulkan) against the CPU reference:
+// correspondences, NDT score/gradient/Hessian, and final poses. Shared by
+// tests/gpu/test_registration_cuda.cpp (label cuda) and tests/test_registration_vulkan.cpp
+// (lavapipe in CI): both backends are held to the same tolerances.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include "registration/reg_gpu.hpp"
+#include "registration_test_data.hpp"
+#include "vdbloc/core/transform.hpp"
+#include "vdbloc/registration/registration.hpp"
+
+namespace vdbloc::test::reg_parity {
+
+// The kernels/shaders work in float32 (FMA contraction) and reduce 128 points per block/workgroup
+// in float; the CPU works in double. Per-point relative rounding ~1e-6 and sums of ~1e4 terms give
+// ~1e-4 relative; the e^-18 cut-off can flip for terms at the margin (each < 2e-8 of a peak).
+// Hence 1e-3 relative.
+constexpr double kNdtParityRel = 1e-3;
+// Nearest neighbours: exact on both sides, but float distance ties/rounding may pick another
+// point at the same distance: mismatches must be rare and at (float-)equal distance.
+constexpr double kCorrMismatchMax = 0.005;
+constexpr float kCorrDistTol = 1e-4f;  // [m^2]
+// Final poses: same algorithm, float vs double derivatives -> sub-millimetre differences.
+constexpr double kPoseParityM = 2e-3;
+constexpr double kPoseParityDeg = 0.02;
+
+struct Scene {
+  PointCloud target, source;
+  Pose3 T_true;
+};
+inline const Scene& scene() {
+  static const Scene s = [] {
+    Scene c;
+    c.target = test::syntheticRoom(1, 0.1);
+    c.T_true = poseFromXYZRPY(0.25, -0.15, 0.04, 0.01, -0.01, 0.06);
+    c.source = transformCloud(test::syntheticRoom(2, 0.2, 0.005), c.T_true.inverse());
+    return c;
+  }();
+  return s;
+}
+
+/// NDT score, gradient and Hessian per level and pose, GPU vs ndtLinearizeCpu.
+inline void expectNdtParity(Backend backend) {
+  const Scene& S = scene();
+  std::vector<reg::NdtLevel> levels;
+  levels.push_back(reg::buildNdtLevel(S.target.points, 1.0, 6, 0.01, 0.55, 2));
+  levels.push_back(reg::buildNdtLevel(S.target.points, 0.5, 6, 0.01, 0.55, 1));
+  auto g = reg::makeGpuTarget(backend, reg::GpuTargetData{&S.target.points, &levels, 1.0});
+  g->setSource(S.source.points);
+  for (int li = 0; li < 2; ++li) {
+    for (const Pose3& T : {Pose3::Identity(), S.T_true, poseFromXYZRPY(0.1, 0.0, 0.0, 0.0, 0.0, 0.02)}) {
+      const auto cpu = reg::ndtLinearizeCpu(levels[static_cast<std::size_t>(li)], S.source.points, T,
+                                            levels[static_cast<std::size_t>(li)].neighbor_mode, true);
+      const auto gpu = g->ndtLinearize(li, T, true);
+      EXPECT_EQ(cpu.inliers, gpu.inliers);
+      EXPECT_NEAR(gpu.e, cpu.e, kNdtParityRel * std::abs(cpu.e));
+      EXPECT_LT((gpu.b - cpu.b).norm(), kNdtParityRel * cpu.b.norm() + 1e-6) << cpu.b.transpose() << "\n"
+                                                                             << gpu.b.transpose();
+      EXPECT_LT((gpu.H - cpu.H).norm(), kNdtParityRel * cpu.H.norm()) << cpu.H << "\n\n" << gpu.H;
+      const auto gpu_nh = g->ndtLinearize(li, T, false);
+      EXPECT_EQ(gpu_nh.H.norm(), 0.0);
+      EXPECT_NEAR(gpu_nh.e, gpu.e, 1e-9 * std::abs(gpu.e));
+    }
+  }
+}
+
+/// Nearest-neighbour correspondences, GPU vs the CPU kd-tree.
+inline void expectCorrespondenceParity(Backend backend) {
+  const Scene& S = scene();
+  for (double max_d : {1.0, 0.3}) {
+    auto g = reg::makeGpuTarget(backend, reg::GpuTargetData{&S.target.points, nullptr, max_d});
+    g->setSource(S.source.points);
+    reg::KdTree tree;
+    tree.build(S.target.points.data(), S.target.size());
+    const Pose3 T = poseFromXYZRPY(0.2, -0.1, 0.0, 0.0, 0.0, 0.04);
+    std::vector<int> corr;
+    g->correspondences(T, max_d, corr);
+    ASSERT_EQ(corr.size(), S.source.size());
+    std::size_t mismatch = 0, found = 0;
+    for (std::size_t i = 0; i < S.source.size(); ++i) {
+      const Eigen::Vector3f q = (T * S.source.point(i).cast<double>()).cast<float>();
+      float d2;
+      const int c = tree.nearest(q, float(max_d * max_d), &d2);
+      found += c >= 0;
+      if (c == corr[i]) continue;
+      ++mismatch;
+      ASSERT_GE(c, 0);
+      ASSERT_GE(corr[i], 0);
+      const float dg = (S.target.point(static_cast<std::size_t>(corr[i])) - q).squaredNorm();
+      EXPECT_NEAR(dg, d2, kCorrDistTol);
+    }
+    EXPECT_GT(found, S.source.size() / 2);
+    EXPECT_LE(double(mismatch), kCorrMismatchMax * double(S.source.size())) << mismatch << " mismatches";
+  }
+}
+
+/// Whole NDT and GICP registrations, GPU vs CPU, and both near the truth.
+inline void expectFinalPoseParity(Backend backend) {
+  Scene S = scene();  // a sparser source keeps the lavapipe run short
+  S.source = transformCloud(test::syntheticRoom(3, 0.35, 0.005), S.T_true.inverse());
+  for (RegistrationMethod m : {RegistrationMethod::Ndt, RegistrationMethod::Gicp}) {
+    RegistrationSettings s;
+    s.method = m;
+    const auto cpu = registerPointClouds(S.source, S.target, s);
+    s.backend = backend;
+    const auto g = registerPointClouds(S.source, S.target, s);
+    EXPECT_EQ(g.backend, backend);
+    const auto [et, er] = test::poseError(cpu.T_target_source, g.T_target_source);
+    EXPECT_LT(et, kPoseParityM) << toString(m);
+    EXPECT_LT(er, kPoseParityDeg) << toString(m);
+    EXPECT_EQ(g.converged, cpu.converged) << toString(m) << " iterations cpu " << cpu.iterations << " gpu " << g.iterations;
+    EXPECT_LT(test::poseError(g.T_target_source, S.T_true).first, 0.02) << toString(m);
+  }
+}
+
+}  // namespace vdbloc::test::reg_parity
