@@ -266,8 +266,7 @@ void Context::submitAndWait(VkCommandBuffer cb) {
   check(vkWaitForFences(device_, 1, &fence_, VK_TRUE, UINT64_MAX), "vkWaitForFences");
 }
 
-void Context::copyBuffer(VkBuffer src, VkBuffer dst, std::size_t bytes, std::size_t src_off, std::size_t dst_off) {
-  std::lock_guard<std::recursive_mutex> lock(mutex_);
+VkCommandBuffer Context::beginOneShot() {
   VkCommandBufferAllocateInfo ai{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
   ai.commandPool = pool_;
   ai.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
@@ -277,11 +276,26 @@ void Context::copyBuffer(VkBuffer src, VkBuffer dst, std::size_t bytes, std::siz
   VkCommandBufferBeginInfo bi{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
   bi.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
   vkBeginCommandBuffer(cb, &bi);
+  return cb;
+}
+
+void Context::endSubmitAndFree(VkCommandBuffer cb) {
+  vkEndCommandBuffer(cb);
+  try {
+    submitAndWait(cb);
+  } catch (...) {
+    vkFreeCommandBuffers(device_, pool_, 1, &cb);
+    throw;
+  }
+  vkFreeCommandBuffers(device_, pool_, 1, &cb);
+}
+
+void Context::copyBuffer(VkBuffer src, VkBuffer dst, std::size_t bytes, std::size_t src_off, std::size_t dst_off) {
+  std::lock_guard<std::recursive_mutex> lock(mutex_);
+  VkCommandBuffer cb = beginOneShot();
   VkBufferCopy region{src_off, dst_off, bytes};
   vkCmdCopyBuffer(cb, src, dst, 1, &region);
-  vkEndCommandBuffer(cb);
-  submitAndWait(cb);
-  vkFreeCommandBuffers(device_, pool_, 1, &cb);
+  endSubmitAndFree(cb);
 }
 
 Kernel& Context::kernel(const std::string& name, std::uint32_t num_buffers, std::uint32_t push_bytes) {
@@ -361,15 +375,7 @@ void Context::run(const std::vector<Dispatch>& seq) {
     }
     vkUpdateDescriptorSets(device_, static_cast<std::uint32_t>(writes.size()), writes.data(), 0, nullptr);
   }
-  VkCommandBufferAllocateInfo ai{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
-  ai.commandPool = pool_;
-  ai.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
-  ai.commandBufferCount = 1;
-  VkCommandBuffer cb;
-  check(vkAllocateCommandBuffers(device_, &ai, &cb), "vkAllocateCommandBuffers");
-  VkCommandBufferBeginInfo bi{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
-  bi.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
-  vkBeginCommandBuffer(cb, &bi);
+  VkCommandBuffer cb = beginOneShot();
   for (std::size_t s = 0; s < seq.size(); ++s) {
     const Dispatch& d = seq[s];
     if (s > 0) {
@@ -391,9 +397,7 @@ void Context::run(const std::vector<Dispatch>& seq) {
   mb.dstAccessMask = VK_ACCESS_HOST_READ_BIT | VK_ACCESS_TRANSFER_READ_BIT;
   vkCmdPipelineBarrier(cb, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT,
                        VK_PIPELINE_STAGE_HOST_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &mb, 0, nullptr, 0, nullptr);
-  vkEndCommandBuffer(cb);
-  submitAndWait(cb);
-  vkFreeCommandBuffers(device_, pool_, 1, &cb);
+  endSubmitAndFree(cb);
   vkFreeDescriptorSets(device_, desc_pool_, static_cast<std::uint32_t>(sets.size()), sets.data());
 }
 

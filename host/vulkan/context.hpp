@@ -110,6 +110,10 @@ private:
   void copyBuffer(VkBuffer src, VkBuffer dst, std::size_t bytes, std::size_t src_off, std::size_t dst_off);
   Buffer createRaw(std::size_t bytes, bool host_visible);
   void submitAndWait(VkCommandBuffer cb);
+  /// A primary command buffer from the pool, begun for one submission.
+  VkCommandBuffer beginOneShot();
+  /// Ends cb, submits it, waits for the fence and frees it (also when the submission fails).
+  void endSubmitAndFree(VkCommandBuffer cb);
 
   VkInstance instance_ = VK_NULL_HANDLE;
   VkPhysicalDevice phys_ = VK_NULL_HANDLE;
