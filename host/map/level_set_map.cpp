@@ -25,6 +25,7 @@
 
 #include "map/level_set_map_impl.hpp"
 #include "vdbloc/core/errors.hpp"
+#include "vdbloc/io/atomic_file.hpp"
 #include "vdbloc/map/kernels/level_set_math.hpp"
 
 namespace vdbloc {
@@ -222,24 +223,7 @@ void LevelSetMap::save(const std::string& path) const {
   out.append(reinterpret_cast<const char*>(m.radii.data()), N * 4);
   put(out, crc(out.data(), out.size()));
 
-  const std::string tmp = path + ".tmp" + std::to_string(::getpid());
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f) throw IoError(path, "cannot open for writing");
-    f.write(out.data(), std::streamsize(out.size()));
-    f.flush();
-    if (!f) {
-      f.close();
-      std::filesystem::remove(tmp);
-      throw IoError(path, "write failed");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::filesystem::remove(tmp);
-    throw IoError(path, "rename failed: " + ec.message());
-  }
+  writeFileAtomic(path, out);
 }
 
 LevelSetMap LevelSetMap::load(const std::string& path) {

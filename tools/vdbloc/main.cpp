@@ -11,6 +11,7 @@
 
 #include "command.hpp"
 #include "vdbloc/core/errors.hpp"
+#include "vdbloc/io/atomic_file.hpp"
 
 namespace vdbloc::cli {
 
@@ -19,25 +20,7 @@ std::vector<CommandEntry>& registry() {
   return r;
 }
 
-void writeTextAtomic(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp" + std::to_string(::getpid());
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f) throw IoError(path, "cannot open for writing");
-    f << text;
-    f.flush();
-    if (!f) {
-      std::filesystem::remove(tmp);
-      throw IoError(path, "write failed");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::filesystem::remove(tmp);
-    throw IoError(path, "rename failed: " + ec.message());
-  }
-}
+void writeTextAtomic(const std::string& path, const std::string& text) { writeFileAtomic(path, text); }
 
 }  // namespace vdbloc::cli
 
