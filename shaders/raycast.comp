@@ -1,6 +1,6 @@
 #version 450
 // GLSL twin of include/vdbloc/raycast/kernels/raycast_math.hpp and map/kernels/level_set_math.hpp
-// (castSensorRay / castRay / refineCrossing / findExit / surfaceHit / sampleTrilinear), over the
+// (castSensorRay / castRay / refineCrossing / findExit / surfaceHit / loadCorners + interpCorners), over the
 // same NanoVDB bytes through PNanoVDB. Held to the CPU path by tests/test_raycast_vulkan.cpp.
 //
 // The grid bytes (FloatGrid at 0, Int32Grid at pc.igrid_offset) are split over up to four storage
@@ -11,19 +11,16 @@
 #extension GL_EXT_control_flow_attributes : require
 #include "raycast_common.glsl"
 
-// ---- level_set_math.hpp: sampleTrilinear
-float sampleTri(vec3 xi, bool want_grad, out vec3 grad) {
-  const int i = int(floor(xi.x)), j = int(floor(xi.y)), k = int(floor(xi.z));
-  const float u = xi.x - float(i), v = xi.y - float(j), w = xi.z - float(k);
-  // one tree descent per distinct leaf-sized region among the 8 corners (values are identical to
-  // the C++ fast/slow paths: a missing leaf means one tile value for the whole region)
-  float vals[8];
+// ---- level_set_math.hpp: loadCorners / interpCorners (sampleTrilinear = floor + both)
+// The 8 corner values of cell ijk (c = dx + 2 dy + 4 dz): one tree descent per distinct leaf-sized
+// region among the corners (a missing leaf means one tile value for the whole region).
+void loadCorners(ivec3 ijk, out float vals[8]) {
   bool have = false;
   float tile = 0.0;
   pnanovdb_leaf_handle_t leaf;
   ivec3 cur_origin = ivec3(0x7fffffff);
   [[dont_unroll]] for (int c = 0; c < 8; ++c) {
-    const ivec3 q = ivec3(i + (c & 1), j + ((c >> 1) & 1), k + (c >> 2));
+    const ivec3 q = ivec3(ijk.x + (c & 1), ijk.y + ((c >> 1) & 1), ijk.z + (c >> 2));
     const ivec3 qo = leafOrigin(q);
     if (qo != cur_origin) {
       uint level = 0u;
@@ -35,6 +32,9 @@ float sampleTri(vec3 xi, bool want_grad, out vec3 grad) {
     }
     vals[c] = have ? leafValue(leaf, leafOffset(q)) : tile;
   }
+}
+float interpCorners(float vals[8], vec3 l, bool want_grad, out vec3 grad) {
+  const float u = l.x, v = l.y, w = l.z;
   const float v000 = vals[0], v100 = vals[1], v010 = vals[2], v110 = vals[3];
   const float v001 = vals[4], v101 = vals[5], v011 = vals[6], v111 = vals[7];
   const float a00 = v000 + u * (v100 - v000);
@@ -53,9 +53,57 @@ float sampleTri(vec3 xi, bool want_grad, out vec3 grad) {
   }
   return b0 + w * (b1 - b0);
 }
-float phiAt(vec3 o, vec3 d, float t) {
-  vec3 g;
-  return sampleTri(o + d * t, false, g);
+
+// ---- raycast_math.hpp: RayCell (times / phi) and the in-cell falsi
+struct Cell {
+  ivec3 x;
+  float t_in, t_out;
+  int ax_in, ax_out;
+};
+void cellTimes(inout Cell K, vec3 o, vec3 inv, ivec3 s, bvec3 moving) {
+  K.t_in = -3.0e38;
+  K.t_out = 3.0e38;
+  K.ax_in = 0;
+  K.ax_out = 0;
+  [[dont_unroll]] for (int a = 0; a < 3; ++a) {
+    if (!moving[a]) continue;
+    const float lo = (float(K.x[a] + (s[a] < 0 ? 1 : 0)) - o[a]) * inv[a];
+    const float hi = (float(K.x[a] + (s[a] > 0 ? 1 : 0)) - o[a]) * inv[a];
+    if (lo > K.t_in) {
+      K.t_in = lo;
+      K.ax_in = a;
+    }
+    if (hi < K.t_out) {
+      K.t_out = hi;
+      K.ax_out = a;
+    }
+  }
+}
+float cellPhi(float kv[8], ivec3 x, vec3 o, vec3 d, float t, bool want_grad, out vec3 grad) {
+  const vec3 l = clamp(o + d * t - vec3(x), vec3(0.0), vec3(1.0));
+  return interpCorners(kv, l, want_grad, grad);
+}
+float cellFalsi(float kv[8], ivec3 x, vec3 o, vec3 d, float ta, float fa, float tb, float fb, out vec3 grad) {
+  int side = 0;
+  grad = vec3(0.0);
+  [[dont_unroll]] for (int it = 0; it < kFalsiIters; ++it) {
+    const float tm = (fa * tb - fb * ta) / (fa - fb);
+    vec3 g;
+    const float fm = cellPhi(kv, x, o, d, tm, it + 1 == kFalsiIters, g);
+    if (it + 1 == kFalsiIters) grad = g;
+    if ((fm < 0.0) == (fa < 0.0)) {
+      ta = tm;
+      fa = fm;
+      if (side == -1) fb *= 0.5;
+      side = -1;
+    } else {
+      tb = tm;
+      fb = fm;
+      if (side == 1) fa *= 0.5;
+      side = 1;
+    }
+  }
+  return (fa * tb - fb * ta) / (fa - fb);
 }
 
 // ---- nanovdb::HDDA (util/HDDA.h), ported operation by operation
@@ -129,133 +177,138 @@ bool clipToBox(vec3 o, vec3 d, inout float t0, inout float t1) {
   return t0 <= t1;
 }
 
-// The C++ refineCrossing -> surfaceHit (-> findExit) chain as one state machine with a single
-// sampleTri call site: the driver inlines every call site, so this keeps the shader (and lavapipe's
-// JIT time) small. The sequence of samples and the arithmetic are those of the C++ functions.
-const int P_ENTRY = 0, P_BACK = 1, P_FWD = 2, P_FALSI_IN = 3, P_EXIT = 4, P_EXIT_FA = 5, P_FALSI_OUT = 6,
-          P_VALIDATE = 7, P_VOXEL = 8;
+// The C++ refineCrossing -> surfaceHit (-> findExit -> falsiSampled) chain as one state machine with
+// a single loadCorners call site: the driver inlines every call site, so this keeps the shader (and
+// lavapipe's JIT time) small. Each iteration loads one cell: the cell walk's next cell (P_CELL_*) or
+// the cell holding a sample point (the other phases). The sequence of cells and samples and the
+// arithmetic are those of the C++ functions.
+const int P_CELL_BACK = 0, P_CELL_FWD = 1, P_EXIT = 2, P_FALSI_OUT = 3, P_VALIDATE = 4, P_VOXEL = 5;
 // returns 0: no crossing (march on), 1: surface hit at t_m, 2: a brush of the shell (march on past tw_out)
-int refineMachine(vec3 o, vec3 d, float tc, float t_lo, bool refine, out float t_m, out vec3 n, out float tw_out) {
+int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine, out float t_m, out vec3 n, out float tw_out) {
   t_m = 0.0;
   n = vec3(0.0);
   tw_out = 0.0;
-  int phase = refine ? P_ENTRY : P_VOXEL;
-  float ta = tc - kBracketBack, fa = 0.0, tb = 0.0, fb = 0.0;
-  ta = ta > t_lo ? ta : t_lo;
-  int b = 0, it = 0, side = 0, s = 0;
-  float tw = 0.0, tx = 0.0, t = 0.0, c = 0.0;
+  bvec3 moving;
+  vec3 inv;
+  ivec3 s;
+  for (int a = 0; a < 3; ++a) {
+    moving[a] = d[a] != 0.0;
+    s[a] = d[a] < 0.0 ? -1 : 1;
+    inv[a] = moving[a] ? 1.0 / d[a] : 0.0;
+  }
+  int phase = refine ? P_CELL_BACK : P_VOXEL;
+  Cell K;
+  K.x = cand;
+  const float t_back = tc - (kBracketBack + float(kBackSteps));
+  float ta = 0.0, fa = 0.0, tb = 0.0, fb = 0.0;
+  int ncell = 0, it = 0, side = 0;
+  float tw = 0.0, t = 0.0, c = 0.0, step = 1.0;
   vec3 g = vec3(0.0);
   [[dont_unroll]] for (int guard = 0; guard < 256; ++guard) {
-    // where to sample in this phase
-    float ts;
+    const bool cell_phase = phase == P_CELL_BACK || phase == P_CELL_FWD;
+    float ts = 0.0;
     bool want_grad = false;
-    if (phase == P_ENTRY || phase == P_BACK) {
-      if (phase == P_BACK) ta = ta - 1.0 > t_lo ? ta - 1.0 : t_lo;
-      ts = ta;
-    } else if (phase == P_FWD) {
-      if (!(tb < tc + kBracketAhead)) return 0;
-      tb = ta + kBracketStep;
+    if (phase == P_EXIT) {
+      if (!(ta < tw + float(kExitSteps))) {  // no exit found: planar step, capped
+        t = tw + pc.w_m * pc.inv_voxel / (c > pc.min_cos ? c : pc.min_cos);
+        phase = P_VALIDATE;
+      } else {
+        tb = ta + step;
+      }
+    }
+    if (phase == P_EXIT) {
       ts = tb;
-    } else if (phase == P_FALSI_IN || phase == P_FALSI_OUT) {
+    } else if (phase == P_FALSI_OUT) {
       ts = (fa * tb - fb * ta) / (fa - fb);
-      want_grad = phase == P_FALSI_IN && it + 1 == kFalsiIters;
-    } else if (phase == P_EXIT) {
-      tb = ta + kBracketStep;
-      ts = tb;
-    } else if (phase == P_EXIT_FA) {
-      ts = ta;
     } else if (phase == P_VALIDATE) {
       ts = t;
-    } else {  // P_VOXEL
+    } else if (phase == P_VOXEL) {
       ts = tc;
       want_grad = true;
     }
-    vec3 gs;
-    const float f = sampleTri(o + d * ts, want_grad, gs);
+    const vec3 p = o + d * ts;
+    const ivec3 cell = cell_phase ? K.x : ivec3(floor(p));
+    float kv[8];
+    loadCorners(cell, kv);
     bool normal_now = false;
-    // transitions
-    if (phase == P_ENTRY || phase == P_BACK) {
-      fa = f;
-      if (phase == P_BACK) ++b;
-      if (fa < 0.0 && b < kBackSteps && ta > t_lo) {
-        phase = P_BACK;
-      } else if (fa < 0.0) {
-        return 0;
-      } else {
-        tb = ta;
-        fb = fa;
-        phase = P_FWD;
-      }
-    } else if (phase == P_FWD) {
-      fb = f;
-      if (fb < 0.0) {
-        phase = P_FALSI_IN;
-        it = 0;
-        side = 0;
-      } else {
-        ta = tb;
-        fa = fb;
-      }
-    } else if (phase == P_FALSI_IN || phase == P_FALSI_OUT) {
-      if (want_grad) g = gs;
-      if ((f < 0.0) == (fa < 0.0)) {
-        ta = ts;
-        fa = f;
-        if (side == -1) fb *= 0.5;
-        side = -1;
-      } else {
-        tb = ts;
-        fb = f;
-        if (side == 1) fa *= 0.5;
-        side = 1;
-      }
-      ++it;
-      if (it == kFalsiIters) {
-        const float root = (fa * tb - fb * ta) / (fa - fb);
-        if (phase == P_FALSI_IN) {
-          tw = root;
+    if (cell_phase) {
+      cellTimes(K, o, inv, s, moving);
+      vec3 gs;
+      bool check_exit = false;
+      if (phase == P_CELL_BACK) {
+        ta = K.t_in > t_lo ? K.t_in : t_lo;
+        fa = cellPhi(kv, K.x, o, d, ta, false, gs);
+        if (fa < 0.0) {  // inside at the cell entry: the crossing is further back
+          if (!(ta > t_lo) || !(ta > t_back) || ++ncell > kMaxCells) return 0;
+          K.x[K.ax_in] -= s[K.ax_in];
+        } else {
+          check_exit = true;
+        }
+      } else {  // P_CELL_FWD: the cell after the previous one; ta is its entry
+        fa = cellPhi(kv, K.x, o, d, ta, false, gs);
+        if (fa < 0.0) {  // the crossing is on the shared face
+          tw = ta;
+          cellPhi(kv, K.x, o, d, ta, true, g);
           normal_now = true;
         } else {
-          t = 0.5 * (tw + root);
-          phase = P_VALIDATE;
+          check_exit = true;
         }
       }
-    } else if (phase == P_EXIT) {
-      fb = f;
-      if (fb >= 0.0) {
-        if (s == 0) {
-          phase = P_EXIT_FA;
+      if (check_exit) {
+        tb = K.t_out;
+        fb = cellPhi(kv, K.x, o, d, tb, false, gs);
+        if (fb < 0.0) {
+          tw = cellFalsi(kv, K.x, o, d, ta, fa, tb, fb, g);
+          normal_now = true;
         } else {
-          if (!(fa < 0.0)) fa = -1e-6;
+          if (!(K.t_in < tc + kBracketAhead) || ++ncell > kMaxCells) return 0;
+          K.x[K.ax_out] += s[K.ax_out];
+          ta = tb;
+          phase = P_CELL_FWD;
+        }
+      }
+    } else {
+      vec3 gs;
+      const float f = interpCorners(kv, p - vec3(cell), want_grad, gs);
+      if (phase == P_EXIT) {
+        fb = f;
+        if (fb >= 0.0) {
           phase = P_FALSI_OUT;
           it = 0;
           side = 0;
+        } else {
+          ta = tb;
+          fa = fb;
         }
-      } else {
-        ta = tb;
-        fa = fb;
-        ++s;
-        if (s == kExitSteps) {  // no exit found: planar step, capped
-          t = tw + pc.w_m * pc.inv_voxel / (c > pc.min_cos ? c : pc.min_cos);
+      } else if (phase == P_FALSI_OUT) {
+        if ((f < 0.0) == (fa < 0.0)) {
+          ta = ts;
+          fa = f;
+          if (side == -1) fb *= 0.5;
+          side = -1;
+        } else {
+          tb = ts;
+          fb = f;
+          if (side == 1) fa *= 0.5;
+          side = 1;
+        }
+        ++it;
+        if (it == kFalsiIters) {
+          const float root = (fa * tb - fb * ta) / (fa - fb);
+          t = 0.5 * (tw + root);
           phase = P_VALIDATE;
         }
+      } else if (phase == P_VALIDATE) {
+        const float u = f + pc.w_m;
+        tw_out = tw;
+        if (!(u < 0.5 * pc.w_m)) return 2;
+        t_m = t / pc.inv_voxel;
+        return 1;
+      } else {  // P_VOXEL
+        g = gs;
+        tw = tc;
+        normal_now = true;
       }
-    } else if (phase == P_EXIT_FA) {
-      fa = f;
-      if (!(fa < 0.0)) fa = -1e-6;
-      phase = P_FALSI_OUT;
-      it = 0;
-      side = 0;
-    } else if (phase == P_VALIDATE) {
-      const float u = f + pc.w_m;
-      tw_out = tw;
-      if (!(u < 0.5 * pc.w_m)) return 2;
-      t_m = t / pc.inv_voxel;
-      return 1;
-    } else {  // P_VOXEL
-      g = gs;
-      tw = tc;
-      normal_now = true;
     }
     if (normal_now) {  // surfaceHit: normal from the gradient, then the step to the surface
       const float gl = length(g);
@@ -274,12 +327,11 @@ int refineMachine(vec3 o, vec3 d, float tc, float t_lo, bool refine, out float t
         t_m = t / pc.inv_voxel;
         return 1;
       }
-      // findExit(tw): ta = t_in, fa = -1, tb = t_in, fb = -1
+      // findExit(tw, step): sample ahead from the entry, inside just past it
+      const float chord = 2.0 * pc.w_m * pc.inv_voxel / (c > pc.min_cos ? c : pc.min_cos);
+      step = 0.75 * chord > 1.0 ? 0.75 * chord : 1.0;
       ta = tw;
-      fa = -1.0;
-      tb = tw;
-      fb = -1.0;
-      s = 0;
+      fa = -1e-6;
       phase = P_EXIT;
     }
   }
@@ -328,7 +380,7 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
       if (v < 0.0) {
         if (armed && h.t0 >= t_skip) {
           float tw;
-          const int r = refineMachine(o, d, h.t0, t0, pc.refine != 0, t_m, n, tw);
+          const int r = refineMachine(o, d, vx, h.t0, t0, pc.refine != 0, t_m, n, tw);
           if (r == 1) return t_m >= tmin_m && t_m <= tmax_m;
           if (r == 2) t_skip = tw + kBracketAhead + 1.0;
           else if (r == 0 && pc.refine != 0) t_skip = h.t0 + kBracketAhead;

@@ -57,11 +57,11 @@ const uint GT = PNANOVDB_GRID_TYPE_FLOAT;
 const uint GTI = PNANOVDB_GRID_TYPE_INT32;
 // refinement constants: keep equal to raycast_math.hpp
 const float kBracketBack = 1.0;
-const float kBracketStep = 1.0;
-const float kBracketAhead = 2.0;
 const int kBackSteps = 12;
+const float kBracketAhead = 2.0;
 const int kFalsiIters = 3;
 const int kExitSteps = 16;
+const int kMaxCells = 64;
 const float kMidpointBelowCos = 0.3;
 
 pnanovdb_buf_t buf;

@@ -10,6 +10,9 @@
 #include <nanovdb/util/HDDA.h>
 #include <nanovdb/util/Ray.h>
 
+#include <type_traits>
+#include <utility>
+
 #include "vdbloc/core/hostdev.hpp"
 #include "vdbloc/core/kernels/transform_math.hpp"
 #include "vdbloc/map/kernels/level_set_math.hpp"
@@ -29,12 +32,12 @@ struct CastParams {
 };
 
 /// Refinement constants (the GLSL twin uses the same values):
-constexpr float kBracketBack = 1.0f;   ///< bracket starts this far before the voxel-level candidate [index]
-constexpr float kBracketStep = 1.0f;   ///< [index units]; the shell is >= 2w >= 1.7 voxels thick along any ray
-constexpr float kBracketAhead = 2.0f;  ///< bracket search ends this far past the candidate [index]
-constexpr int kBackSteps = 12;         ///< backward search for the outside, one voxel per step (grazing rays)
-constexpr int kFalsiIters = 3;         ///< Illinois regula-falsi iterations per crossing
+constexpr float kBracketBack = 1.0f;   ///< the backward search (grazing rays) reaches this far before the candidate
+constexpr int kBackSteps = 12;         ///< ... plus this many voxels [index units]
+constexpr float kBracketAhead = 2.0f;  ///< the forward search ends in the cell entered this far past the candidate [index]
+constexpr int kFalsiIters = 3;         ///< Illinois regula-falsi iterations per crossing (inside one cell)
 constexpr int kExitSteps = 16;         ///< shell exit search: up to 16 voxels past the entry
+constexpr int kMaxCells = 64;          ///< cells one search may visit (>= the reach above x sqrt(3))
 constexpr float kMidpointBelowCos = 0.3f;  ///< below this incidence cosine: entry/exit midpoint, validated
 
 /// Clips the index-space ray o + t d (|d| = 1) to the box [lo, hi + 1]. Returns false if empty.
@@ -59,31 +62,90 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool clipToBox(const nanovdb::Vec3f& o, const nanov
   return t0 <= t1;
 }
 
-/// Node size the march steps over at ijk: the accessor's (1 in a leaf, else the tile/node size),
-/// except that a leaf whose values are all >= 0 (leaf minimum, from the grid statistics) holds no
-/// voxel-level shell crossing and is stepped over whole (8 voxels).
-template <typename AccT, typename RayT>
-VDBLOC_HOSTDEV VDBLOC_INLINE uint32_t marchDim(const AccT& acc, const nanovdb::Coord& ijk, const RayT& ray) {
-  const auto* leaf = acc.probeLeaf(ijk);
-  if (leaf) return leaf->minimum() >= 0.0f ? 8u : 1u;
-  return acc.getDim(ijk, ray);
-}
-
 /// phi along the index-space ray at time t.
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE float phiAt(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t) {
   return sampleTrilinear(acc, o + d * t, nullptr);
 }
 
-/// Illinois regula falsi on [ta, tb] with f(ta), f(tb) of opposite signs; returns the root and the
-/// trilinear gradient at the last iterate (index units).
-template <typename AccT>
-VDBLOC_HOSTDEV VDBLOC_INLINE float falsi(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float ta,
-                                         float fa, float tb, float fb, nanovdb::Vec3f* grad) {
+/// The ray in index space (|d| = 1) with what cell stepping needs: step sign and 1/d per axis.
+struct IndexRay {
+  nanovdb::Vec3f o, d;
+  float inv[3];  ///< 1/d; 0 on an axis the ray does not move along (flagged by moving)
+  int s[3];      ///< step direction, +1 or -1
+  bool moving[3];
+  VDBLOC_HOSTDEV IndexRay(const nanovdb::Vec3f& o_, const nanovdb::Vec3f& d_) : o(o_), d(d_) {
+    for (int a = 0; a < 3; ++a) {
+      moving[a] = d[a] != 0.0f;
+      s[a] = d[a] < 0.0f ? -1 : 1;
+      inv[a] = moving[a] ? 1.0f / d[a] : 0.0f;
+    }
+  }
+  /// Time at which the ray crosses the plane x_a = b (a moving axis).
+  VDBLOC_HOSTDEV VDBLOC_INLINE float cross(int a, int b) const { return (float(b) - o[a]) * inv[a]; }
+};
+
+/// One voxel cell [x, x + 1)^3 on the ray: its 8 corner values (the trilinear interpolant there,
+/// exact along the ray between t_in and t_out) and the faces the ray enters and leaves it by.
+/// Refinement walks from cell to cell: one load of 8 values per cell, every evaluation inside a
+/// cell is arithmetic only.
+struct RayCell {
+  int x[3];
+  float v[8];
+  float t_in, t_out;
+  int ax_in, ax_out;
+
+  VDBLOC_HOSTDEV VDBLOC_INLINE void times(const IndexRay& R) {
+    t_in = -3.0e38f;
+    t_out = 3.0e38f;
+    ax_in = ax_out = 0;
+    for (int a = 0; a < 3; ++a) {
+      if (!R.moving[a]) continue;
+      const float lo = R.cross(a, x[a] + (R.s[a] < 0 ? 1 : 0)), hi = R.cross(a, x[a] + (R.s[a] > 0 ? 1 : 0));
+      if (lo > t_in) {
+        t_in = lo;
+        ax_in = a;
+      }
+      if (hi < t_out) {
+        t_out = hi;
+        ax_out = a;
+      }
+    }
+  }
+  template <typename AccT>
+  VDBLOC_HOSTDEV VDBLOC_INLINE void load(const AccT& acc, const IndexRay& R, int i, int j, int k) {
+    x[0] = i;
+    x[1] = j;
+    x[2] = k;
+    times(R);
+    loadCorners(acc, i, j, k, v);
+  }
+  /// The next cell along the ray (dir > 0) or the previous one (dir < 0).
+  template <typename AccT>
+  VDBLOC_HOSTDEV VDBLOC_INLINE void step(const AccT& acc, const IndexRay& R, int dir) {
+    if (dir > 0) x[ax_out] += R.s[ax_out];
+    else x[ax_in] -= R.s[ax_in];
+    load(acc, R, x[0], x[1], x[2]);
+  }
+  /// phi (and its index-space gradient) on the ray at time t, from this cell's corners.
+  VDBLOC_HOSTDEV VDBLOC_INLINE float phi(const IndexRay& R, float t, nanovdb::Vec3f* grad) const {
+    float l[3];
+    for (int a = 0; a < 3; ++a) {
+      const float u = R.o[a] + R.d[a] * t - float(x[a]);
+      l[a] = u < 0.0f ? 0.0f : (u > 1.0f ? 1.0f : u);
+    }
+    return interpCorners(v, l[0], l[1], l[2], grad);
+  }
+};
+
+/// Illinois regula falsi on [ta, tb] inside cell K with f(ta), f(tb) of opposite signs; returns the
+/// root and the trilinear gradient at the last iterate (index units).
+VDBLOC_HOSTDEV VDBLOC_INLINE float falsi(const RayCell& K, const IndexRay& R, float ta, float fa, float tb, float fb,
+                                         nanovdb::Vec3f* grad) {
   int side = 0;
   for (int it = 0; it < kFalsiIters; ++it) {
     const float tm = (fa * tb - fb * ta) / (fa - fb);
-    const float fm = sampleTrilinear(acc, o + d * tm, it + 1 == kFalsiIters ? grad : nullptr);
+    const float fm = K.phi(R, tm, it + 1 == kFalsiIters ? grad : nullptr);
     if ((fm < 0.0f) == (fa < 0.0f)) {
       ta = tm;
       fa = fm;
@@ -99,55 +161,82 @@ VDBLOC_HOSTDEV VDBLOC_INLINE float falsi(const AccT& acc, const nanovdb::Vec3f& 
   return (fa * tb - fb * ta) / (fa - fb);
 }
 
-/// Refines a voxel-level candidate at index time tc (the ray entered a voxel whose sample is < 0)
-/// to the trilinear phi = 0 crossing t_out, with the gradient there. Returns false if the
-/// interpolated field shows no crossing near tc (the march then continues). t_lo bounds the
-/// backward search.
+/// Illinois regula falsi on [ta, tb] (f(ta) < 0 <= f(tb)) sampling the grid (the bracket may span cells).
 template <typename AccT>
-VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d,
-                                                 float tc, float t_lo, float& t_out, nanovdb::Vec3f& grad) {
-  float ta = tc - kBracketBack;
-  ta = ta > t_lo ? ta : t_lo;
-  float fa = phiAt(acc, o, d, ta);
-  // At grazing incidence the interpolated field can go negative well before the first voxel
-  // whose sample is negative: walk back (one voxel at a time) to the outside.
-  for (int b = 0; b < kBackSteps && fa < 0.0f && ta > t_lo; ++b) {
-    ta = ta - 1.0f > t_lo ? ta - 1.0f : t_lo;
-    fa = phiAt(acc, o, d, ta);
-  }
-  if (fa < 0.0f) return false;  // inside since the start of the march (origin in the shell)
-  float tb = ta, fb = fa;
-  bool found = false;
-  while (tb < tc + kBracketAhead) {
-    tb = ta + kBracketStep;
-    fb = phiAt(acc, o, d, tb);
-    if (fb < 0.0f) {
-      found = true;
-      break;
+VDBLOC_HOSTDEV VDBLOC_INLINE float falsiSampled(const AccT& acc, const IndexRay& R, float ta, float fa, float tb, float fb) {
+  int side = 0;
+  for (int it = 0; it < kFalsiIters; ++it) {
+    const float tm = (fa * tb - fb * ta) / (fa - fb);
+    const float fm = phiAt(acc, R.o, R.d, tm);
+    if ((fm < 0.0f) == (fa < 0.0f)) {
+      ta = tm;
+      fa = fm;
+      if (side == -1) fb *= 0.5f;
+      side = -1;
+    } else {
+      tb = tm;
+      fb = fm;
+      if (side == 1) fa *= 0.5f;
+      side = 1;
     }
-    ta = tb;
-    fa = fb;
   }
-  if (!found) return false;
-  t_out = falsi(acc, o, d, ta, fa, tb, fb, &grad);
-  return true;
+  return (fa * tb - fb * ta) / (fa - fb);
+}
+
+/// Refines a voxel-level candidate (the ray entered cell (cx, cy, cz), whose lower corner is < 0,
+/// at index time tc) to the first phi = 0 crossing of the trilinear field along the ray, t_out,
+/// with the gradient there; K is left at the cell holding it. The walk goes back from the
+/// candidate cell while the field at the cell entry is already negative (grazing rays: the
+/// interpolant can cross well before the first negative corner; at most kBracketBack + kBackSteps
+/// voxels, never before t_lo), then forward to the first cell the ray leaves with phi < 0 (up to
+/// the cell entered kBracketAhead past tc), and solves inside that cell. Returns false if the
+/// field shows no crossing there (the march then continues).
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const IndexRay& R, int cx, int cy, int cz, float tc,
+                                                 float t_lo, RayCell& K, float& t_out, nanovdb::Vec3f& grad) {
+  K.load(acc, R, cx, cy, cz);
+  float ta = K.t_in > t_lo ? K.t_in : t_lo;
+  float fa = K.phi(R, ta, nullptr);
+  const float t_back = tc - (kBracketBack + float(kBackSteps));
+  int n = 0;
+  while (fa < 0.0f) {  // inside at the cell entry: the crossing is further back
+    if (!(ta > t_lo) || !(ta > t_back) || ++n > kMaxCells) return false;  // inside since the march start
+    K.step(acc, R, -1);
+    ta = K.t_in > t_lo ? K.t_in : t_lo;
+    fa = K.phi(R, ta, nullptr);
+  }
+  while (true) {
+    const float tb = K.t_out;
+    const float fb = K.phi(R, tb, nullptr);
+    if (fb < 0.0f) {
+      t_out = falsi(K, R, ta, fa, tb, fb, &grad);
+      return true;
+    }
+    if (!(K.t_in < tc + kBracketAhead) || ++n > kMaxCells) return false;
+    K.step(acc, R, 1);
+    ta = tb;
+    fa = K.phi(R, ta, nullptr);
+    if (fa < 0.0f) {  // the crossing is on the shared face (rounding between the two cells)
+      t_out = ta;
+      K.phi(R, ta, &grad);
+      return true;
+    }
+  }
 }
 
 /// Finds where the ray leaves the shell after entering it at index time t_in (phi back to >= 0),
-/// searching at most kExitSteps steps of `step` index units (the caller passes ~1/cos, at least 1:
-/// the chord through a shell of thickness 2w >= 1.7 voxels is >= 1.7/cos long). Returns false if
-/// the ray stays inside.
+/// sampling ahead in steps of `step` index units for at most kExitSteps, then Illinois on the last
+/// step. The caller passes 0.75 x the chord of a plane seen at this incidence (2 w / cos), at least
+/// 1 voxel: a plane's exit is bracketed by the second sample, on the linear side of the field.
+/// Returns false if the ray stays inside.
 template <typename AccT>
-VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t_in,
-                                           float step, float& t_out) {
-  float ta = t_in, fa = -1.0f, tb = t_in, fb = -1.0f;
-  for (int s = 0; s < kExitSteps; ++s) {
-    tb = ta + step;
-    fb = phiAt(acc, o, d, tb);
+VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const IndexRay& R, float t_in, float step, float& t_out) {
+  float ta = t_in, fa = -1e-6f;  // the entry root itself: inside just past it
+  while (ta < t_in + float(kExitSteps)) {
+    const float tb = ta + step;
+    const float fb = phiAt(acc, R.o, R.d, tb);
     if (fb >= 0.0f) {
-      if (s == 0) fa = phiAt(acc, o, d, ta);
-      if (!(fa < 0.0f)) fa = -1e-6f;
-      t_out = falsi(acc, o, d, ta, fa, tb, fb, nullptr);
+      t_out = falsiSampled(acc, R, ta, fa, tb, fb);
       return true;
     }
     ta = tb;
@@ -156,19 +245,19 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const nanovdb::Vec3f
   return false;
 }
 
-/// Turns a refined shell crossing (index time tc, gradient g there) into a surface hit. The normal
-/// is the gradient at the crossing (outside the surface, where the field is linear). The surface
-/// lies between the shell entry and exit: for a locally planar surface w / cos(incidence) past the
-/// entry, and exactly at the entry/exit midpoint. Near normal incidence the planar step is used
-/// (cheap, exact for planes); below kMidpointBelowCos the midpoint (robust on curved surfaces),
+/// Turns a refined shell crossing (index time tc in cell K, gradient g there) into a surface hit.
+/// The normal is the gradient at the crossing (outside the surface, where the field is linear). The
+/// surface lies between the shell entry and exit: for a locally planar surface w / cos(incidence)
+/// past the entry, and exactly at the entry/exit midpoint. Near normal incidence the planar step is
+/// used (cheap, exact for planes); below kMidpointBelowCos the midpoint (robust on curved surfaces),
 /// falling back to the planar step capped at w / min_cos, and the hit is then accepted only if it
 /// lands near the surface (u < w / 2): a ray that only brushes the shell (a silhouette) is no hit.
 /// Without refinement (voxel-level mode) tc is the voxel entry and the range is tc itself.
 /// Returns false for a brush (the march goes on); true for a surface at t_m (whatever the range window).
 template <typename AccT>
-VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o,
-                                             const nanovdb::Vec3f& d, float tc, nanovdb::Vec3f g, float& t_m,
-                                             nanovdb::Vec3f& n, bool refine) {
+VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& P, const IndexRay& R, float tc, nanovdb::Vec3f g, float& t_m, nanovdb::Vec3f& n, bool refine) {
+  const nanovdb::Vec3f& o = R.o;
+  const nanovdb::Vec3f& d = R.d;
   if (!refine) sampleTrilinear(acc, o + d * tc, &g);
   const float gl = g.length();
   n = gl > 0.0f ? g * (1.0f / gl) : -d;
@@ -183,8 +272,9 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& 
       t += P.w_m * P.inv_voxel / c;
     } else {
       float t_out;
-      const float step = kBracketStep;
-      if (findExit(acc, o, d, tc, step, t_out)) t = 0.5f * (tc + t_out);
+      const float chord = 2.0f * P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
+      const float step = 0.75f * chord > 1.0f ? 0.75f * chord : 1.0f;
+      if (findExit(acc, R, tc, step, t_out)) t = 0.5f * (tc + t_out);
       else t += P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
       const float u = phiAt(acc, o, d, t) + P.w_m;
       if (!(u < 0.5f * P.w_m)) return false;
@@ -194,9 +284,76 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& 
   return true;
 }
 
+/// Time at which the index-space ray o + t d crosses the plane x_a = b (inv = 1 / d, or huge for
+/// an axis the ray does not move along).
+VDBLOC_HOSTDEV VDBLOC_INLINE float crossAt(const nanovdb::Vec3f& o, const float* inv, int a, int b) {
+  return (float(b) - o[a]) * inv[a];
+}
+
+/// The node at a coordinate, for the march: a cursor over the float grid's tree that keeps the
+/// upper and lower node it is in (by key), so that a step to the next leaf-sized cell is one
+/// child-mask test. Stats decide the skips: a lower node (128^3 voxels) or a leaf (8^3) whose
+/// minimum is >= 0 holds no voxel-level shell crossing and is stepped over whole.
+template <typename AccT>
+struct MarchCursor {
+  using RootT = typename std::remove_cv<typename std::remove_reference<decltype(std::declval<const AccT&>().root())>::type>::type;
+  using UpperT = typename RootT::ChildNodeType;
+  using LowerT = typename UpperT::ChildNodeType;
+  using LeafT = typename LowerT::ChildNodeType;
+  const RootT* root;
+  const UpperT* up = nullptr;
+  const LowerT* lo = nullptr;
+  nanovdb::Coord up_key, lo_key;  ///< origins of up / lo (lo valid only under up_key)
+  bool up_valid = false, lo_valid = false;
+  bool lo_neg = false;  ///< lo exists and its minimum is < 0
+
+  VDBLOC_HOSTDEV explicit MarchCursor(const RootT* r) : root(r) {}
+
+  /// The leaf at c if it may hold a negative voxel (dim = 1), else null and the size dim of the
+  /// aligned cell around c that the march can step over (8, 128 or 4096, as nanovdb getDim).
+  VDBLOC_HOSTDEV VDBLOC_INLINE const LeafT* find(const nanovdb::Coord& c, int& dim) {
+    const nanovdb::Coord ku = c & ~int32_t(UpperT::DIM - 1);
+    if (!up_valid || !(ku == up_key)) {
+      up = root->probeChild(c);
+      up_key = ku;
+      up_valid = true;
+      lo_valid = false;
+    }
+    if (!up) {
+      dim = int(UpperT::DIM);
+      return nullptr;
+    }
+    const nanovdb::Coord kl = c & ~int32_t(LowerT::DIM - 1);
+    if (!lo_valid || !(kl == lo_key)) {
+      lo = up->probeChild(c);
+      lo_key = kl;
+      lo_valid = true;
+      lo_neg = lo && lo->minimum() < 0.0f;
+    }
+    if (!lo_neg) {
+      dim = int(LowerT::DIM);
+      return nullptr;
+    }
+    const LeafT* leaf = lo->probeChild(c);
+    if (!leaf || !(leaf->minimum() < 0.0f)) {
+      dim = int(LeafT::DIM);
+      return nullptr;
+    }
+    dim = 1;
+    return leaf;
+  }
+};
+
 /// Casts one ray. o_w: origin [m]; d_w: direction (normalised here; zero/NaN never hits);
 /// [tmin_m, tmax_m]: range window. On a hit returns true with t_m = range along the unit ray [m]
 /// and n = unit normal (map frame) facing the ray origin.
+///
+/// The march is a hierarchical DDA in index space with exact integer stepping: empty or
+/// non-negative nodes (lower 128^3, leaf 8^3, upper/background 4096^3) are crossed in one step,
+/// leaves that may hold the shell voxel by voxel, reading values from the leaf. Every boundary time
+/// is (boundary - o) / d, so fine and coarse levels agree exactly where they meet. A candidate is
+/// the first voxel with phi < 0 after a non-negative one (or a coarse step): the same voxels as
+/// nanovdb::HDDA with NanoVDB's getDim sizes visits (the GLSL twin's march).
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o_w,
                                           nanovdb::Vec3f d_w, float tmin_m, float tmax_m, float& t_m,
@@ -213,55 +370,135 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
   const float t_first = t0;
   if (!clipToBox(o, d, P.bbox_min, P.bbox_max, t0, t1)) return false;
 
-  using RayT = nanovdb::Ray<float>;
-  const RayT ray(o, d, t0, t1);
+  const IndexRay R(o, d);
+  // per axis: step sign and 1/d (an axis the ray does not move along never exits: huge times)
+  float inv[3];
+  int s[3];
+  for (int a = 0; a < 3; ++a) {
+    s[a] = R.s[a];
+    inv[a] = R.moving[a] ? R.inv[a] : 1e30f;
+  }
+  RayCell K;
   // positions as o + d * t (nanovdb::Ray::operator() calls fmaf: a libm call without -mfma)
-  nanovdb::Coord ijk = nanovdb::RoundDown<nanovdb::Coord>(o + d * t0);
-  // The leaf the march is in (null outside leaves): voxel reads and "still in this leaf" tests
-  // go to it directly, without a tree lookup per step.
-  using LeafPtr = const_leaf_ptr<AccT>;
-  LeafPtr leaf = acc.probeLeaf(ijk);
-  uint32_t dim = leaf ? (leaf->minimum() >= 0.0f ? 8u : 1u) : acc.getDim(ijk, ray);
-  nanovdb::HDDA<RayT, nanovdb::Coord> hdda(ray, int(dim));
+  int c[3] = {floorToInt(o[0] + d[0] * t0), floorToInt(o[1] + d[1] * t0), floorToInt(o[2] + d[2] * t0)};
+  // Two DDAs share the boundary times: leaf-sized cells C (8^3 voxels: empty lower-node slots and
+  // leaves with no negative value are one step each, no float-to-int per step) and voxels inside
+  // leaves that may hold the shell. tc[a] = time the ray leaves cell C across axis a.
+  int C[3];
+  float tc[3];
+  for (int a = 0; a < 3; ++a) {
+    C[a] = c[a] >> 3;
+    tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
+  }
+  bool voxel_known = true;  // c is the voxel the ray is in (else: entered C across axis entry_axis)
+  int entry_axis = 0;
+  MarchCursor<AccT> cur(&acc.root());
   bool armed = t0 > t_first + 1e-4f;  // entered the box from outside: nothing behind us
   float t_skip = t0;                  // candidates before this were examined already
-  while (true) {
-    if (hdda.dim() == 1) {
-      const nanovdb::Coord& vx = hdda.voxel();
-      const float v = (leaf && (vx & ~7) == leaf->origin())
-                          ? leaf->getValue((uint32_t(vx[0] & 7) << 6) | (uint32_t(vx[1] & 7) << 3) | uint32_t(vx[2] & 7))
-                          : acc.getValue(vx);
-      if (v < 0.0f) {
-        if (armed && hdda.time() >= t_skip) {
-          nanovdb::Vec3f g(0.0f);
-          if (!P.refine) {
-            if (surfaceHit(acc, P, o, d, hdda.time(), g, t_m, n, false)) return t_m >= tmin_m && t_m <= tmax_m;
+  float t = t0;                       // entry time of the cell / voxel
+  for (int guard = 0; guard < (1 << 20); ++guard) {
+    int dim;
+    const auto* leaf = cur.find(nanovdb::Coord(C[0] * 8, C[1] * 8, C[2] * 8), dim);
+    if (leaf) {
+      if (!voxel_known) {  // the entry voxel: on the entry face, the other axes from the position
+        for (int k = 0; k < 3; ++k) {
+          if (k == entry_axis) {
+            c[k] = s[k] > 0 ? C[k] * 8 : C[k] * 8 + 7;
           } else {
-            float tw;
-            if (refineCrossing(acc, o, d, hdda.time(), t0, tw, g)) {
-              // the first surface ends the ray: one closer than tmin_m blocks it, as on a real sensor
-              if (surfaceHit(acc, P, o, d, tw, g, t_m, n, true)) return t_m >= tmin_m && t_m <= tmax_m;
-              t_skip = tw + kBracketAhead + 1.0f;  // a grazing brush of the shell: look further on
-            } else {
-              t_skip = hdda.time() + kBracketAhead;  // the interpolated field was searched up to here
-            }
+            const int q = floorToInt(o[k] + d[k] * t);
+            c[k] = q < C[k] * 8 ? C[k] * 8 : (q > C[k] * 8 + 7 ? C[k] * 8 + 7 : q);
           }
         }
-      } else {
-        armed = true;
       }
-    } else {
-      armed = true;
+      // voxel DDA inside the leaf; tm = exit time of voxel (x, y, z) along each axis
+      int x = c[0], y = c[1], z = c[2];
+      float tm0 = crossAt(o, inv, 0, x + (s[0] > 0 ? 1 : 0));
+      float tm1 = crossAt(o, inv, 1, y + (s[1] > 0 ? 1 : 0));
+      float tm2 = crossAt(o, inv, 2, z + (s[2] > 0 ? 1 : 0));
+      while (true) {
+        const float v = leaf->getValue((uint32_t(x & 7) << 6) | (uint32_t(y & 7) << 3) | uint32_t(z & 7));
+        if (v < 0.0f) {
+          if (armed && t >= t_skip) {
+            nanovdb::Vec3f g(0.0f);
+            if (!P.refine) {
+              if (surfaceHit(acc, P, R, t, g, t_m, n, false)) return t_m >= tmin_m && t_m <= tmax_m;
+            } else {
+              float tw;
+              if (refineCrossing(acc, R, x, y, z, t, t0, K, tw, g)) {
+                // the first surface ends the ray: one closer than tmin_m blocks it, as on a real sensor
+                if (surfaceHit(acc, P, R, tw, g, t_m, n, true)) return t_m >= tmin_m && t_m <= tmax_m;
+                t_skip = tw + kBracketAhead + 1.0f;  // a grazing brush of the shell: look further on
+              } else {
+                t_skip = t + kBracketAhead;  // the interpolated field was searched up to here
+              }
+            }
+          }
+        } else {
+          armed = true;
+        }
+        // step to the next voxel (HDDA's tie order); leaving the leaf steps the cell DDA too
+        int a;
+        if (tm0 < tm1 && tm0 < tm2) {
+          a = 0;
+          t = tm0;
+          x += s[0];
+          tm0 = crossAt(o, inv, 0, x + (s[0] > 0 ? 1 : 0));
+        } else if (tm1 < tm2) {
+          a = 1;
+          t = tm1;
+          y += s[1];
+          tm1 = crossAt(o, inv, 1, y + (s[1] > 0 ? 1 : 0));
+        } else {
+          a = 2;
+          t = tm2;
+          z += s[2];
+          tm2 = crossAt(o, inv, 2, z + (s[2] > 0 ? 1 : 0));
+        }
+        if (!(t <= t1)) return false;
+        const int q = a == 0 ? x : (a == 1 ? y : z);
+        if ((q >> 3) != C[a]) {
+          C[a] = q >> 3;
+          tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
+          break;
+        }
+      }
+      c[0] = x;
+      c[1] = y;
+      c[2] = z;
+      voxel_known = true;
+      continue;
     }
-    if (!hdda.step()) break;
-    // the voxel / node the ray has just entered (exact integer stepping; no probe position, unlike
-    // ZeroCrossing's ray(t + 1.0001))
-    ijk = hdda.voxel();
-    if (!(hdda.dim() == 1 && leaf && (ijk & ~7) == leaf->origin())) {
-      leaf = acc.probeLeaf(ijk);
-      dim = leaf ? (leaf->minimum() >= 0.0f ? 8u : 1u) : acc.getDim(ijk, ray);
-      hdda.update(ray, int(dim));
+    armed = true;
+    if (dim == 8) {  // one leaf-sized cell: the cell DDA's step
+      const int a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
+      t = tc[a];
+      if (!(t <= t1)) return false;
+      C[a] += s[a];
+      tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
+      voxel_known = false;
+      entry_axis = a;
+      continue;
     }
+    // a node-sized cell (empty or non-negative lower node, upper node, background): step over it
+    // to the neighbour across the face the ray leaves by, then restart the cell DDA there
+    const int bb[3] = {(C[0] * 8) & ~(dim - 1), (C[1] * 8) & ~(dim - 1), (C[2] * 8) & ~(dim - 1)};
+    const float te0 = crossAt(o, inv, 0, bb[0] + (s[0] > 0 ? dim : 0));
+    const float te1 = crossAt(o, inv, 1, bb[1] + (s[1] > 0 ? dim : 0));
+    const float te2 = crossAt(o, inv, 2, bb[2] + (s[2] > 0 ? dim : 0));
+    const int a = (te0 < te1 && te0 < te2) ? 0 : (te1 < te2 ? 1 : 2);
+    t = a == 0 ? te0 : (a == 1 ? te1 : te2);
+    if (!(t <= t1)) return false;
+    for (int k = 0; k < 3; ++k) {
+      if (k == a) {
+        c[k] = s[k] > 0 ? bb[k] + dim : bb[k] - 1;
+      } else {  // the entry voxel on the other axes, kept inside this cell's slab
+        const int q = floorToInt(o[k] + d[k] * t);
+        c[k] = q < bb[k] ? bb[k] : (q > bb[k] + dim - 1 ? bb[k] + dim - 1 : q);
+      }
+      C[k] = c[k] >> 3;
+      tc[k] = crossAt(o, inv, k, (C[k] + (s[k] > 0 ? 1 : 0)) * 8);
+    }
+    voxel_known = true;
   }
   return false;
 }
