@@ -3,7 +3,9 @@
 //   build/bench/vdbloc_bench --benchmark_filter=BM_LocStepOs0
 #include <benchmark/benchmark.h>
 
+#include <map>
 #include <random>
+#include <string>
 
 #include "../tests/localization_scene.hpp"
 #include "vdbloc/core/backend.hpp"
@@ -54,6 +56,7 @@ void BM_LocStepOs0(benchmark::State& state, RegistrationMethod method, Backend b
   loc.setInitialPose(d.gt[0]);
   std::size_t k = 0, ok = 0, steps = 0;
   double err = 0;
+  std::map<std::string, double> stage_ms;
   for (auto _ : state) {
     if (k == d.scans.size()) {
       k = 0;
@@ -61,6 +64,7 @@ void BM_LocStepOs0(benchmark::State& state, RegistrationMethod method, Backend b
     }
     const auto r = loc.process(d.scans[k], d.gt[k]);
     ok += r.status == LocalizationStatus::Ok;
+    for (const auto& [k_ms, v] : r.milliseconds) stage_ms[k_ms] += v;
     err += (r.T_world_lidar.translation() - d.gt[k].translation()).norm();
     ++k;
     ++steps;
@@ -68,6 +72,7 @@ void BM_LocStepOs0(benchmark::State& state, RegistrationMethod method, Backend b
   state.counters["ok_ratio"] = double(ok) / double(steps);
   state.counters["mean_err_m"] = err / double(steps);
   state.counters["scan_points"] = double(d.scans[0].size());
+  for (const auto& [k_ms, v] : stage_ms) state.counters[k_ms + "_ms"] = v / double(steps);
 }
 BENCHMARK_CAPTURE(BM_LocStepOs0, gicp_cpu, RegistrationMethod::Gicp, Backend::Cpu)->Unit(benchmark::kMillisecond)->Iterations(40);
 BENCHMARK_CAPTURE(BM_LocStepOs0, gicp_cuda, RegistrationMethod::Gicp, Backend::Cuda)->Unit(benchmark::kMillisecond)->Iterations(200);

@@ -1,8 +1,10 @@
 #include "vulkan/context.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cstdlib>
 #include <cstring>
+#include <mutex>
 #include <string>
 
 #include "vdbloc/core/errors.hpp"
@@ -118,21 +120,39 @@ DeviceProbe probeDevice() {
 }
 
 // ------------------------------------------------------------------------------------------------
+namespace {
+// The context lives from its first use until exit. It is destroyed by an atexit handler that is
+// registered right after it was created, i.e. after the Vulkan driver was loaded: handlers run in
+// reverse order, so ours runs before the driver's own teardown (a function-local static would be
+// destroyed after it, which crashes the NVIDIA driver at exit). Buffers still alive after that
+// (statics created before the context) are dropped without calls into the gone device.
+std::mutex g_ctx_mutex;
+Context* g_ctx = nullptr;
+std::string g_ctx_failure;
+std::atomic<bool> g_ctx_shut_down{false};
+
+void destroyContextAtExit() {
+  std::lock_guard<std::mutex> lock(g_ctx_mutex);
+  delete g_ctx;  // releases its own staging buffer first
+  g_ctx = nullptr;
+  g_ctx_shut_down = true;
+}
+}  // namespace
+
 Context& Context::get() {
-  static std::mutex m;
-  static std::unique_ptr<Context> ctx;
-  static std::string failure;
-  std::lock_guard<std::mutex> lock(m);
-  if (!ctx) {
-    if (!failure.empty()) throw BackendUnavailable(failure);
+  std::lock_guard<std::mutex> lock(g_ctx_mutex);
+  if (!g_ctx) {
+    if (g_ctx_shut_down) throw BackendUnavailable("vulkan: the process is exiting");
+    if (!g_ctx_failure.empty()) throw BackendUnavailable(g_ctx_failure);
     try {
-      ctx.reset(new Context());
+      g_ctx = new Context();
     } catch (const BackendUnavailable& e) {
-      failure = e.what();
+      g_ctx_failure = e.what();
       throw;
     }
+    std::atexit(destroyContextAtExit);
   }
-  return *ctx;
+  return *g_ctx;
 }
 
 Context::Context() {
@@ -185,6 +205,7 @@ Context::Context() {
 Context::~Context() {
   if (device_) {
     vkDeviceWaitIdle(device_);
+    staging_.release();
     for (auto& kv : kernels_) {
       Kernel& k = *kv.second;
       vkDestroyPipeline(device_, k.pipeline, nullptr);
@@ -230,9 +251,19 @@ Buffer Context::createRaw(std::size_t bytes, bool host_visible) {
     type = findMemory(req.memoryTypeBits, hv | VK_MEMORY_PROPERTY_HOST_CACHED_BIT, &got);
     if (type == UINT32_MAX) type = findMemory(req.memoryTypeBits, hv, &got);
   } else {
-    // Device-local; on a CPU device or unified memory this is host-visible too and maps directly.
-    type = findMemory(req.memoryTypeBits, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT | hv, &got);
-    if (type == UINT32_MAX || !cpu_device_) type = findMemory(req.memoryTypeBits, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT, &got);
+    // Device-local. On a CPU device (lavapipe) it is host-visible too and maps directly. On a
+    // discrete GPU take a type that is not host-visible: a mapped BAR (ReBAR) type would make every
+    // download an uncached read over PCIe; staging copies through cached host memory are faster.
+    if (cpu_device_) type = findMemory(req.memoryTypeBits, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT | hv, &got);
+    for (std::uint32_t i = 0; type == UINT32_MAX && i < mem_props_.memoryTypeCount; ++i) {
+      const VkMemoryPropertyFlags f = mem_props_.memoryTypes[i].propertyFlags;
+      if ((req.memoryTypeBits & (1u << i)) && (f & VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT) &&
+          !(f & VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT)) {
+        type = i;
+        got = f;
+      }
+    }
+    if (type == UINT32_MAX) type = findMemory(req.memoryTypeBits, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT, &got);
     if (type == UINT32_MAX) type = findMemory(req.memoryTypeBits, hv, &got);
   }
   if (type == UINT32_MAX) throw BackendUnavailable("vulkan: no suitable memory type for a storage buffer");
@@ -248,6 +279,14 @@ Buffer Context::createRaw(std::size_t bytes, bool host_visible) {
   check(vkBindBufferMemory(device_, b.buf_, b.mem_, 0), "vkBindBufferMemory");
   if ((got & hv) == hv) check(vkMapMemory(device_, b.mem_, 0, VK_WHOLE_SIZE, 0, &b.mapped_), "vkMapMemory");
   return b;
+}
+
+Buffer& Context::staging(std::size_t bytes) {
+  // Grow-only host-visible buffer reused by every upload/download (callers hold mutex_): no
+  // allocation per transfer.
+  if (staging_.size() < bytes || staging_.handle() == VK_NULL_HANDLE)
+    staging_ = createRaw(std::max<std::size_t>(bytes, std::size_t(1) << 20), true);
+  return staging_;
 }
 
 Buffer Context::createBuffer(std::size_t bytes) {
@@ -422,7 +461,7 @@ Buffer& Buffer::operator=(Buffer&& o) noexcept {
 Buffer::~Buffer() { release(); }
 
 void Buffer::release() {
-  if (ctx_ && buf_) {
+  if (ctx_ && buf_ && !g_ctx_shut_down) {
     if (mapped_) vkUnmapMemory(ctx_->device_, mem_);
     vkDestroyBuffer(ctx_->device_, buf_, nullptr);
     vkFreeMemory(ctx_->device_, mem_, nullptr);
@@ -440,7 +479,8 @@ void Buffer::upload(const void* src, std::size_t bytes, std::size_t offset) {
     std::memcpy(static_cast<char*>(mapped_) + offset, src, bytes);
     return;
   }
-  Buffer staging = ctx_->createRaw(bytes, true);
+  std::lock_guard<std::recursive_mutex> lock(ctx_->mutex_);
+  Buffer& staging = ctx_->staging(bytes);
   std::memcpy(staging.mapped_, src, bytes);
   ctx_->copyBuffer(staging.buf_, buf_, bytes, 0, offset);
 }
@@ -452,7 +492,8 @@ void Buffer::download(void* dst, std::size_t bytes, std::size_t offset) const {
     std::memcpy(dst, static_cast<const char*>(mapped_) + offset, bytes);
     return;
   }
-  Buffer staging = ctx_->createRaw(bytes, true);
+  std::lock_guard<std::recursive_mutex> lock(ctx_->mutex_);
+  Buffer& staging = ctx_->staging(bytes);
   ctx_->copyBuffer(buf_, staging.buf_, bytes, offset, 0);
   std::memcpy(dst, staging.mapped_, bytes);
 }

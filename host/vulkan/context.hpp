@@ -109,6 +109,8 @@ private:
   std::uint32_t findMemory(std::uint32_t type_bits, VkMemoryPropertyFlags want, VkMemoryPropertyFlags* got) const;
   void copyBuffer(VkBuffer src, VkBuffer dst, std::size_t bytes, std::size_t src_off, std::size_t dst_off);
   Buffer createRaw(std::size_t bytes, bool host_visible);
+  /// The reusable staging buffer, at least `bytes` large (hold mutex_ while using it).
+  Buffer& staging(std::size_t bytes);
   void submitAndWait(VkCommandBuffer cb);
   /// A primary command buffer from the pool, begun for one submission.
   VkCommandBuffer beginOneShot();
@@ -129,6 +131,7 @@ private:
   std::size_t max_storage_range_ = 0;
   std::uint32_t max_groups_x_ = 65535;
   std::map<std::string, std::unique_ptr<Kernel>> kernels_;
+  Buffer staging_;  ///< reused by Buffer::upload/download (see staging())
   mutable std::recursive_mutex mutex_;
 };
 
