@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz`: every CUDA test, the Vulkan tests
 # on the NVIDIA Vulkan driver, and the GPU benchmarks with their CPU baselines, in one call.
-# Results land in $OUT (logs + JSON). Usage there: bash tools/gpu_run.sh [bench-filter]
+# Results land in $OUT (logs + JSON). Usage there:
+#   bash tools/gpu_run.sh [SECONDS:REGEX ...]   (benchmark groups, run in this order, each under
+#                                                its own time limit; default: everything, 300 s)
+# Record with: python3 tools/bench_table.py OUT/bench_N.json
 set -uo pipefail
 export LD_LIBRARY_PATH=$PWD/gpu/lib PATH=$PWD/gpu/bin:$PATH
 export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
@@ -14,9 +17,19 @@ mkdir -p "$OUT"
   vdbloc backends
 } 2>&1 | tee "$OUT/machine.txt"
 echo "== CUDA tests (label cuda)"
-timeout 180 vdbloc_gpu_tests --gtest_output=json:"$OUT/gpu_tests.json" 2>&1 | tee "$OUT/gpu_tests.log" | tail -40
+timeout 180 vdbloc_gpu_tests --gtest_output=json:"$OUT/gpu_tests.json" 2>&1 | tee "$OUT/gpu_tests.log" | tail -30
+echo "rc=${PIPESTATUS[0]}"
 echo "== Vulkan-on-GPU tests"
-timeout 150 vdbloc_tests --gtest_filter='*Vulkan*' 2>&1 | tee "$OUT/vulkan_tests.log" | tail -25
-echo "== benchmarks"
-timeout "${BENCH_TIMEOUT:-300}" vdbloc_bench --benchmark_filter="${1:-.}" --benchmark_min_time=0.2 --benchmark_out="$OUT/bench.json" \
-  --benchmark_out_format=json 2>&1 | grep -v '^\*\*\*WARNING' | tee "$OUT/bench.log" | tail -100
+timeout 150 vdbloc_tests --gtest_filter='*Vulkan*' --gtest_output=json:"$OUT/vulkan_tests.json" 2>&1 | tee "$OUT/vulkan_tests.log" | grep -E '^\[ +(OK|FAILED|PASSED|SKIPPED) '
+echo "rc=${PIPESTATUS[0]}"
+[ $# -eq 0 ] && set -- "300:."
+n=0
+for g in "$@"; do
+  n=$((n + 1))
+  secs=${g%%:*}
+  rx=${g#*:}
+  echo "== benchmarks $n ($rx, ${secs} s)"
+  timeout "$secs" vdbloc_bench --benchmark_filter="$rx" --benchmark_min_time=0.2 --benchmark_out="$OUT/bench_$n.json" \
+    --benchmark_out_format=json 2>&1 | grep -v '^\*\*\*WARNING' | tee "$OUT/bench_$n.log" | grep '^BM_'
+  echo "rc=${PIPESTATUS[0]}"
+done
