@@ -92,40 +92,52 @@ struct IndexRay {
 struct RayCell {
   int x[3];
   float v[8];
-  float t_in, t_out;
+  float lo[3], hi[3];  ///< per axis: times the ray crosses the cell's entry / exit plane
+  float t_in, t_out;   ///< max(lo), min(hi)
   int ax_in, ax_out;
 
-  VDBLOC_HOSTDEV VDBLOC_INLINE void times(const IndexRay& R) {
-    t_in = -3.0e38f;
-    t_out = 3.0e38f;
-    ax_in = ax_out = 0;
-    for (int a = 0; a < 3; ++a) {
-      if (!R.moving[a]) continue;
-      const float lo = R.cross(a, x[a] + (R.s[a] < 0 ? 1 : 0)), hi = R.cross(a, x[a] + (R.s[a] > 0 ? 1 : 0));
-      if (lo > t_in) {
-        t_in = lo;
-        ax_in = a;
-      }
-      if (hi < t_out) {
-        t_out = hi;
-        ax_out = a;
-      }
-    }
+  VDBLOC_HOSTDEV VDBLOC_INLINE void minmax() {
+    ax_in = lo[1] > lo[0] ? 1 : 0;
+    ax_in = lo[2] > lo[ax_in] ? 2 : ax_in;
+    ax_out = hi[1] < hi[0] ? 1 : 0;
+    ax_out = hi[2] < hi[ax_out] ? 2 : ax_out;
+    t_in = lo[ax_in];
+    t_out = hi[ax_out];
   }
   template <typename AccT>
   VDBLOC_HOSTDEV VDBLOC_INLINE void load(const AccT& acc, const IndexRay& R, int i, int j, int k) {
     x[0] = i;
     x[1] = j;
     x[2] = k;
-    times(R);
+    for (int a = 0; a < 3; ++a) {
+      if (R.moving[a]) {
+        lo[a] = R.cross(a, x[a] + (R.s[a] < 0 ? 1 : 0));
+        hi[a] = R.cross(a, x[a] + (R.s[a] > 0 ? 1 : 0));
+      } else {  // never crossed
+        lo[a] = -3.0e38f;
+        hi[a] = 3.0e38f;
+      }
+    }
+    minmax();
     loadCorners(acc, i, j, k, v);
   }
-  /// The next cell along the ray (dir > 0) or the previous one (dir < 0).
+  /// The next cell along the ray (dir > 0: across the exit face) or the previous one (dir < 0);
+  /// only the crossed axis' plane times change (the same expressions as load(): same values).
   template <typename AccT>
   VDBLOC_HOSTDEV VDBLOC_INLINE void step(const AccT& acc, const IndexRay& R, int dir) {
-    if (dir > 0) x[ax_out] += R.s[ax_out];
-    else x[ax_in] -= R.s[ax_in];
-    load(acc, R, x[0], x[1], x[2]);
+    if (dir > 0) {
+      const int a = ax_out;
+      x[a] += R.s[a];
+      lo[a] = hi[a];
+      hi[a] = R.cross(a, x[a] + (R.s[a] > 0 ? 1 : 0));
+    } else {
+      const int a = ax_in;
+      x[a] -= R.s[a];
+      hi[a] = lo[a];
+      lo[a] = R.cross(a, x[a] + (R.s[a] < 0 ? 1 : 0));
+    }
+    minmax();
+    loadCorners(acc, x[0], x[1], x[2], v);
   }
   /// phi (and its index-space gradient) on the ray at time t, from this cell's corners.
   VDBLOC_HOSTDEV VDBLOC_INLINE float phi(const IndexRay& R, float t, nanovdb::Vec3f* grad) const {
@@ -469,14 +481,21 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
       continue;
     }
     armed = true;
-    if (dim == 8) {  // one leaf-sized cell: the cell DDA's step
-      const int a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
-      t = tc[a];
-      if (!(t <= t1)) return false;
-      C[a] += s[a];
-      tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
+    if (dim == 8) {  // leaf-sized cells of the current lower node: the cell DDA, one mask test per step
+      const auto* lo = cur.lo;
+      const int l0 = C[0] >> 4, l1 = C[1] >> 4, l2 = C[2] >> 4;  // the lower node (16^3 cells)
+      while (true) {
+        const int a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
+        t = tc[a];
+        if (!(t <= t1)) return false;
+        C[a] += s[a];
+        tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
+        entry_axis = a;
+        if ((C[a] >> 4) != (a == 0 ? l0 : (a == 1 ? l1 : l2))) break;  // left the lower node
+        const auto* next = lo->probeChild(nanovdb::Coord(C[0] * 8, C[1] * 8, C[2] * 8));
+        if (next && next->minimum() < 0.0f) break;  // a leaf that may hold the shell
+      }
       voxel_known = false;
-      entry_axis = a;
       continue;
     }
     // a node-sized cell (empty or non-negative lower node, upper node, background): step over it
@@ -561,7 +580,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, co
   out.n_map[2] = n[2];
   if (iacc) {
     const nanovdb::Vec3f q(out.p_map[0] * P.inv_voxel + 0.5f, out.p_map[1] * P.inv_voxel + 0.5f, out.p_map[2] * P.inv_voxel + 0.5f);
-    out.map_point = iacc->getValue(nanovdb::RoundDown<nanovdb::Coord>(q));
+    out.map_point = iacc->getValue(nanovdb::Coord(floorToInt(q[0]), floorToInt(q[1]), floorToInt(q[2])));
   }
 }
 
