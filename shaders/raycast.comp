@@ -202,7 +202,7 @@ int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine,
   const float t_back = tc - (kBracketBack + float(kBackSteps));
   float ta = 0.0, fa = 0.0, tb = 0.0, fb = 0.0;
   int ncell = 0, it = 0, side = 0;
-  float tw = 0.0, t = 0.0, c = 0.0, step = 1.0;
+  float tw = 0.0, t = 0.0, c = 0.0;
   vec3 g = vec3(0.0);
   [[dont_unroll]] for (int guard = 0; guard < 256; ++guard) {
     const bool cell_phase = phase == P_CELL_BACK || phase == P_CELL_FWD;
@@ -213,7 +213,7 @@ int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine,
         t = tw + pc.w_m * pc.inv_voxel / (c > pc.min_cos ? c : pc.min_cos);
         phase = P_VALIDATE;
       } else {
-        tb = ta + step;
+        tb = ta + kExitStep;
       }
     }
     if (phase == P_EXIT) {
@@ -327,9 +327,7 @@ int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine,
         t_m = t / pc.inv_voxel;
         return 1;
       }
-      // findExit(tw, step): sample ahead from the entry, inside just past it
-      const float chord = 2.0 * pc.w_m * pc.inv_voxel / (c > pc.min_cos ? c : pc.min_cos);
-      step = 0.75 * chord > 1.0 ? 0.75 * chord : 1.0;
+      // findExit(tw, kExitStep): sample ahead from the entry, inside just past it
       ta = tw;
       fa = -1e-6;
       phase = P_EXIT;

@@ -36,7 +36,9 @@ constexpr float kBracketBack = 1.0f;   ///< the backward search (grazing rays) r
 constexpr int kBackSteps = 12;         ///< ... plus this many voxels [index units]
 constexpr float kBracketAhead = 2.0f;  ///< the forward search ends in the cell entered this far past the candidate [index]
 constexpr int kFalsiIters = 3;         ///< Illinois regula-falsi iterations per crossing (inside one cell)
-constexpr int kExitSteps = 16;         ///< shell exit search: up to 16 voxels past the entry
+constexpr int kExitSteps = 16;         ///< shell exit search: up to 16 voxels past the entry ...
+constexpr float kExitStep = 1.0f;      ///< ... sampled every voxel (a coarser step, e.g. 0.75 x the planar
+                                       ///< chord 2w/cos, was ~4 % faster but changed grazing hits: sim p80 +3 mm)
 constexpr int kMaxCells = 64;          ///< cells one search may visit (>= the reach above x sqrt(3))
 constexpr float kMidpointBelowCos = 0.3f;  ///< below this incidence cosine: entry/exit midpoint, validated
 
@@ -238,9 +240,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const IndexRay
 
 /// Finds where the ray leaves the shell after entering it at index time t_in (phi back to >= 0),
 /// sampling ahead in steps of `step` index units for at most kExitSteps, then Illinois on the last
-/// step. The caller passes 0.75 x the chord of a plane seen at this incidence (2 w / cos), at least
-/// 1 voxel: a plane's exit is bracketed by the second sample, on the linear side of the field.
-/// Returns false if the ray stays inside.
+/// step (samples: the bracket may span cells). Returns false if the ray stays inside.
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const IndexRay& R, float t_in, float step, float& t_out) {
   float ta = t_in, fa = -1e-6f;  // the entry root itself: inside just past it
@@ -284,9 +284,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& 
       t += P.w_m * P.inv_voxel / c;
     } else {
       float t_out;
-      const float chord = 2.0f * P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
-      const float step = 0.75f * chord > 1.0f ? 0.75f * chord : 1.0f;
-      if (findExit(acc, R, tc, step, t_out)) t = 0.5f * (tc + t_out);
+      if (findExit(acc, R, tc, kExitStep, t_out)) t = 0.5f * (tc + t_out);
       else t += P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
       const float u = phiAt(acc, o, d, t) + P.w_m;
       if (!(u < 0.5f * P.w_m)) return false;
