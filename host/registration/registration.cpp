@@ -290,6 +290,8 @@ Pose3 gaussNewton(const Problem& P, Pose3 T, int& iterations, bool& converged, S
     Vec6 d;
     if (!solveStep(sys.H, sys.b, s.dof, s.lm_initial_lambda, d)) break;
     T = retract(T, d);
+    if (std::getenv("VDBLOC_REG_DEBUG"))
+      std::fprintf(stderr, "gn %d e %.6f inl %ld |dt| %.6f |dr| %.6f\n", it, sys.e, sys.inliers, d.head<3>().norm(), d.tail<3>().norm());
     if (smallStep(d, s)) {
       converged = true;
       break;
@@ -496,94 +498,57 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     Problem P;
     P.s = &s;
     const NdtLevel* level = nullptr;
-    // correspondence search: CPU kd-tree or GPU voxel hash
-    auto corrCpu = [&](const Pose3& T, std::vector<int>& corr) {
-      corr.resize(n);
-      const Eigen::Matrix3f Rf = T.linear().cast<float>();
-      const Eigen::Vector3f tf = T.translation().cast<float>();
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t i = r.begin(); i != r.end(); ++i) {
-          const Eigen::Vector3f q = Rf * src[i].head<3>() + tf;
-          float d2;
-          corr[i] = tree.nearest(q, max_d2, &d2);
-        }
-      });
-    };
     auto correspondences = [&](const Pose3& T) {
       const auto t0 = Clock::now();
-      if (g) g->correspondences(T, s.max_correspondence_distance_m, corr);
-      else corrCpu(T, corr);
+      g->correspondences(T, s.max_correspondence_distance_m, corr);
       corr_ms += msSince(t0);
+    };
+    // ICP-like evaluation (fresh correspondences at T, then the per-point factor): fused on the
+    // GPU when the backend has it; else GPU (or CPU) correspondences and a CPU reduction. On the
+    // CPU the nearest-neighbour search runs inside the reduction, warm-started from the previous
+    // correspondence (exact: see reg::KdTree::nearest).
+    auto icpLike = [&](const Pose3& T, int mode, const auto& factor) {
+      if (fused) return fusedEval(T, mode);
+      if (g) correspondences(T);
+      const auto t0 = Clock::now();
+      const Mat3 R = T.linear();
+      const Vec3 t = T.translation();
+      const Eigen::Matrix3f Rf = R.cast<float>();
+      const Eigen::Vector3f tf = t.cast<float>();
+      Sys sys = reduce(n, [&](std::size_t i, Sys& acc) {
+        if (!g) {
+          float d2;
+          corr[i] = tree.nearest(Rf * src[i].head<3>() + tf, max_d2, &d2, corr[i]);
+        }
+        if (corr[i] < 0) return;
+        factor(R, t, src[i].head<3>().cast<double>(), i, static_cast<std::size_t>(corr[i]), acc);
+      });
+      lin_ms += msSince(t0);
+      return sys;
     };
 
     switch (m) {
       case RegistrationMethod::Icp:
         P.eval = [&](const Pose3& T, bool) {
-          if (fused) return fusedEval(T, 0);
-          if (g) correspondences(T);
-          const auto t0 = Clock::now();
-          const Mat3 R = T.linear();
-          const Vec3 t = T.translation();
-          const Eigen::Matrix3f Rf = R.cast<float>();
-          const Eigen::Vector3f tf = t.cast<float>();
-          Sys sys = reduce(n, [&](std::size_t i, Sys& acc) {
-            if (!g) {  // CPU: nearest neighbour fused into the reduction
-              float d2;
-              corr[i] = tree.nearest(Rf * src[i].head<3>() + tf, max_d2, &d2);
-            }
-            if (corr[i] < 0) return;
-            kern::linearizePointToPoint<double>(R, t, src[i].head<3>().cast<double>(),
-                                                tgt[static_cast<std::size_t>(corr[i])].head<3>().cast<double>(),
-                                                robust, scale, acc);
+          return icpLike(T, 0, [&](const Mat3& R, const Vec3& t, const Vec3& p, std::size_t, std::size_t j, Sys& acc) {
+            kern::linearizePointToPoint<double>(R, t, p, tgt[j].head<3>().cast<double>(), robust, scale, acc);
           });
-          lin_ms += msSince(t0);
-          return sys;
         };
         break;
       case RegistrationMethod::IcpPlane:
         P.eval = [&](const Pose3& T, bool) {
-          if (fused) return fusedEval(T, 1);
-          if (g) correspondences(T);
-          const auto t0 = Clock::now();
-          const Mat3 R = T.linear();
-          const Vec3 t = T.translation();
-          const Eigen::Matrix3f Rf = R.cast<float>();
-          const Eigen::Vector3f tf = t.cast<float>();
-          Sys sys = reduce(n, [&](std::size_t i, Sys& acc) {
-            if (!g) {  // CPU: nearest neighbour fused into the reduction
-              float d2;
-              corr[i] = tree.nearest(Rf * src[i].head<3>() + tf, max_d2, &d2);
-            }
-            if (corr[i] < 0) return;
-            const std::size_t j = static_cast<std::size_t>(corr[i]);
-            kern::linearizePointToPlane<double>(R, t, src[i].head<3>().cast<double>(), tgt[j].head<3>().cast<double>(),
-                                                tgt_normal[j], robust, scale, acc);
+          return icpLike(T, 1, [&](const Mat3& R, const Vec3& t, const Vec3& p, std::size_t, std::size_t j, Sys& acc) {
+            kern::linearizePointToPlane<double>(R, t, p, tgt[j].head<3>().cast<double>(), tgt_normal[j], robust, scale,
+                                                acc);
           });
-          lin_ms += msSince(t0);
-          return sys;
         };
         break;
       case RegistrationMethod::Gicp:
         P.eval = [&](const Pose3& T, bool) {
-          if (fused) return fusedEval(T, 2);
-          if (g) correspondences(T);
-          const auto t0 = Clock::now();
-          const Mat3 R = T.linear();
-          const Vec3 t = T.translation();
-          const Eigen::Matrix3f Rf = R.cast<float>();
-          const Eigen::Vector3f tf = t.cast<float>();
-          Sys sys = reduce(n, [&](std::size_t i, Sys& acc) {
-            if (!g) {  // CPU: nearest neighbour fused into the reduction
-              float d2;
-              corr[i] = tree.nearest(Rf * src[i].head<3>() + tf, max_d2, &d2);
-            }
-            if (corr[i] < 0) return;
-            const std::size_t j = static_cast<std::size_t>(corr[i]);
-            kern::linearizeGicp<double>(R, t, src[i].head<3>().cast<double>(), src_cov[i],
-                                        tgt[j].head<3>().cast<double>(), tgt_cov[j], robust, scale, acc);
+          return icpLike(T, 2, [&](const Mat3& R, const Vec3& t, const Vec3& p, std::size_t i, std::size_t j, Sys& acc) {
+            kern::linearizeGicp<double>(R, t, p, src_cov[i], tgt[j].head<3>().cast<double>(), tgt_cov[j], robust,
+                                        scale, acc);
           });
-          lin_ms += msSince(t0);
-          return sys;
         };
         break;
       case RegistrationMethod::Ndt:

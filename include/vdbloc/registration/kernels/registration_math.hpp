@@ -93,6 +93,24 @@ struct LinearSystem {
   }
 };
 
+/// Adds J^T M J to H and J^T m to b for J = pointJacobian(R, p) without forming J: with
+/// A = R^T M R (symmetric, source frame), g = R^T m and P = [p]x, J = R [I, -P] gives
+/// J^T M J = [[A, -A P], [P A, -P A P]] and J^T m = [g; p x g] (a third of the flops of the
+/// generic 6x3 * 3x3 * 3x6 product; the same numbers up to rounding).
+template <typename S>
+VDBLOC_HOSTDEV VDBLOC_INLINE void addPointJacobianSystem(const Eigen::Matrix<S, 3, 3>& A, const Eigen::Matrix<S, 3, 1>& g,
+                                                         const Eigen::Matrix<S, 3, 1>& p, Eigen::Matrix<S, 6, 6>& H,
+                                                         Eigen::Matrix<S, 6, 1>& b) {
+  const Eigen::Matrix<S, 3, 3> P = hat3<S>(p);
+  const Eigen::Matrix<S, 3, 3> AP = A * P;
+  H.template block<3, 3>(0, 0) += A;
+  H.template block<3, 3>(0, 3) -= AP;
+  H.template block<3, 3>(3, 0) -= AP.transpose();  // P A = -(A P)^T
+  H.template block<3, 3>(3, 3) -= P * AP;
+  b.template head<3>() += g;
+  b.template tail<3>() += p.cross(g);
+}
+
 /// Point-to-point ICP: residual r = q - target (3). Adds w J^T J, w J^T r, rho(|r|).
 template <typename S>
 VDBLOC_HOSTDEV VDBLOC_INLINE void linearizePointToPoint(const Eigen::Matrix<S, 3, 3>& R, const Eigen::Matrix<S, 3, 1>& t,
@@ -102,9 +120,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void linearizePointToPoint(const Eigen::Matrix<S, 3
   const Eigen::Matrix<S, 3, 1> r = R * p + t - target;
   const S r2 = r.squaredNorm();
   const S w = robustWeight<S>(robust, r2, scale);
-  const Eigen::Matrix<S, 3, 6> J = pointJacobian<S>(R, p);
-  sys.H += w * J.transpose() * J;
-  sys.b += w * J.transpose() * r;
+  // J^T w I J with A = R^T (w I) R = w I
+  addPointJacobianSystem<S>(w * Eigen::Matrix<S, 3, 3>::Identity(), w * (R.transpose() * r), p, sys.H, sys.b);
   sys.e += robustCost<S>(robust, r2, scale);
   sys.r2 += r2;
   sys.r2_euclid += r2;
@@ -138,14 +155,14 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void linearizeGicp(const Eigen::Matrix<S, 3, 3>& R,
                                                 const Eigen::Matrix<S, 3, 3>& cov_t, int robust, S scale,
                                                 LinearSystem<S>& sys) {
   const Eigen::Matrix<S, 3, 1> r = R * p + t - target;
-  const Eigen::Matrix<S, 3, 3> C = cov_t + R * cov_s * R.transpose();
-  const Eigen::Matrix<S, 3, 3> M = C.inverse();
-  const S m2 = r.dot(M * r);
+  // in the source frame: A = R^T M R = (cov_s + R^T cov_t R)^-1 and r' = R^T r, m2 = r'^T A r'
+  const Eigen::Matrix<S, 3, 1> rs = R.transpose() * r;
+  const Eigen::Matrix<S, 3, 3> C = cov_s + R.transpose() * cov_t * R;
+  const Eigen::Matrix<S, 3, 3> A = C.inverse();
+  const Eigen::Matrix<S, 3, 1> Ar = A * rs;
+  const S m2 = rs.dot(Ar);
   const S w = robustWeight<S>(robust, m2, scale);
-  const Eigen::Matrix<S, 3, 6> J = pointJacobian<S>(R, p);
-  const Eigen::Matrix<S, 6, 3> JtM = J.transpose() * M;
-  sys.H += w * JtM * J;
-  sys.b += w * JtM * r;
+  addPointJacobianSystem<S>(w * A, w * Ar, p, sys.H, sys.b);
   sys.e += robustCost<S>(robust, m2, scale);
   sys.r2 += m2;
   sys.r2_euclid += r.squaredNorm();
@@ -194,23 +211,26 @@ template <typename S>
 VDBLOC_HOSTDEV VDBLOC_INLINE void ndtPointToSystem(const Eigen::Matrix<S, 3, 3>& R, const Eigen::Matrix<S, 3, 1>& p,
                                                    const Eigen::Matrix<S, 3, 1>& g3, const Eigen::Matrix<S, 3, 3>& M3,
                                                    bool want_hessian, LinearSystem<S>& sys) {
-  const Eigen::Matrix<S, 3, 6> J = pointJacobian<S>(R, p);
-  sys.b += J.transpose() * g3;
-  if (!want_hessian) return;
-  Eigen::Matrix<S, 6, 6> Hp = J.transpose() * M3 * J;
+  // gradient and Gauss-Newton part in the source frame: u = R^T g3, A = R^T M3 R
+  const Eigen::Matrix<S, 3, 1> u = R.transpose() * g3;
+  if (!want_hessian) {
+    sys.b.template head<3>() += u;
+    sys.b.template tail<3>() += p.cross(u);
+    return;
+  }
+  const Eigen::Matrix<S, 3, 3> A = R.transpose() * M3 * R;
+  addPointJacobianSystem<S>(A, u, p, sys.H, sys.b);
   // second-order term: d2q/dphi_i dphi_j = R (E_i E_j + E_j E_i) p / 2, E_i = [e_i]x, and
   // (E_i E_j + E_j E_i) p / 2 = (e_j p_i + e_i p_j) / 2 - delta_ij p, so with u = R^T g3:
-  const Eigen::Matrix<S, 3, 1> u = R.transpose() * g3;
   const S up = u.dot(p);
   for (int i = 0; i < 3; ++i) {
     for (int j = i; j < 3; ++j) {
       S v = S(0.5) * (u[j] * p[i] + u[i] * p[j]);
       if (i == j) v -= up;
-      Hp(3 + i, 3 + j) += v;
-      if (i != j) Hp(3 + j, 3 + i) += v;
+      sys.H(3 + i, 3 + j) += v;
+      if (i != j) sys.H(3 + j, 3 + i) += v;
     }
   }
-  sys.H += Hp;
 }
 
 /// One NDT (point, voxel) term with its exact gradient and (if want_hessian) Hessian w.r.t. delta.
