@@ -437,7 +437,7 @@ TEST(RegistrationSettingsYaml, KeysAreFieldNamesAndUnknownKeysFail) {
   {
     std::ofstream f(dir / "ok.yaml");
     f << "method: ndt\nndt_resolution_m: 2.0\nndt_resolutions_m: [4, 2]\ndof: planar\nrobust_kernel: huber\n"
-         "ndt_neighbors: direct27\nmax_iterations: 12\n";
+         "ndt_neighbors: direct27\nmax_iterations: 12\nndt_direct1_warm_start: false\n";
   }
   const auto s = loadRegistrationSettings((dir / "ok.yaml").string());
   EXPECT_EQ(s.method, RegistrationMethod::Ndt);
@@ -447,6 +447,7 @@ TEST(RegistrationSettingsYaml, KeysAreFieldNamesAndUnknownKeysFail) {
   EXPECT_EQ(s.robust_kernel, RobustKernel::Huber);
   EXPECT_EQ(s.ndt_neighbors, NdtNeighbors::Direct27);
   EXPECT_EQ(s.max_iterations, 12);
+  EXPECT_FALSE(s.ndt_direct1_warm_start);
   {
     std::ofstream f(dir / "bad.yaml");
     f << "method: ndt\nresolution: 2.0\n";

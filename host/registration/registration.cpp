@@ -498,6 +498,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     Problem P;
     P.s = &s;
     const NdtLevel* level = nullptr;
+    int ndt_mode = static_cast<int>(s.ndt_neighbors);  // neighbourhood of the NDT stage being optimised
     auto correspondences = [&](const Pose3& T) {
       const auto t0 = Clock::now();
       g->correspondences(T, s.max_correspondence_distance_m, corr);
@@ -555,7 +556,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
         P.eval = [&](const Pose3& T, bool hess) {
           const auto t0 = Clock::now();
           Sys sys = g ? g->ndtLinearize(static_cast<int>(level - ndt.data()), T, hess)
-                      : ndtLinearizeCpu(*level, src, T, static_cast<int>(s.ndt_neighbors), hess);
+                      : ndtLinearizeCpu(*level, src, T, ndt_mode, hess);
           lin_ms += msSince(t0);
           return sys;
         };
@@ -594,6 +595,12 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     if (m == RegistrationMethod::Ndt) {
       for (std::size_t li = 0; li < ndt.size(); ++li) {
         level = &ndt[li];
+        if (!g && s.ndt_direct1_warm_start && s.ndt_neighbors != NdtNeighbors::Direct1) {
+          ndt_mode = static_cast<int>(NdtNeighbors::Direct1);
+          converged = false;
+          T = levenbergMarquardt(P, T, iterations, converged, 0.5 * level->resolution, fin);
+          ndt_mode = static_cast<int>(s.ndt_neighbors);
+        }
         converged = false;
         T = levenbergMarquardt(P, T, iterations, converged, 0.5 * level->resolution, fin);
       }

@@ -66,6 +66,7 @@ RegistrationSettings loadRegistrationSettings(const std::string& path, const Reg
       else if (k == "ndt_min_points_per_voxel") s.ndt_min_points_per_voxel = v.as<int>();
       else if (k == "ndt_covariance_min_eigen_ratio") s.ndt_covariance_min_eigen_ratio = v.as<double>();
       else if (k == "ndt_neighbors") s.ndt_neighbors = parseNeighbors(v.as<std::string>(), path);
+      else if (k == "ndt_direct1_warm_start") s.ndt_direct1_warm_start = v.as<bool>();
       else if (k == "direct_max_distance_m") s.direct_max_distance_m = v.as<double>();
       else if (k == "degeneracy_ratio") s.degeneracy_ratio = v.as<double>();
       else throw ConfigError(path + ": unknown registration key '" + k + "'");
