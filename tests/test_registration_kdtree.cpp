@@ -83,3 +83,38 @@ TEST(RegistrationKdTree, EmptyTreeFindsNothing) {
   float dd[3];
   EXPECT_EQ(tree.knn(Eigen::Vector3f::Zero(), 3, idx, dd), 0);
 }
+
+// nearestCached() must give the exact nearest neighbour for queries that move by small and large
+// steps (ICP iterations): compare with a fresh tree search at every step.
+TEST(RegistrationKdTree, CachedNearestIsExactForMovingQueries) {
+  const auto pts = cloud(4000, 5, false);
+  KdTree tree;
+  tree.build(pts.data(), pts.size());
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<float> u(-5.5f, 5.5f);
+  std::normal_distribution<float> step(0.f, 1.f);
+  long cached_answers = 0, total = 0;
+  for (int walk = 0; walk < 200; ++walk) {
+    Eigen::Vector3f q(u(rng), u(rng), 0.2f * u(rng));
+    KdTree::Cache cache;
+    const float max_d = walk % 3 == 0 ? 0.3f : 1.0f;
+    for (int it = 0; it < 12; ++it) {
+      // steps from 1 m down to 1e-4 m, as an ICP converges
+      const float s = std::pow(10.f, -static_cast<float>(it) / 3.f);
+      q += s * Eigen::Vector3f(step(rng), step(rng), step(rng));
+      const bool was_valid = cache.valid_m > 0.f && (q - cache.q0).norm() < cache.valid_m;
+      float want_d2 = 0.f, got_d2 = 0.f;
+      const int want = tree.nearest(q, max_d * max_d, &want_d2);
+      const int got = tree.nearestCached(q, max_d, cache, &got_d2);
+      ASSERT_EQ(got >= 0, want >= 0) << "walk " << walk << " it " << it;
+      if (want >= 0) {
+        EXPECT_EQ(got_d2, want_d2);
+        EXPECT_EQ(d2(pts[static_cast<std::size_t>(got)], q), want_d2);
+      }
+      cached_answers += was_valid ? 1 : 0;
+      ++total;
+    }
+  }
+  // the cache must actually answer most of the small steps (else it tests nothing)
+  EXPECT_GT(cached_answers, total / 3);
+}

@@ -14,6 +14,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <limits>
 #include <vector>
@@ -22,10 +23,17 @@ namespace vdbloc::reg {
 
 class KdTree {
 public:
+  /// A point in leaf order: coordinates and original index.
+  struct Pt {
+    float x, y, z;
+    std::uint32_t idx;
+  };
   KdTree() = default;
   /// Builds over pts[0..n) (copied). Leaves hold at most `leaf_size` points.
-  void build(const Eigen::Vector4f* pts, std::size_t n, int leaf_size = 8) {
+  void build(const Eigen::Vector4f* pts, std::size_t n, int leaf_size = 12) {
     nodes_.clear();
+    meta_.clear();
+    leaves_.clear();
     pts_.resize(n);
     for (std::size_t i = 0; i < n; ++i)
       pts_[i] = Pt{pts[i].x(), pts[i].y(), pts[i].z(), static_cast<std::uint32_t>(i)};
@@ -33,6 +41,7 @@ public:
     if (n == 0) return;
     nodes_.reserve(2 * (n / static_cast<std::size_t>(leaf_size_) + 1) + 1);
     nodes_.push_back({});
+    meta_.push_back({});
     buildNode(0, 0, static_cast<std::uint32_t>(n));
   }
   std::size_t size() const noexcept { return pts_.size(); }
@@ -62,19 +71,93 @@ public:
     return best;
   }
 
-  /// k nearest (sorted ascending); returns how many were found (< k only when n < k).
-  int knn(const Eigen::Vector3f& q, int k, int* idx, float* d2) const {
+  /// k nearest closer than sqrt(max_d2) (sorted ascending); returns how many were found (< k
+  /// only when fewer than k points are closer than that).
+  int knn(const Eigen::Vector3f& q, int k, int* idx, float* d2,
+          float max_d2 = std::numeric_limits<float>::infinity()) const {
     if (nodes_.empty() || k <= 0) return 0;
-    Knn r{k, 0, idx, d2};
+    Knn r{k, 0, idx, d2, max_d2, pts_.data()};
     search(q, r);
+    for (int j = 0; j < r.count; ++j) idx[j] = static_cast<int>(pts_[static_cast<std::size_t>(idx[j])].idx);
     return r.count;
   }
 
-private:
-  struct Pt {
-    float x, y, z;
-    std::uint32_t idx;  // original index
+  /// Candidates kept per query by nearestCached().
+  static constexpr int kCacheK = 8;
+  /// Margin of the candidate lists [m]: a list stays exact while its query moves less than about
+  /// this (ICP steps near convergence move points by millimetres to centimetres).
+  static constexpr float kCacheMargin = 0.05f;
+  /// A query that moved more than this since its last search (early, large ICP steps) is answered
+  /// by a plain (hinted) search without building a list, which would not survive the next step.
+  static constexpr float kCacheBuildMove = 0.1f;
+  /// State of one moving query for nearestCached() (value-initialised = empty).
+  struct Cache {
+    Eigen::Vector3f q0 = Eigen::Vector3f::Zero();  ///< query of the last tree search
+    bool searched = false;                         ///< q0 and last are set
+    int last = -1;                                 ///< last answer (hint for the next search)
+    float valid_m = -1.f;                          ///< the list is exact while |q - q0| < valid_m
+    int count = 0;
+    std::uint32_t pos[kCacheK] = {};               ///< tree positions of the candidates
   };
+
+  /// The same exact answer as nearest(q, max_d * max_d) for a query that moves a little between
+  /// calls (the transformed source point of successive ICP iterations). A search at q0 may keep
+  /// the candidates closer than rho = min(hint distance, max_d) + 2 kCacheMargin (at most
+  /// kCacheK: then rho is the kCacheK-th distance), so that the list holds every point closer
+  /// than rho to q0. For a later query q with delta = |q - q0|, every point outside the list is
+  /// at least rho - delta from q, while the answer (if any) is closer than min(max_d, d1 + delta)
+  /// (d1: the list's nearest at q0). Scanning the list is therefore exact when
+  /// delta < rho - max_d or 2 delta < rho - d1; otherwise the tree is searched again.
+  /// `valid_m` keeps a 1e-4 m margin for float rounding.
+  int nearestCached(const Eigen::Vector3f& q, float max_d, Cache& c, float* out_d2 = nullptr) const {
+    const float max_d2 = max_d * max_d;
+    float best_d2 = max_d2;
+    int best = -1;
+    if (c.valid_m > 0.f && (q - c.q0).squaredNorm() < c.valid_m * c.valid_m) {
+      for (int j = 0; j < c.count; ++j) {
+        const Pt& p = pts_[c.pos[j]];
+        const float d = dist2(p, q);
+        if (d < best_d2) {
+          best_d2 = d;
+          best = static_cast<int>(p.idx);
+        }
+      }
+      c.last = best;
+      if (out_d2) *out_d2 = best_d2;
+      return best;
+    }
+    const bool small_move = c.searched && (q - c.q0).squaredNorm() < kCacheBuildMove * kCacheBuildMove;
+    if (!small_move || nodes_.empty()) {
+      best = nearest(q, max_d2, &best_d2, c.last);
+      c.count = 0;
+      c.valid_m = -1.f;
+    } else {
+      float dh = max_d;
+      if (c.last >= 0) dh = std::min(dh, std::sqrt(dist2(pts_[inverse(c.last)], q)));
+      const float bound = dh + 2.f * kCacheMargin;
+      int pos[kCacheK];
+      float d2[kCacheK];
+      Knn r{kCacheK, 0, pos, d2, bound * bound, pts_.data()};
+      search(q, r);
+      c.count = r.count;
+      for (int j = 0; j < r.count; ++j) c.pos[j] = static_cast<std::uint32_t>(pos[j]);
+      const float rho = r.count == kCacheK ? std::sqrt(d2[kCacheK - 1]) : bound;
+      float valid = rho - max_d;
+      if (r.count > 0) valid = std::max(valid, 0.5f * (rho - std::sqrt(d2[0])));
+      c.valid_m = valid - 1e-4f;
+      if (r.count > 0 && d2[0] < max_d2) {
+        best_d2 = d2[0];
+        best = static_cast<int>(pts_[static_cast<std::size_t>(pos[0])].idx);
+      }
+    }
+    c.q0 = q;
+    c.searched = true;
+    c.last = best;
+    if (out_d2) *out_d2 = best_d2;
+    return best;
+  }
+
+private:
   struct Node {
     float split = 0.f;
     int dim = -1;            // -1: leaf
@@ -90,11 +173,6 @@ private:
   std::uint32_t inverse(int i) const { return inv_[static_cast<std::size_t>(i)]; }
 
   void buildNode(std::uint32_t node, std::uint32_t a, std::uint32_t b) {
-    if (b - a <= static_cast<std::uint32_t>(leaf_size_)) {
-      nodes_[node] = Node{0.f, -1, a, b};
-      if (node == 0) finishBuild();
-      return;
-    }
     float lo[3] = {std::numeric_limits<float>::max(), std::numeric_limits<float>::max(),
                    std::numeric_limits<float>::max()};
     float hi[3] = {-lo[0], -lo[1], -lo[2]};
@@ -103,6 +181,17 @@ private:
       lo[0] = std::min(lo[0], p.x), hi[0] = std::max(hi[0], p.x);
       lo[1] = std::min(lo[1], p.y), hi[1] = std::max(hi[1], p.y);
       lo[2] = std::min(lo[2], p.z), hi[2] = std::max(hi[2], p.z);
+    }
+    Meta& m = meta_[node];
+    m.lo = Eigen::Vector3f(lo[0], lo[1], lo[2]);
+    m.hi = Eigen::Vector3f(hi[0], hi[1], hi[2]);
+    m.begin = a;
+    m.end = b;
+    if (b - a <= static_cast<std::uint32_t>(leaf_size_)) {
+      nodes_[node] = Node{0.f, -1, a, b};
+      leaves_.push_back(node);
+      if (node == 0) finishBuild();
+      return;
     }
     int dim = 0;
     for (int d = 1; d < 3; ++d)
@@ -114,6 +203,9 @@ private:
     const auto c0 = static_cast<std::uint32_t>(nodes_.size());
     nodes_.push_back({});
     nodes_.push_back({});
+    meta_.push_back({});
+    meta_.push_back({});
+    meta_[c0].parent = meta_[c0 + 1].parent = static_cast<int>(node);
     nodes_[node] = Node{split, dim, c0, c0 + 1};
     // low side [a, mid) has coord <= split, high side [mid, b) has coord >= split
     buildNode(c0, a, mid);
@@ -143,11 +235,13 @@ private:
     int k, count;
     int* idx;
     float* d2;
-    float bound() const { return count < k ? std::numeric_limits<float>::infinity() : d2[k - 1]; }
+    float max_d2;
+    const Pt* base;
+    float bound() const { return count < k ? max_d2 : d2[k - 1]; }
     void leaf(const Pt* p, const Pt* e, const Eigen::Vector3f& q) {
       for (; p != e; ++p) {
         const float d = dist2(*p, q);
-        if (count == k && !(d < d2[k - 1])) continue;
+        if (!(d < bound())) continue;
         int j = count < k ? count++ : k - 1;
         while (j > 0 && d2[j - 1] > d) {
           d2[j] = d2[j - 1];
@@ -155,7 +249,7 @@ private:
           --j;
         }
         d2[j] = d;
-        idx[j] = static_cast<int>(p->idx);
+        idx[j] = static_cast<int>(p - base);  // tree position (mapped to the index by the caller)
       }
     }
   };
@@ -174,7 +268,7 @@ private:
     stack[top++] = Item{0, 0.f, {0.f, 0.f, 0.f}};
     while (top > 0) {
       Item it = stack[--top];
-      if (it.mind2 > r.bound()) continue;
+      if (!(it.mind2 < r.bound())) continue;
       for (;;) {
         const Node& nd = nodes_[it.node];
         if (nd.dim < 0) {
@@ -189,13 +283,37 @@ private:
         f.node = far;
         f.mind2 = it.mind2 - it.off[nd.dim] * it.off[nd.dim] + diff * diff;
         f.off[nd.dim] = diff;
-        if (f.mind2 <= r.bound() && top < 128) stack[top++] = f;
+        if (f.mind2 < r.bound() && top < 128) stack[top++] = f;
         it.node = near;
       }
     }
   }
 
+  struct Meta {
+    Eigen::Vector3f lo = Eigen::Vector3f::Zero(), hi = Eigen::Vector3f::Zero();  // bounding box of the points
+    std::uint32_t begin = 0, end = 0;  // point range of the subtree (contiguous in leaf order)
+    int parent = -1;
+  };
+  static float boxDist2(const Eigen::Vector3f& lo, const Eigen::Vector3f& hi, const Eigen::Vector3f& q) {
+    float s = 0.f;
+    for (int d = 0; d < 3; ++d) {
+      const float v = q[d] < lo[d] ? lo[d] - q[d] : (q[d] > hi[d] ? q[d] - hi[d] : 0.f);
+      s += v * v;
+    }
+    return s;
+  }
+  static float boxBoxDist2(const Meta& a, const Meta& b) {
+    float s = 0.f;
+    for (int d = 0; d < 3; ++d) {
+      const float v = a.hi[d] < b.lo[d] ? b.lo[d] - a.hi[d] : (b.hi[d] < a.lo[d] ? a.lo[d] - b.hi[d] : 0.f);
+      s += v * v;
+    }
+    return s;
+  }
+
   std::vector<Pt> pts_;
+  std::vector<Meta> meta_;
+  std::vector<std::uint32_t> leaves_;
   std::vector<std::uint32_t> inv_;
   std::vector<Node> nodes_;
   int leaf_size_ = 8;

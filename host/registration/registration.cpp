@@ -468,7 +468,6 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
 
     const int robust = static_cast<int>(s.robust_kernel);
     const double scale = s.robust_scale;
-    const float max_d2 = static_cast<float>(s.max_correspondence_distance_m * s.max_correspondence_distance_m);
     std::shared_ptr<GpuTarget> g;
     std::vector<int> corr(n, -1);
     double corr_ms = 0.0, lin_ms = 0.0;
@@ -506,8 +505,10 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     };
     // ICP-like evaluation (fresh correspondences at T, then the per-point factor): fused on the
     // GPU when the backend has it; else GPU (or CPU) correspondences and a CPU reduction. On the
-    // CPU the nearest-neighbour search runs inside the reduction, warm-started from the previous
-    // correspondence (exact: see reg::KdTree::nearest).
+    // CPU the nearest-neighbour search runs inside the reduction through a per-point candidate
+    // cache that stays exact while the point moves less than its margin (reg::KdTree::nearestCached).
+    std::vector<KdTree::Cache> nn_cache(g ? 0 : n);
+    const float max_d = static_cast<float>(s.max_correspondence_distance_m);
     auto icpLike = [&](const Pose3& T, int mode, const auto& factor) {
       if (fused) return fusedEval(T, mode);
       if (g) correspondences(T);
@@ -517,10 +518,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
       const Eigen::Matrix3f Rf = R.cast<float>();
       const Eigen::Vector3f tf = t.cast<float>();
       Sys sys = reduce(n, [&](std::size_t i, Sys& acc) {
-        if (!g) {
-          float d2;
-          corr[i] = tree.nearest(Rf * src[i].head<3>() + tf, max_d2, &d2, corr[i]);
-        }
+        if (!g) corr[i] = tree.nearestCached(Rf * src[i].head<3>() + tf, max_d, nn_cache[i]);
         if (corr[i] < 0) return;
         factor(R, t, src[i].head<3>().cast<double>(), i, static_cast<std::size_t>(corr[i]), acc);
       });

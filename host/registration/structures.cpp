@@ -1,6 +1,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
 #include <tbb/parallel_for.h>
 
 #include "registration/reg_internal.hpp"
@@ -156,17 +157,20 @@ void estimateCovariances(const std::vector<Eigen::Vector4f>& pts, const KdTree& 
   const std::size_t n = pts.size();
   if (covs) covs->resize(n);
   if (normals) normals->resize(n);
+  if (tree.size() != n) throw std::logic_error("estimateCovariances: the kd-tree must be built over the same points");
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
     std::vector<int> idx(static_cast<std::size_t>(k));
     std::vector<float> d2(static_cast<std::size_t>(k));
     for (std::size_t i = r.begin(); i != r.end(); ++i) {
       const int got = tree.knn(pts[i].head<3>(), k, idx.data(), d2.data());
+      // moments about the query point (small numbers: no cancellation for far-away clouds)
+      const Eigen::Vector3d o = pts[i].head<3>().cast<double>();
       Eigen::Vector3d mu = Eigen::Vector3d::Zero();
       Eigen::Matrix3d S = Eigen::Matrix3d::Zero();
       for (int j = 0; j < got; ++j) {
-        const Eigen::Vector3d p = pts[static_cast<std::size_t>(idx[j])].head<3>().cast<double>();
-        mu += p;
-        S += p * p.transpose();
+        const Eigen::Vector3d d = pts[static_cast<std::size_t>(idx[static_cast<std::size_t>(j)])].head<3>().cast<double>() - o;
+        mu += d;
+        S += d * d.transpose();
       }
       Eigen::Matrix3d C = Eigen::Matrix3d::Identity() * 1e-3;
       if (got >= 3) {
