@@ -163,8 +163,8 @@ TEST(LocalizationPipeline, KidnappedRobotIsDetectedAndRelocalized) {
     s.stamp = 0.1 * double(k);
     res.push_back(loc.process(s, odom[k]));
     if (std::getenv("VDBLOC_TEST_VERBOSE"))
-      std::printf("kidnap %zu %s %s cand %d map %.2f err %.3f\n", k, toString(res.back().status),
-                  gateFlagsToString(res.back().gate_flags).c_str(), res.back().candidates_scored, res.back().map_inlier_ratio,
+      std::printf("kidnap %zu %s %s cand %d map %.2f ref %.3f err %.3f\n", k, toString(res.back().status),
+                  gateFlagsToString(res.back().gate_flags).c_str(), res.back().candidates_scored, res.back().map_inlier_ratio, res.back().fit_reference,
                   posErr(res.back(), truth[k]));
   }
   EXPECT_NE(res[kid].status, LocalizationStatus::Ok);
@@ -172,6 +172,64 @@ TEST(LocalizationPipeline, KidnappedRobotIsDetectedAndRelocalized) {
   for (std::size_t k = kid; k < res.size(); ++k) recovered |= res[k].status == LocalizationStatus::Recovered;
   EXPECT_TRUE(recovered);
   for (std::size_t k = res.size() - 3; k < res.size(); ++k) EXPECT_LT(posErr(res[k], truth[k]), 0.1) << k;
+}
+
+TEST(LocalizationPipeline, FitDropCatchesAKidnapThePermissiveGatePasses) {
+  const auto& f = fx();
+  // A kidnapping as above, with an absolute gate so permissive (30 % map-fit inliers, no jump
+  // limit) that the match at the kidnapped scan passes it: only the consistency check against the
+  // recent accepted fits (fit_drop_margin) can flag it.
+  const int kid = 12, skip = 8;
+  auto run = [&](double fit_drop_margin, std::vector<Pose3>* truth) {
+    LocalizerConfig c;
+    c.min_inlier_ratio = 0.3;
+    c.max_rmse_m = 0.2;
+    c.max_jump_m = 100.0;
+    c.max_jump_deg = 180.0;
+    c.fit_drop_margin = fit_drop_margin;
+    Localizer loc(f.map, f.sensor, c);
+    std::vector<LocalizationResult> res;
+    truth->clear();
+    for (int k = 0; k + skip < kScans; ++k) {
+      const int src = k < kid ? k : k + skip;
+      truth->push_back(f.gt[std::size_t(src)]);
+      if (k == 0) loc.setInitialPose(f.odom[0]);
+      PointCloud s = f.scans[std::size_t(src)];
+      s.stamp = 0.1 * double(k);
+      res.push_back(loc.process(s, f.odom[std::size_t(k)]));
+      if (std::getenv("VDBLOC_TEST_VERBOSE"))
+        std::printf("fitdrop %.2f %d %s %s map %.2f ref %.3f err %.3f\n", fit_drop_margin, k, toString(res.back().status),
+                    gateFlagsToString(res.back().gate_flags).c_str(), res.back().map_inlier_ratio, res.back().fit_reference,
+                    posErr(res.back(), truth->back()));
+    }
+    return res;
+  };
+  std::vector<Pose3> truth;
+  // Without the check the look-alike match passes: the failure goes unnoticed (the test can fail).
+  const auto off = run(0.0, &truth);
+  ASSERT_EQ(off[kid].status, LocalizationStatus::Ok);
+  EXPECT_GT(posErr(off[kid], truth[kid]), 1.0);
+  EXPECT_LT(off[kid].map_inlier_ratio, 0.9);  // it fits clearly worse than tracking did (~1.0)
+  // With it: flagged at the kidnapped scan, re-localized there or soon after, and the recovery is
+  // confirmed by the following scans (status recovered while they confirm it, then ok).
+  const auto on = run(LocalizerConfig{}.fit_drop_margin, &truth);
+  EXPECT_NE(on[kid].status, LocalizationStatus::Ok);
+  EXPECT_TRUE(on[kid].gate_flags & kGateFitDrop) << gateFlagsToString(on[kid].gate_flags);
+  EXPECT_TRUE(on[kid].relocalized);  // checked against alternatives at once, not after 2 rejections
+  EXPECT_GT(on[kid].fit_reference, 0.95);
+  int first_recovered = -1;
+  for (std::size_t k = kid; k < on.size() && first_recovered < 0; ++k)
+    if (on[k].status == LocalizationStatus::Recovered) first_recovered = int(k);
+  ASSERT_GE(first_recovered, kid);
+  EXPECT_LE(first_recovered, kid + 3);
+  const int confirm = LocalizerConfig{}.recovery_confirm_scans;
+  for (int k = first_recovered; k <= first_recovered + confirm && k < int(on.size()); ++k) {
+    EXPECT_EQ(on[std::size_t(k)].status, LocalizationStatus::Recovered) << k;
+    EXPECT_LT(posErr(on[std::size_t(k)], truth[std::size_t(k)]), 0.1) << k;
+  }
+  if (first_recovered + confirm + 1 < int(on.size()))
+    EXPECT_EQ(on[std::size_t(first_recovered + confirm + 1)].status, LocalizationStatus::Ok);
+  for (std::size_t k = on.size() - 3; k < on.size(); ++k) EXPECT_LT(posErr(on[k], truth[k]), 0.1) << k;
 }
 
 TEST(LocalizationPipeline, ScoresTruePoseHighest) {

@@ -74,6 +74,10 @@ struct Localizer::Impl {
   int search_level = 0;
   Eigen::Vector3d last_correction = Eigen::Vector3d::Zero();
   int reversal_run = 0;
+  std::vector<double> fit_hist;             // ring of the last fit_history accepted map fits (bounded)
+  std::size_t fit_pos = 0;
+  int probation_left = 0;                   // scans still to confirm the last re-localization
+  int failed_attempts = 0;                  // failed re-localizations in a row
 
   Impl(std::shared_ptr<const LocalizationMap> m, const SensorModel& s, const LocalizerConfig& c)
       : map(std::move(m)), sensor(s), cfg(c), reg(c.registration) {
@@ -162,6 +166,51 @@ struct Localizer::Impl {
     return f;
   }
 
+  // --- consistency: the distribution of recent accepted fits ------------------------------------
+  void pushFit(double ratio) {
+    if (ratio < 0) return;
+    const std::size_t cap = std::size_t(std::max(1, cfg.fit_history));
+    if (fit_hist.size() < cap) {
+      fit_hist.push_back(ratio);
+    } else {
+      fit_hist[fit_pos] = ratio;
+      fit_pos = (fit_pos + 1) % cap;
+    }
+  }
+  struct FitRef {
+    double median = -1.0, sigma = 0.0;  // sigma: 1.4826 x median absolute deviation
+    bool valid() const { return median >= 0; }
+  };
+  FitRef fitReference() const {
+    FitRef r;
+    if (fit_hist.size() < std::size_t(std::max(1, cfg.fit_history_min))) return r;
+    auto median = [](std::vector<double> v) {
+      const std::size_t h = v.size() / 2;
+      std::nth_element(v.begin(), v.begin() + std::ptrdiff_t(h), v.end());
+      double m = v[h];
+      if (v.size() % 2 == 0) m = 0.5 * (m + *std::max_element(v.begin(), v.begin() + std::ptrdiff_t(h)));
+      return m;
+    };
+    r.median = median(fit_hist);
+    std::vector<double> dev(fit_hist.size());
+    for (std::size_t i = 0; i < dev.size(); ++i) dev[i] = std::abs(fit_hist[i] - r.median);
+    r.sigma = 1.4826 * median(dev);
+    return r;
+  }
+  /// True when a map fit lies far below the recent accepted ones.
+  bool fitDropped(double ratio, const FitRef& ref) const {
+    if (!(cfg.fit_drop_margin > 0) || !ref.valid() || ratio < 0) return false;
+    return ratio < ref.median - std::max(cfg.fit_drop_margin, 4.0 * ref.sigma);
+  }
+  /// The map fit a re-localized pose needs (absolute floor, and relative to the recent fits).
+  double requiredRecoveryFit() const {
+    double req = cfg.recovery_min_inlier_ratio;
+    const auto ref = fitReference();
+    if (cfg.recovery_fit_margin > 0 && ref.valid() && failed_attempts < cfg.recovery_relax_attempts)
+      req = std::max(req, ref.median - cfg.recovery_fit_margin);
+    return req;
+  }
+
   /// Gate flags of a registration result started at T_pred (fit: its map fit, when available).
   std::uint32_t gate(const RegistrationResult& r, const Fit& fit, const Pose3& T_pred, bool check_jump) const {
     std::uint32_t f = kGateNone;
@@ -204,72 +253,157 @@ struct Localizer::Impl {
 
   // --- candidate scoring ------------------------------------------------------------------------
   std::vector<double> score(const search::ScanRays& rays, const std::vector<Pose3>& cands, double tol) const {
+    quietScanner();
+    return search::scoreCandidates(*scanner, rays, cands, tol, float(cfg.scan_min_range_m), float(cfg.scan_max_range_m));
+  }
+
+  /// Height of the sensor above the map surface below it (a ray cast straight down), if any.
+  std::optional<double> groundClearance(const Pose3& T) const {
+    if (!scanner) return std::nullopt;
+    const Eigen::Vector3d t = T.translation();
+    const std::vector<Eigen::Vector4f> o{Eigen::Vector4f(float(t.x()), float(t.y()), float(t.z()), 1.f)};
+    const std::vector<Eigen::Vector4f> d{Eigen::Vector4f(0.f, 0.f, -1.f, 0.f)};
+    quietScanner();
+    const auto res = scanner->castRays(o, d, 0.0f, 5.0f);
+    if (res.hit.empty() || !res.hit[0]) return std::nullopt;
+    return double(res.range_m[0]);
+  }
+
+  /// Candidates that follow the map surface: at each distinct position of `cands` a ray is cast
+  /// down from search_terrain_probe_m above it, and the candidates of that position are repeated
+  /// at `clearance` above the surface hit when that height differs from theirs by > 0.1 m.
+  std::vector<Pose3> terrainCandidates(const std::vector<Pose3>& cands, double clearance) const {
+    std::vector<Pose3> out;
+    if (!scanner || cands.empty()) return out;
+    std::vector<std::size_t> first;  // first candidate of each run of equal positions (the yaws of one grid cell)
+    for (std::size_t i = 0; i < cands.size(); ++i)
+      if (i == 0 || (cands[i].translation() - cands[i - 1].translation()).squaredNorm() > 1e-12) first.push_back(i);
+    const double probe = cfg.search_terrain_probe_m;
+    std::vector<Eigen::Vector4f> o, d;
+    o.reserve(first.size());
+    d.reserve(first.size());
+    for (std::size_t i : first) {
+      const Eigen::Vector3d t = cands[i].translation();
+      o.emplace_back(float(t.x()), float(t.y()), float(t.z() + probe), 1.f);
+      d.emplace_back(0.f, 0.f, -1.f, 0.f);
+    }
+    quietScanner();
+    const auto res = scanner->castRays(o, d, 0.0f, float(probe + clearance + 2.0));
+    for (std::size_t g = 0; g < first.size(); ++g) {
+      if (!res.hit[g]) continue;
+      const double z0 = cands[first[g]].translation().z();
+      const double z = z0 + probe - double(res.range_m[g]) + clearance;
+      if (std::abs(z - z0) <= 0.1) continue;
+      const std::size_t end = g + 1 < first.size() ? first[g + 1] : cands.size();
+      for (std::size_t j = first[g]; j < end; ++j) {
+        Pose3 T = cands[j];
+        T.translation().z() = z;
+        out.push_back(T);
+      }
+    }
+    return out;
+  }
+
+  void quietScanner() const {
     RaycastSettings rs;
     rs.want_points = false;
     rs.want_normals = false;
     rs.want_map_points = false;
     scanner->setSettings(rs);
-    return search::scoreCandidates(*scanner, rays, cands, tol, float(cfg.scan_min_range_m), float(cfg.scan_max_range_m));
   }
 
-  /// Registers the scan from each of the best candidates; returns the best match passing the gate.
-  std::optional<RegistrationResult> refine(const PointCloud& src, std::vector<search::Scored> best, int* tried, Fit* fit_out) {
+  /// a fits the map better than b: higher inlier share, or as high (within 0.5 %) and tighter.
+  static bool fitsBetter(const Fit& a, const Fit& b) {
+    if (a.ratio > b.ratio + 0.005) return true;
+    if (a.ratio < b.ratio - 0.005) return false;
+    return a.rmse_m < b.rmse_m;
+  }
+
+  /// Registers the scan from each of the best candidates and weighs those matches together with
+  /// `extra` (matches already made, e.g. this scan's tracking match); returns the best fitting one
+  /// that passes the gate (jump excepted) and fits the map at least `required`.
+  std::optional<RegistrationResult> refine(const PointCloud& src, const std::vector<search::Scored>& best,
+                                           const std::vector<RegistrationResult>& extra, double required, Fit* fit_out) {
     std::optional<RegistrationResult> found;
     Fit found_fit;
+    auto consider = [&](const RegistrationResult& r, const Pose3& T0, int k, double score) {
+      const auto fit = mapFit(src, r.T_target_source);
+      const auto f = gate(r, fit, T0, false) & rejectMask();
+      spdlog::debug("recovery candidate {} score {:.3f} -> map inliers {:.3f} rmse {:.3f} flags {} (need {:.3f})", k, score, fit.ratio,
+                    fit.rmse_m, gateFlagsToString(f), required);
+      if (f) return;
+      if (fit.ratio >= 0 && fit.ratio < required) return;
+      if (!found || fitsBetter(fit, found_fit)) found = r, found_fit = fit;
+    };
+    for (const auto& e : extra) consider(e, e.T_target_source, -1, 0.0);
     for (std::size_t k = 0; k < best.size() && int(k) < cfg.search_refine_top_k; ++k) {
       if (best[k].score < cfg.min_search_score) break;
-      ++*tried;
       if (cfg.submap != SubmapMode::Whole && cfg.registration.method != RegistrationMethod::Direct) setSubmapAt(best[k].T);
       if (!has_submap) continue;
-      const auto r = reg.align(src, best[k].T);
-      const auto fit = mapFit(src, r.T_target_source);
-      const auto f = gate(r, fit, best[k].T, false) & rejectMask();
-      spdlog::debug("recovery candidate {} score {:.3f} -> map inliers {:.2f} rmse {:.3f} flags {}", k, best[k].score, fit.ratio,
-                    fit.rmse_m, gateFlagsToString(f));
-      if (f) continue;
-      if (fit.ratio >= 0 && fit.ratio < cfg.recovery_min_inlier_ratio) continue;
-      if (!found || fit.ratio > found_fit.ratio) found = r, found_fit = fit;
+      consider(reg.align(src, best[k].T), best[k].T, int(k), best[k].score);
     }
+    // The next scan registers against the submap of the pose found, not of the last candidate tried.
+    if (found && cfg.submap != SubmapMode::Whole && cfg.registration.method != RegistrationMethod::Direct)
+      setSubmapAt(found->T_target_source);
     if (found && fit_out) *fit_out = found_fit;
     return found;
   }
 
-  /// Coarse-to-fine search around `centers` at `level`, then refinement.
+  /// Coarse-to-fine search around `centers` at `level`, then refinement (with `extra` matches).
   std::optional<RegistrationResult> relocalize(const PointCloud& filtered, const PointCloud& src, const std::vector<Pose3>& centers,
-                                               int level, int* scored, Fit* fit_out) {
+                                               int level, const std::vector<RegistrationResult>& extra, int* scored,
+                                               Fit* fit_out) {
     const double g = std::pow(cfg.search_growth, level);
     search::GridSpec coarse;
     coarse.radius_m = cfg.search_radius_m * g;
     coarse.step_m = cfg.search_step_m * g;
     coarse.yaw_range_rad = std::min(M_PI, cfg.search_yaw_range_deg * g * kDeg);
     coarse.yaw_step_rad = cfg.search_yaw_step_deg * kDeg;
-    return searchAndRefine(filtered, src, search::gridCandidates(centers, coarse), coarse, scored, fit_out);
+    auto cands = search::gridCandidates(centers, coarse);
+    if (cfg.search_terrain_z) {
+      if (const auto h = groundClearance(T_last_good)) {
+        const auto more = terrainCandidates(cands, *h);
+        cands.insert(cands.end(), more.begin(), more.end());
+      }
+    }
+    return searchAndRefine(filtered, src, cands, coarse, extra, requiredRecoveryFit(), scored, fit_out);
   }
 
+  /// Scores `cands` (coarse grid `coarse`), then finer grids around the best kept, halving the step
+  /// until it reaches half of search_step_m (a wide, coarse search still ends at the fine step the
+  /// registration converges from), then refines the best.
   std::optional<RegistrationResult> searchAndRefine(const PointCloud& filtered, const PointCloud& src, const std::vector<Pose3>& cands,
-                                                    const search::GridSpec& coarse, int* scored, Fit* fit_out = nullptr) {
+                                                    const search::GridSpec& coarse, const std::vector<RegistrationResult>& extra,
+                                                    double required, int* scored, Fit* fit_out = nullptr) {
     const auto rays = search::sampleRays(filtered, std::size_t(cfg.search_rays));
-    if (rays.size() < 10 || !scanner) return std::nullopt;
+    if (rays.size() < 10 || !scanner) return refine(src, {}, extra, required, fit_out);
     // Stage 1: the coarse grid, with a tolerance that forgives half a grid step.
     const double tol1 = std::max(cfg.search_range_tolerance_m, 0.5 * coarse.step_m);
-    auto s1 = score(rays, cands, tol1);
+    const auto s1 = score(rays, cands, tol1);
     *scored += int(cands.size());
-    auto best1 = search::topK(cands, s1, std::size_t(cfg.search_keep), 0.5 * coarse.step_m);
-    // Stage 2: a finer grid around each kept candidate.
-    search::GridSpec fine;
-    fine.radius_m = coarse.step_m;
-    fine.step_m = std::max(0.5 * coarse.step_m, 0.5 * cfg.search_step_m);
-    fine.yaw_range_rad = coarse.yaw_step_rad;
-    fine.yaw_step_rad = 0.5 * coarse.yaw_step_rad;
-    std::vector<Pose3> c2;
-    for (const auto& b : best1) c2.push_back(b.T);
-    const auto cands2 = search::gridCandidates(c2, fine);
-    const double tol2 = std::max(cfg.search_range_tolerance_m, 0.5 * fine.step_m);
-    const auto s2 = score(rays, cands2, tol2);
-    *scored += int(cands2.size());
-    auto best2 = search::topK(cands2, s2, std::size_t(cfg.search_refine_top_k), 0.5 * fine.step_m);
-    int tried = 0;
-    return refine(src, best2, &tried, fit_out);
+    auto kept = search::topK(cands, s1, std::size_t(cfg.search_keep), 0.5 * coarse.step_m);
+    // Finer stages around each kept candidate.
+    const double min_step = 0.5 * cfg.search_step_m, min_yaw_step = 0.5 * cfg.search_yaw_step_deg * kDeg;
+    double step = coarse.step_m, yaw_step = coarse.yaw_step_rad;
+    bool last = false;
+    while (!last) {
+      search::GridSpec fine;
+      fine.radius_m = step;
+      fine.step_m = std::max(0.5 * step, min_step);
+      fine.yaw_range_rad = yaw_step;
+      fine.yaw_step_rad = std::max(0.5 * yaw_step, min_yaw_step);
+      last = fine.step_m <= min_step + 1e-9;
+      std::vector<Pose3> c2;
+      for (const auto& b : kept) c2.push_back(b.T);
+      const auto cands2 = search::gridCandidates(c2, fine);
+      const double tol2 = std::max(cfg.search_range_tolerance_m, 0.5 * fine.step_m);
+      const auto s2 = score(rays, cands2, tol2);
+      *scored += int(cands2.size());
+      kept = search::topK(cands2, s2, std::size_t(last ? cfg.search_refine_top_k : cfg.search_keep), 0.5 * fine.step_m);
+      step = fine.step_m;
+      yaw_step = fine.yaw_step_rad;
+    }
+    return refine(src, kept, extra, required, fit_out);
   }
 
   void accept(const Pose3& T, const Eigen::Matrix<double, 6, 6>& cov, double stamp) {
@@ -284,7 +418,6 @@ struct Localizer::Impl {
     if (!c.allFinite() || c.norm() == 0) c = Eigen::Matrix<double, 6, 6>::Identity() * 1e-4;
     cov_last_good = c;
     consecutive_rejections = 0;
-    search_level = 0;
     prev_accepted = true;
   }
 };
@@ -313,6 +446,10 @@ void Localizer::setInitialPose(const Pose3& T) {
   s.search_level = 0;
   s.reversal_run = 0;
   s.last_correction.setZero();
+  s.fit_hist.clear();
+  s.fit_pos = 0;
+  s.probation_left = 0;
+  s.failed_attempts = 0;
   if (s.cfg.submap != SubmapMode::Whole && s.cfg.registration.method != RegistrationMethod::Direct) s.has_submap = false;
 }
 
@@ -338,7 +475,7 @@ std::optional<Pose3> Localizer::globalInitialize(const PointCloud& scan) {
   const auto cands = search::boxCandidates(lo.cast<double>(), hi.cast<double>(), s.cfg.global_search_z_m, spec);
   int scored = 0;
   // Only candidates in free space near the map are worth scoring: the scorer handles the rest.
-  auto r = s.searchAndRefine(filtered, src, cands, spec, &scored);
+  auto r = s.searchAndRefine(filtered, src, cands, spec, {}, s.cfg.recovery_min_inlier_ratio, &scored);
   spdlog::info("global search: {} candidates scored, {}", scored, r ? "found" : "not found");
   if (!r) return std::nullopt;
   setInitialPose(r->T_target_source);
@@ -368,7 +505,7 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
   ms["preprocess"] = msSince(t);
 
   std::uint32_t flags = kGateNone;
-  bool accepted = false;
+  bool accepted = false, registered = false;
   RegistrationResult r;
   if (src.size() < s.cfg.min_scan_points) {
     flags |= kGateTooFewPoints;
@@ -399,8 +536,13 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
         s.reversal_run = 0;
       s.last_correction = corr;
       if (s.reversal_run >= s.cfg.oscillation_count) flags |= kGateOscillation;
+      // Consistency with the recent accepted fits (a look-alike place fits, but worse).
+      const auto ref = s.fitReference();
+      out.fit_reference = ref.median;
+      if (s.fitDropped(fit.ratio, ref)) flags |= kGateFitDrop;
       if (msSince(t0) > s.cfg.time_budget_ms) flags |= kGateTimeBudget;
       accepted = (flags & s.rejectMask()) == 0;
+      registered = true;
       ms["gate"] = msSince(t);
     }
   }
@@ -416,6 +558,15 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
     s.accept(r.T_target_source, r.covariance, scan.stamp);
     s.check_jump_next = true;
     out.status = LocalizationStatus::Ok;
+    if (s.probation_left > 0) {
+      // A scan confirming the last re-localization: still flagged until all have confirmed.
+      out.status = LocalizationStatus::Recovered;
+      if (--s.probation_left == 0) s.search_level = 0, s.failed_attempts = 0;
+    } else {
+      s.search_level = 0;
+      s.failed_attempts = 0;
+      s.pushFit(out.map_inlier_ratio);
+    }
     out.T_world_lidar = s.T_last;
     out.covariance = s.cov_last_good;
   } else {
@@ -425,21 +576,44 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
     out.status = LocalizationStatus::Rejected;
     out.T_world_lidar = T_pred;
     out.covariance = s.inflated(s.consecutive_rejections);
-    if (s.consecutive_rejections >= s.cfg.max_consecutive_rejections && src.size() >= s.cfg.min_scan_points && s.scanner) {
+    // A re-localization that does not track is taken back: search again at once, one level wider.
+    const bool probation_failed = s.probation_left > 0;
+    if (probation_failed) {
+      s.probation_left = 0;
+      s.search_level = std::min(s.search_level + 1, s.cfg.search_max_levels);
+    }
+    // A fit drop is checked at once against alternative hypotheses (the match itself among them).
+    const bool now = s.consecutive_rejections >= s.cfg.max_consecutive_rejections || (flags & kGateFitDrop) || probation_failed;
+    if (now && src.size() >= s.cfg.min_scan_points && s.scanner) {
       t = Clock::now();
       out.relocalized = true;
       std::vector<Pose3> centers{T_pred};
-      if ((T_pred.translation() - s.T_last_good.translation()).norm() > 0.5 * s.cfg.search_step_m ||
-          rotationAngle(T_pred.inverse() * s.T_last_good) > s.cfg.search_yaw_step_deg * kDeg)
-        centers.push_back(s.T_last_good);
+      auto distinct = [&](const Pose3& T) {
+        for (const auto& c : centers)
+          if ((T.translation() - c.translation()).norm() <= 0.5 * s.cfg.search_step_m &&
+              rotationAngle(T.inverse() * c) <= s.cfg.search_yaw_step_deg * kDeg)
+            return false;
+        return true;
+      };
+      if (distinct(s.T_last_good)) centers.push_back(s.T_last_good);
+      std::vector<RegistrationResult> extra;
+      if (registered && r.T_target_source.matrix().allFinite()) {
+        extra.push_back(r);
+        if (distinct(r.T_target_source)) centers.push_back(r.T_target_source);
+      }
       Impl::Fit fit;
-      auto found = s.relocalize(filtered, src, centers, s.search_level, &out.candidates_scored, &fit);
+      const bool relaxed = s.cfg.recovery_fit_margin > 0 && s.failed_attempts >= s.cfg.recovery_relax_attempts;
+      auto found = s.relocalize(filtered, src, centers, s.search_level, extra, &out.candidates_scored, &fit);
       if (found) {
         s.accept(found->T_target_source, found->covariance, scan.stamp);
         s.prev_accepted = false;  // no velocity across a recovery
         s.has_velocity = false;
         s.reversal_run = 0;
         s.last_correction.setZero();
+        s.probation_left = s.cfg.recovery_confirm_scans;
+        if (s.probation_left == 0) s.search_level = 0, s.failed_attempts = 0;
+        // Accepted with the relative requirement dropped: the recent fits describe another place (or time).
+        if (relaxed) s.fit_hist.clear(), s.fit_pos = 0;
         out.status = LocalizationStatus::Recovered;
         out.T_world_lidar = s.T_last;
         out.covariance = s.cov_last_good;
@@ -452,6 +626,7 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
         out.iterations = found->iterations;
       } else {
         out.status = LocalizationStatus::Lost;
+        ++s.failed_attempts;
         s.search_level = std::min(s.search_level + 1, s.cfg.search_max_levels);
       }
       ms["recover"] = msSince(t);

@@ -54,7 +54,8 @@ std::string gateFlagsToString(std::uint32_t f) {
   static const std::pair<std::uint32_t, const char*> names[] = {
       {kGateNotConverged, "not_converged"}, {kGateInlierRatio, "inlier_ratio"}, {kGateRmse, "rmse"},
       {kGateCovariance, "covariance"},      {kGateJump, "jump"},                {kGateOscillation, "oscillation"},
-      {kGateTimeBudget, "time_budget"},     {kGateTooFewPoints, "too_few_points"}, {kGateDegenerate, "degenerate"}};
+      {kGateTimeBudget, "time_budget"},     {kGateTooFewPoints, "too_few_points"}, {kGateDegenerate, "degenerate"},
+      {kGateFitDrop, "fit_drop"}};
   std::string s;
   for (const auto& [bit, name] : names)
     if (f & bit) s += (s.empty() ? "" : ",") + std::string(name);
@@ -119,6 +120,9 @@ const std::map<std::string, Field>& fields() {
       {"reject_over_budget", plain(&LocalizerConfig::reject_over_budget)},
       {"reject_degenerate", plain(&LocalizerConfig::reject_degenerate)},
       {"rejected_std_growth_m", plain(&LocalizerConfig::rejected_std_growth_m)},
+      {"fit_drop_margin", plain(&LocalizerConfig::fit_drop_margin)},
+      {"fit_history", plain(&LocalizerConfig::fit_history)},
+      {"fit_history_min", plain(&LocalizerConfig::fit_history_min)},
       {"max_consecutive_rejections", plain(&LocalizerConfig::max_consecutive_rejections)},
       {"search_radius_m", plain(&LocalizerConfig::search_radius_m)},
       {"search_step_m", plain(&LocalizerConfig::search_step_m)},
@@ -132,6 +136,11 @@ const std::map<std::string, Field>& fields() {
       {"search_max_levels", plain(&LocalizerConfig::search_max_levels)},
       {"min_search_score", plain(&LocalizerConfig::min_search_score)},
       {"recovery_min_inlier_ratio", plain(&LocalizerConfig::recovery_min_inlier_ratio)},
+      {"recovery_fit_margin", plain(&LocalizerConfig::recovery_fit_margin)},
+      {"recovery_relax_attempts", plain(&LocalizerConfig::recovery_relax_attempts)},
+      {"recovery_confirm_scans", plain(&LocalizerConfig::recovery_confirm_scans)},
+      {"search_terrain_z", plain(&LocalizerConfig::search_terrain_z)},
+      {"search_terrain_probe_m", plain(&LocalizerConfig::search_terrain_probe_m)},
       {"global_search", plain(&LocalizerConfig::global_search)},
       {"global_search_step_m", plain(&LocalizerConfig::global_search_step_m)},
       {"global_search_yaw_step_deg", plain(&LocalizerConfig::global_search_yaw_step_deg)},
@@ -158,6 +167,11 @@ void validate(const LocalizerConfig& c, const std::string& where) {
   if (c.oscillation_count < 1) bad("oscillation_count must be >= 1");
   if (!(c.time_budget_ms > 0)) bad("time_budget_ms must be > 0");
   if (c.max_consecutive_rejections < 1) bad("max_consecutive_rejections must be >= 1");
+  if (!(c.fit_drop_margin >= 0 && c.fit_drop_margin <= 1) || !(c.recovery_fit_margin >= 0 && c.recovery_fit_margin <= 1))
+    bad("fit_drop_margin and recovery_fit_margin must lie in [0, 1]");
+  if (c.fit_history < 1 || c.fit_history > 1000 || c.fit_history_min < 1) bad("need 1 <= fit_history <= 1000 and fit_history_min >= 1");
+  if (c.recovery_relax_attempts < 0 || c.recovery_confirm_scans < 0) bad("recovery_relax_attempts and recovery_confirm_scans must be >= 0");
+  if (!(c.search_terrain_probe_m >= 0)) bad("search_terrain_probe_m must be >= 0");
   if (!(c.search_radius_m >= 0) || !(c.search_step_m > 0)) bad("need search_radius_m >= 0 and search_step_m > 0");
   if (!(c.search_yaw_range_deg >= 0) || !(c.search_yaw_step_deg > 0)) bad("need search_yaw_range_deg >= 0, search_yaw_step_deg > 0");
   if (!(c.search_range_tolerance_m > 0)) bad("search_range_tolerance_m must be > 0");

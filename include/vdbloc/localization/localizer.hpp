@@ -80,6 +80,7 @@ enum GateFlag : std::uint32_t {
   kGateTimeBudget = 1u << 6,      ///< took longer than time_budget_ms (rejects only if reject_over_budget)
   kGateTooFewPoints = 1u << 7,    ///< scan or submap had too few points to register
   kGateDegenerate = 1u << 8,      ///< registration reported a degenerate problem (rejects only if reject_degenerate)
+  kGateFitDrop = 1u << 9,         ///< map fit far below the recent accepted fits (consistency check; see fit_drop_margin)
 };
 /// Comma-separated names of the set flags ("inlier_ratio,jump"), "none" when zero.
 std::string gateFlagsToString(std::uint32_t flags);
@@ -127,6 +128,13 @@ struct LocalizerConfig {
   bool reject_over_budget = false;    ///< also reject them
   bool reject_degenerate = false;     ///< reject matches the registration flags as degenerate
   double rejected_std_growth_m = 0.1; ///< published position std grows by this per rejected scan [m]
+  /// Consistency check: a match whose map-fit inlier ratio lies more than max(fit_drop_margin,
+  /// 4 x robust sigma) below the median of the last fit_history accepted fits is flagged
+  /// (fit_drop) and rejected, and re-localization runs on the same scan with the match itself as
+  /// one hypothesis (a jump to a look-alike place, e.g. after a kidnapping). 0 = off.
+  double fit_drop_margin = 0.1;
+  int fit_history = 30;               ///< accepted map fits kept for that median (and for recovery_fit_margin)
+  int fit_history_min = 5;            ///< the relative checks apply once this many fits are kept
 
   // --- recovery (re-localization) ----------------------------------------------------------
   int max_consecutive_rejections = 2; ///< re-localize after this many rejected scans in a row
@@ -142,6 +150,20 @@ struct LocalizerConfig {
   int search_max_levels = 4;          ///< ... at most this many times (then the largest search repeats)
   double min_search_score = 0.3;      ///< a candidate whose ray agreement is below this is never refined
   double recovery_min_inlier_ratio = 0.8;  ///< a re-localized pose must fit the map at least this well (stricter than tracking)
+  /// ... and no worse than this below the median of the recent accepted fits (an alias that fits
+  /// 80 % when tracking fitted 99 % is refused; 0 = off). Dropped after recovery_relax_attempts
+  /// failed re-localizations in a row (the place may have changed since those fits).
+  double recovery_fit_margin = 0.1;
+  int recovery_relax_attempts = 8;    ///< failed re-localizations in a row after which only recovery_min_inlier_ratio applies
+  /// After a re-localization this many further scans must track (pass the gate, fit included)
+  /// before status returns to ok; meanwhile status stays `recovered` (a flagged pose) and a
+  /// rejection re-opens the search one level wider instead of from the start.
+  int recovery_confirm_scans = 2;
+  /// Candidate heights follow the map: at each grid position a ray is cast down and the candidate
+  /// is also placed at the last good pose's clearance above the surface it hits (stairs, ramps:
+  /// a shifted pose has another height), besides the centre's height.
+  bool search_terrain_z = true;
+  double search_terrain_probe_m = 1.5;  ///< the down ray starts this far above the centre's height [m]
 
   // --- initialization ----------------------------------------------------------------------
   bool global_search = false;         ///< without an initial pose: search the whole map
@@ -177,6 +199,7 @@ struct LocalizationResult {
   double inlier_ratio = 0.0;                   ///< registration inlier ratio
   double map_inlier_ratio = -1.0;              ///< share of scan points within fit_inlier_distance_m of the map surface (-1: no level set)
   double map_rmse_m = -1.0;                    ///< RMS surface distance of those points [m] (-1: no level set)
+  double fit_reference = -1.0;                 ///< median map fit of the recent accepted scans (-1: too few yet)
   std::size_t inliers = 0;                     ///< registration inliers
   int iterations = 0;                          ///< registration iterations
   std::size_t scan_points = 0;                 ///< scan points after filtering
