@@ -355,10 +355,11 @@ struct Localizer::Impl {
                                                Fit* fit_out) {
     const double g = std::pow(cfg.search_growth, level);
     search::GridSpec coarse;
-    coarse.radius_m = cfg.search_radius_m * g;
-    coarse.step_m = cfg.search_step_m * g;
+    coarse.radius_m = std::min(cfg.search_radius_m * g, cfg.search_max_radius_m);
+    coarse.step_m = std::min(cfg.search_step_m * g, cfg.search_max_step_m);
     coarse.yaw_range_rad = std::min(M_PI, cfg.search_yaw_range_deg * g * kDeg);
     coarse.yaw_step_rad = cfg.search_yaw_step_deg * kDeg;
+    const std::size_t keep = std::size_t(cfg.search_keep + cfg.search_keep_growth * level);
     auto cands = search::gridCandidates(centers, coarse);
     if (cfg.search_terrain_z) {
       if (const auto h = groundClearance(T_last_good)) {
@@ -366,7 +367,7 @@ struct Localizer::Impl {
         cands.insert(cands.end(), more.begin(), more.end());
       }
     }
-    return searchAndRefine(filtered, src, cands, coarse, extra, requiredRecoveryFit(), scored, fit_out);
+    return searchAndRefine(filtered, src, cands, coarse, extra, requiredRecoveryFit(), scored, fit_out, keep);
   }
 
   /// Scores `cands` (coarse grid `coarse`), then finer grids around the best kept, halving the step
@@ -374,14 +375,15 @@ struct Localizer::Impl {
   /// registration converges from), then refines the best.
   std::optional<RegistrationResult> searchAndRefine(const PointCloud& filtered, const PointCloud& src, const std::vector<Pose3>& cands,
                                                     const search::GridSpec& coarse, const std::vector<RegistrationResult>& extra,
-                                                    double required, int* scored, Fit* fit_out = nullptr) {
+                                                    double required, int* scored, Fit* fit_out = nullptr, std::size_t keep = 0) {
+    if (keep == 0) keep = std::size_t(cfg.search_keep);
     const auto rays = search::sampleRays(filtered, std::size_t(cfg.search_rays));
     if (rays.size() < 10 || !scanner) return refine(src, {}, extra, required, fit_out);
     // Stage 1: the coarse grid, with a tolerance that forgives half a grid step.
     const double tol1 = std::max(cfg.search_range_tolerance_m, 0.5 * coarse.step_m);
     const auto s1 = score(rays, cands, tol1);
     *scored += int(cands.size());
-    auto kept = search::topK(cands, s1, std::size_t(cfg.search_keep), 0.5 * coarse.step_m);
+    auto kept = search::topK(cands, s1, keep, 0.5 * coarse.step_m);
     // Finer stages around each kept candidate.
     const double min_step = 0.5 * cfg.search_step_m, min_yaw_step = 0.5 * cfg.search_yaw_step_deg * kDeg;
     double step = coarse.step_m, yaw_step = coarse.yaw_step_rad;
@@ -399,7 +401,7 @@ struct Localizer::Impl {
       const double tol2 = std::max(cfg.search_range_tolerance_m, 0.5 * fine.step_m);
       const auto s2 = score(rays, cands2, tol2);
       *scored += int(cands2.size());
-      kept = search::topK(cands2, s2, std::size_t(last ? cfg.search_refine_top_k : cfg.search_keep), 0.5 * fine.step_m);
+      kept = search::topK(cands2, s2, last ? std::size_t(cfg.search_refine_top_k) : keep, 0.5 * fine.step_m);
       step = fine.step_m;
       yaw_step = fine.yaw_step_rad;
     }
@@ -576,12 +578,10 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
     out.status = LocalizationStatus::Rejected;
     out.T_world_lidar = T_pred;
     out.covariance = s.inflated(s.consecutive_rejections);
-    // A re-localization that does not track is taken back: search again at once, one level wider.
+    // A re-localization that does not track is taken back: search again at once (at the level
+    // that found it: a wider search would still contain that hypothesis).
     const bool probation_failed = s.probation_left > 0;
-    if (probation_failed) {
-      s.probation_left = 0;
-      s.search_level = std::min(s.search_level + 1, s.cfg.search_max_levels);
-    }
+    if (probation_failed) s.probation_left = 0;
     // A fit drop is checked at once against alternative hypotheses (the match itself among them).
     const bool now = s.consecutive_rejections >= s.cfg.max_consecutive_rejections || (flags & kGateFitDrop) || probation_failed;
     if (now && src.size() >= s.cfg.min_scan_points && s.scanner) {

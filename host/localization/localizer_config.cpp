@@ -134,6 +134,9 @@ const std::map<std::string, Field>& fields() {
       {"search_keep", plain(&LocalizerConfig::search_keep)},
       {"search_growth", plain(&LocalizerConfig::search_growth)},
       {"search_max_levels", plain(&LocalizerConfig::search_max_levels)},
+      {"search_max_radius_m", plain(&LocalizerConfig::search_max_radius_m)},
+      {"search_max_step_m", plain(&LocalizerConfig::search_max_step_m)},
+      {"search_keep_growth", plain(&LocalizerConfig::search_keep_growth)},
       {"min_search_score", plain(&LocalizerConfig::min_search_score)},
       {"recovery_min_inlier_ratio", plain(&LocalizerConfig::recovery_min_inlier_ratio)},
       {"recovery_fit_margin", plain(&LocalizerConfig::recovery_fit_margin)},
@@ -177,6 +180,8 @@ void validate(const LocalizerConfig& c, const std::string& where) {
   if (!(c.search_range_tolerance_m > 0)) bad("search_range_tolerance_m must be > 0");
   if (c.search_refine_top_k < 1 || c.search_rays < 10 || c.search_keep < 1) bad("search_refine_top_k >= 1, search_keep >= 1, search_rays >= 10");
   if (!(c.search_growth >= 1) || c.search_max_levels < 0) bad("search_growth >= 1 and search_max_levels >= 0");
+  if (!(c.search_max_radius_m >= c.search_radius_m) || !(c.search_max_step_m >= c.search_step_m) || c.search_keep_growth < 0)
+    bad("need search_max_radius_m >= search_radius_m, search_max_step_m >= search_step_m, search_keep_growth >= 0");
   if (!(c.global_search_step_m > 0) || !(c.global_search_yaw_step_deg > 0)) bad("global search steps must be > 0");
 }
 

@@ -260,7 +260,7 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
     }
   }
   std::size_t next_inj = 0, skip = 0;
-  Pose3 J = Pose3::Identity();  // accumulated odometry jumps
+  Pose3 J = Pose3::Identity();  // accumulated effect of the injections on the odometry (left factor)
   Trajectory gt_steps;
   std::vector<double> err_steps;  // per step (only with injections, bounded by the input)
 
@@ -271,16 +271,28 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
     J = Pose3::Identity();
     for (std::size_t k = 0; k < n; ++k, ++done) {
       bool injected_here = false;
+      // The odometry handed to the localizer is K * odom[f]: the odometry of the scan's own time
+      // (f), so its deltas stay the robot's real motion, with K holding what the injections did.
       if (pass == 0 && next_inj < inj.size() && inj[next_inj].step == k) {
-        if (inj[next_inj].kind == "kidnap") skip += std::size_t(o.kidnap_skip);
-        else J = J * inj[next_inj].jump;
+        const std::size_t f_prev = k - 1 + skip;  // k >= 1: injections never come first
+        if (inj[next_inj].kind == "kidnap") {
+          // Carried away: the scans jump kidnap_skip frames ahead; the odometry does not notice
+          // (it reports one ordinary step) and then goes on with the motion from there.
+          skip += std::size_t(o.kidnap_skip);
+          if (!odom.empty() && k + skip < n) J = J * odomAt(f_prev + 1) * odomAt(k + skip).inverse();
+        } else if (k + skip < n) {
+          // The odometry estimate jumps (in the LiDAR frame at that scan) and keeps the offset:
+          // later deltas are right again, the pose stays off.
+          const Pose3 O = odomAt(k + skip);
+          J = J * O * inj[next_inj].jump * O.inverse();
+        }
         injected_here = true;
       }
       const std::size_t f = k + skip;  // file (and ground-truth) index of this step
       if (f >= n) break;
       PointCloud scan = readPointCloud(files[f], ro);
       scan.stamp = stamps[k] + pass * period;
-      const auto res = odom.empty() ? loc.process(scan) : loc.process(scan, odomAt(k) * J);
+      const auto res = odom.empty() ? loc.process(scan) : loc.process(scan, J * odomAt(f));
       if (pass == 0 && !gt.empty()) gt_steps.push_back({scan.stamp, gtAt(f)});
       if (injected_here) {
         inj[next_inj].status = toString(res.status);

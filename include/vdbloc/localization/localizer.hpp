@@ -13,16 +13,22 @@
 /// 4. **gate** (in the spirit of Autoware's ndt_scan_matcher): the match is accepted only when it
 ///    converged or used enough iterations (optional), its inlier ratio and RMSE are good enough, the
 ///    position covariance is small enough, the correction from the prediction is no jump, the
-///    corrections do not oscillate, and it stayed within the time budget (optional rejection).
+///    corrections do not oscillate, its map fit is consistent with the recent accepted fits (no
+///    fit_drop: a look-alike place fits, but clearly worse) and it stayed within the time budget
+///    (optional rejection).
 /// 5. **publish**: the accepted match (status Ok), or the prediction (status Rejected / Lost) with
 ///    an inflated covariance. After `max_consecutive_rejections` rejections, **re-localize**: score
 ///    many candidate poses around the last good one (and the prediction) with batched virtual
 ///    scans: the scan's own ray directions (search_rays subsampled points) are cast from every
 ///    candidate in one VirtualScanner::castRays launch and the candidate is scored by the share of
 ///    rays whose virtual range agrees with the measured one; coarse-to-fine (grid, then around the
-///    best few), then the best few are refined by registration and the best one passing the gate
-///    is accepted (status Recovered). Each failed attempt widens the search (search_growth), up to
-///    search_max_levels, so a kidnapped robot is found again.
+///    best few, halving the step down to half of search_step_m), candidate heights also following
+///    the map surface (stairs), then the best few are refined by registration and, together with
+///    this scan's own match, the best fitting one that passes the gate and fits about as well as
+///    the recent accepted scans did is accepted (status Recovered; it stays Recovered until
+///    recovery_confirm_scans more scans have tracked, a rejection meanwhile searches again). A fit
+///    drop triggers that search on the same scan. Each failed attempt widens the search
+///    (search_growth), up to search_max_levels, so a kidnapped robot is found again.
 ///
 /// Frames: scans are in the LiDAR frame; published poses are T_world_lidar (world = map frame).
 /// Odometry is passed as T_odom_lidar (any fixed odom frame; only deltas are used).
@@ -143,11 +149,14 @@ struct LocalizerConfig {
   double search_yaw_range_deg = 30.0; ///< candidate yaw within +/- this of the last good yaw [deg]
   double search_yaw_step_deg = 10.0;  ///< candidate yaw step [deg]
   double search_range_tolerance_m = 0.3;  ///< a ray agrees when |observed - virtual range| < this [m]
-  int search_refine_top_k = 3;        ///< best candidates refined by registration
+  int search_refine_top_k = 5;        ///< best candidates refined by registration
   int search_rays = 600;              ///< scan rays (subsampled scan points) cast per candidate
   int search_keep = 5;                ///< coarse candidates kept for the fine stage of the search
   double search_growth = 2.0;         ///< after each failed re-localization the search radius, step and yaw range grow by this
-  int search_max_levels = 4;          ///< ... at most this many times (then the largest search repeats)
+  int search_max_levels = 3;          ///< ... at most this many times (then the largest search repeats)
+  double search_max_radius_m = 8.0;   ///< the growing search radius stops here [m]
+  double search_max_step_m = 2.0;     ///< the growing coarse step stops here (a coarser grid scores too loosely to rank) [m]
+  int search_keep_growth = 3;         ///< each search level keeps this many more coarse candidates for the fine stages
   double min_search_score = 0.3;      ///< a candidate whose ray agreement is below this is never refined
   double recovery_min_inlier_ratio = 0.8;  ///< a re-localized pose must fit the map at least this well (stricter than tracking)
   /// ... and no worse than this below the median of the recent accepted fits (an alias that fits
@@ -157,7 +166,7 @@ struct LocalizerConfig {
   int recovery_relax_attempts = 8;    ///< failed re-localizations in a row after which only recovery_min_inlier_ratio applies
   /// After a re-localization this many further scans must track (pass the gate, fit included)
   /// before status returns to ok; meanwhile status stays `recovered` (a flagged pose) and a
-  /// rejection re-opens the search one level wider instead of from the start.
+  /// rejection re-opens the search at once, at the level that found it, instead of from the start.
   int recovery_confirm_scans = 2;
   /// Candidate heights follow the map: at each grid position a ray is cast down and the candidate
   /// is also placed at the last good pose's clearance above the surface it hits (stairs, ramps:
