@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <ctime>
 #include <filesystem>
 #include <map>
 #include <memory>
@@ -158,13 +159,17 @@ void BM_Raycast(benchmark::State& st, std::string map_name, std::string sensor, 
   ScanResult r = vs.castBatch(poses);  // warm-up (uploads, pipeline JIT)
   double kernel_ms = 0.0;
   std::size_t hits = 0;
+  const std::clock_t c0 = std::clock();  // process CPU time, all threads
   for (auto _ : st) {
     r = vs.castBatch(poses);
     kernel_ms += r.kernel_ms;
     hits = r.hitCount();
     benchmark::DoNotOptimize(r.range_m.data());
   }
+  const double cpu_s = double(std::clock() - c0) / CLOCKS_PER_SEC;
   const double rays = double(r.size());
+  // all threads' CPU per ray: steadier than wall time on a shared machine (other jobs steal cores)
+  st.counters["cpu_ns_per_ray"] = cpu_s * 1e9 / (rays * double(st.iterations()));
   st.counters["rays"] = rays;
   st.counters["hit_frac"] = double(hits) / rays;
   st.counters["rays_per_s"] = benchmark::Counter(rays * double(st.iterations()), benchmark::Counter::kIsRate);
@@ -181,6 +186,7 @@ void BM_Submap(benchmark::State& st, std::string map_name, Backend backend, bool
   Submap sub = radius_crop ? radiusCropSubmap(bm.map, bm.poses[0], 20.f) : vs.extractSubmap(bm.poses[0]);
   double kernel_ms = 0.0;
   std::size_t k = 0;
+  const std::clock_t c0 = std::clock();  // process CPU time, all threads
   for (auto _ : st) {
     const Pose3& T = bm.poses[k++ % bm.poses.size()];
     sub = radius_crop ? radiusCropSubmap(bm.map, T, 20.f) : vs.extractSubmap(T);
@@ -188,6 +194,7 @@ void BM_Submap(benchmark::State& st, std::string map_name, Backend backend, bool
     benchmark::DoNotOptimize(sub.indices.data());
   }
   st.counters["points"] = double(sub.indices.size());
+  st.counters["cpu_ms"] = 1e3 * double(std::clock() - c0) / CLOCKS_PER_SEC / double(st.iterations());
   st.counters["kernel_ms"] = kernel_ms / double(st.iterations());
 }
 

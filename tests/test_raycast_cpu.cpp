@@ -5,10 +5,12 @@
 #include <cmath>
 #include <random>
 
+#include "raycast/raycast_backends.hpp"
 #include "raycast_maps.hpp"
 #include "raycast_shapes.hpp"
 #include "test_support.hpp"
 #include "vdbloc/core/errors.hpp"
+#include "vdbloc/core/transform.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
 #include "vdbloc/raycast/virtual_scanner.hpp"
 
@@ -317,4 +319,49 @@ TEST(RaycastCpu, SubmapOnTheRealMap) {
   EXPECT_TRUE(std::includes(crop.indices.begin(), crop.indices.end(), sub.indices.begin(), sub.indices.end()));
   const Submap small = radiusCropSubmap(m, T, 5.f);
   for (auto k : small.indices) ASSERT_LE((m.points().point(k) - T.translation().cast<float>()).norm(), 5.f);
+}
+
+// The CPU march reads bit masks (kern::MarchMasks) instead of leaf headers and voxel values; the
+// CUDA kernel reads the grid. Both paths must give bit-identical results (same voxels, same math).
+namespace {
+void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const Pose3& T) {
+  const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
+  detail::MarchMaskStore store;
+  detail::buildMarchMasks(m.gridData(), store);
+  ASSERT_NE(store.masks.leaf_neg, nullptr);
+  kern::CastParams p;
+  p.inv_voxel = float(1.0 / m.voxelSize());
+  p.w_m = float(m.halfThickness());
+  const auto bb = grid->indexBBox();
+  for (int a = 0; a < 3; ++a) {
+    p.bbox_min[a] = bb.min()[a];
+    p.bbox_max[a] = bb.max()[a];
+  }
+  const kern::Rigid3f R = toRigid3f(T);
+  auto acc = grid->getAccessor();
+  using AccT = decltype(acc);
+  std::size_t hits = 0;
+  for (const Eigen::Vector3f& d : s.directions()) {
+    const float dir[3] = {d.x(), d.y(), d.z()};
+    kern::RayOut a, b;
+    kern::castSensorRay(*grid, acc, static_cast<const AccT*>(nullptr), p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, a,
+                        nullptr);
+    kern::castSensorRay(*grid, acc, static_cast<const AccT*>(nullptr), p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, b,
+                        &store.masks);
+    ASSERT_EQ(a.hit, b.hit);
+    ASSERT_EQ(a.range, b.range);
+    for (int k = 0; k < 3; ++k) ASSERT_EQ(a.n_map[k], b.n_map[k]);
+    hits += std::size_t(a.hit);
+  }
+  EXPECT_GT(hits, s.directions().size() / 10);
+}
+}  // namespace
+
+TEST(RaycastCpu, MarchMasksMatchGridReadsOnTheSphere) {
+  expectMasksMatchGridReads(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1));
+}
+
+TEST(RaycastCpu, MarchMasksMatchGridReadsOnTheRealMap) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  expectMasksMatchGridReads(test::hdlTestMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4));
 }

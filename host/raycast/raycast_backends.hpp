@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "vdbloc/raycast/kernels/raycast_math.hpp"
 
@@ -31,6 +32,15 @@ struct RayBatch {
   int mode = kern::kCastShell;
   kern::CastParams params;
 };
+
+/// The CPU march masks (kern::MarchMasks) of a FloatGrid and the storage they point into (bit n of
+/// leaf l: value n < 0; bit n of lower node k: child leaf n exists with minimum < 0). masks stays
+/// null for a grid without leaves. The masks point into the grid: keep it alive and unmoved.
+struct MarchMaskStore {
+  std::vector<std::uint64_t> leaf_neg, lower_neg;
+  kern::MarchMasks masks;
+};
+void buildMarchMasks(const void* float_grid, MarchMaskStore& out);
 
 /// A map resident on a GPU backend, with reusable ray/result buffers.
 class RaycastDevice {

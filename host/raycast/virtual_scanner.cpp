@@ -26,6 +26,42 @@ void checkPose(const Pose3& T) {
 constexpr std::size_t kMaxRaysPerCall = std::size_t(1) << 31;
 }  // namespace
 
+namespace detail {
+void buildMarchMasks(const void* float_grid, MarchMaskStore& out) {
+  const auto* grid = static_cast<const nanovdb::FloatGrid*>(float_grid);
+  const auto& tree = grid->tree();
+  const std::size_t n_leaf = tree.nodeCount(0), n_lower = tree.nodeCount(1);
+  out.leaf_neg.assign(8 * n_leaf, 0);
+  out.lower_neg.assign(64 * n_lower, 0);
+  out.masks = kern::MarchMasks();
+  if (n_leaf == 0 || n_lower == 0) return;
+  const auto* leaf0 = tree.getFirstLeaf();
+  const auto* lower0 = tree.getFirstLower();
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_leaf, 256), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t l = r.begin(); l != r.end(); ++l) {
+      std::uint64_t* w = &out.leaf_neg[8 * l];
+      for (std::uint32_t n = 0; n < 512; ++n)
+        if (leaf0[l].getValue(n) < 0.0f) w[n >> 6] |= std::uint64_t(1) << (n & 63);
+    }
+  });
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_lower, 4), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t l = r.begin(); l != r.end(); ++l) {
+      const auto& lower = lower0[l];
+      std::uint64_t* w = &out.lower_neg[64 * l];
+      for (auto it = lower.childMask().beginOn(); it; ++it) {
+        const std::uint32_t n = *it;
+        const auto* leaf = lower.probeChild(lower.offsetToGlobalCoord(n));
+        if (leaf && leaf->minimum() < 0.0f) w[n >> 6] |= std::uint64_t(1) << (n & 63);
+      }
+    }
+  });
+  out.masks.leaf_neg = out.leaf_neg.data();
+  out.masks.lower_neg = out.lower_neg.data();
+  out.masks.first_leaf = leaf0;
+  out.masks.first_lower = lower0;
+}
+}  // namespace detail
+
 std::size_t ScanResult::hitCount() const noexcept {
   std::size_t n = 0;
   for (auto h : hit) n += h != 0;
@@ -63,6 +99,7 @@ struct VirtualScanner::Impl {
   RaycastSettings settings;
   std::vector<Eigen::Vector4f> dirs;
   std::unique_ptr<detail::RaycastDevice> device;
+  detail::MarchMaskStore masks;  // CPU backend: bit masks for the march (kern::MarchMasks)
 
   kern::CastParams params() const {
     kern::CastParams p;
@@ -136,7 +173,7 @@ struct VirtualScanner::Impl {
       for (std::size_t i = r.begin(); i != r.end(); ++i) {
         const std::size_t p = i / b.n_rays, k = i % b.n_rays;
         kern::castSensorRay(*grid, acc, o.map_point ? &iacc : nullptr, b.params, b.mode, b.poses[p], b.dirs + 4 * k,
-                            b.min_range, b.max_range, ro);
+                            b.min_range, b.max_range, ro, masks.masks.leaf_neg ? &masks.masks : nullptr);
         o.hit[i] = std::uint8_t(ro.hit);
         o.range[i] = ro.range;
         if (o.p_sensor) {
@@ -165,6 +202,7 @@ VirtualScanner::VirtualScanner(LevelSetMap map, SensorModel sensor, Backend back
   for (const auto& d : impl_->sensor.directions()) impl_->dirs.emplace_back(d.x(), d.y(), d.z(), 0.f);
   impl_->backend = resolveBackend(backend);
   const LevelSetMap& m = impl_->map;
+  if (impl_->backend == Backend::Cpu && !m.empty()) detail::buildMarchMasks(m.gridData(), impl_->masks);
   if (impl_->backend == Backend::Cuda && !m.empty()) {
 #if VDBLOC_WITH_CUDA
     try {

@@ -37,8 +37,9 @@ constexpr int kBackSteps = 12;         ///< ... plus this many voxels [index uni
 constexpr float kBracketAhead = 2.0f;  ///< the forward search ends in the cell entered this far past the candidate [index]
 constexpr int kFalsiIters = 3;         ///< Illinois regula-falsi iterations per crossing (inside one cell)
 constexpr int kExitSteps = 16;         ///< shell exit search: up to 16 voxels past the entry ...
-constexpr float kExitStep = 1.0f;      ///< ... sampled every voxel (a coarser step, e.g. 0.75 x the planar
-                                       ///< chord 2w/cos, was ~4 % faster but changed grazing hits: sim p80 +3 mm)
+constexpr float kExitStep = 2.0f;      ///< ... sampled every 2 voxels: the chord of a plane below kMidpointBelowCos
+                                       ///< is 2w/cos >= 5.7 voxels (sim agreement as with 1 voxel; a chord-scaled step
+                                       ///< changed grazing hits: sim p80 +3 mm)
 constexpr int kMaxCells = 64;          ///< cells one search may visit (>= the reach above x sqrt(3))
 constexpr float kMidpointBelowCos = 0.3f;  ///< below this incidence cosine: entry/exit midpoint, validated
 
@@ -300,6 +301,25 @@ VDBLOC_HOSTDEV VDBLOC_INLINE float crossAt(const nanovdb::Vec3f& o, const float*
   return (float(b) - o[a]) * inv[a];
 }
 
+/// Optional bit masks over the float grid that let the march test voxels and leaves without
+/// reading leaf headers or voxel values (the march is memory-bound on large maps: those reads were
+/// ~45 % of its time on balm). Built by the host (host/raycast/virtual_scanner.cpp, CPU backend);
+/// null (as in the CUDA kernel) reads the grid itself, with the same result.
+struct MarchMasks {
+  const uint64_t* leaf_neg = nullptr;   ///< 8 words per leaf (NanoVDB leaf order): bit n = value(n) < 0
+  const uint64_t* lower_neg = nullptr;  ///< 64 words per lower node: bit n = child leaf n with minimum < 0
+  const void* first_leaf = nullptr;     ///< tree().getFirstLeaf(): leaves are contiguous, fixed size
+  const void* first_lower = nullptr;    ///< tree().getFirstLower()
+};
+
+/// Position of a node in its level's contiguous node array.
+template <typename NodeT>
+VDBLOC_HOSTDEV VDBLOC_INLINE uint64_t nodeIndex(const NodeT* node, const void* first) {
+  return uint64_t(reinterpret_cast<const char*>(node) - static_cast<const char*>(first)) / sizeof(NodeT);
+}
+
+VDBLOC_HOSTDEV VDBLOC_INLINE bool maskBit(const uint64_t* words, uint32_t n) { return ((words[n >> 6] >> (n & 63u)) & 1u) != 0u; }
+
 /// The node at a coordinate, for the march: a cursor over the float grid's tree that keeps the
 /// upper and lower node it is in (by key), so that a step to the next leaf-sized cell is one
 /// child-mask test. Stats decide the skips: a lower node (128^3 voxels) or a leaf (8^3) whose
@@ -316,8 +336,10 @@ struct MarchCursor {
   nanovdb::Coord up_key, lo_key;  ///< origins of up / lo (lo valid only under up_key)
   bool up_valid = false, lo_valid = false;
   bool lo_neg = false;  ///< lo exists and its minimum is < 0
+  const MarchMasks* mm;
+  const uint64_t* lo_mask = nullptr;  ///< mm->lower_neg words of lo (null without masks)
 
-  VDBLOC_HOSTDEV explicit MarchCursor(const RootT* r) : root(r) {}
+  VDBLOC_HOSTDEV MarchCursor(const RootT* r, const MarchMasks* m) : root(r), mm(m) {}
 
   /// The leaf at c if it may hold a negative voxel (dim = 1), else null and the size dim of the
   /// aligned cell around c that the march can step over (8, 128 or 4096, as nanovdb getDim).
@@ -339,9 +361,14 @@ struct MarchCursor {
       lo_key = kl;
       lo_valid = true;
       lo_neg = lo && lo->minimum() < 0.0f;
+      lo_mask = (mm && lo) ? mm->lower_neg + 64 * nodeIndex(lo, mm->first_lower) : nullptr;
     }
     if (!lo_neg) {
       dim = int(LowerT::DIM);
+      return nullptr;
+    }
+    if (lo_mask && !maskBit(lo_mask, LowerT::CoordToOffset(c))) {
+      dim = int(LeafT::DIM);
       return nullptr;
     }
     const LeafT* leaf = lo->probeChild(c);
@@ -367,7 +394,7 @@ struct MarchCursor {
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o_w,
                                           nanovdb::Vec3f d_w, float tmin_m, float tmax_m, float& t_m,
-                                          nanovdb::Vec3f& n) {
+                                          nanovdb::Vec3f& n, const MarchMasks* mm = nullptr) {
   const float len = d_w.length();
   if (!(len > 1e-6f) || !(len < 1e30f)) return false;  // zero, NaN or inf direction
   d_w = d_w * (1.0f / len);
@@ -402,7 +429,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
   }
   bool voxel_known = true;  // c is the voxel the ray is in (else: entered C across axis entry_axis)
   int entry_axis = 0;
-  MarchCursor<AccT> cur(&acc.root());
+  MarchCursor<AccT> cur(&acc.root(), mm);
   bool armed = t0 > t_first + 1e-4f;  // entered the box from outside: nothing behind us
   float t_skip = t0;                  // candidates before this were examined already
   float t = t0;                       // entry time of the cell / voxel
@@ -422,12 +449,13 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
       }
       // voxel DDA inside the leaf; tm = exit time of voxel (x, y, z) along each axis
       int x = c[0], y = c[1], z = c[2];
+      const uint64_t* lm = mm ? mm->leaf_neg + 8 * nodeIndex(leaf, mm->first_leaf) : nullptr;
       float tm0 = crossAt(o, inv, 0, x + (s[0] > 0 ? 1 : 0));
       float tm1 = crossAt(o, inv, 1, y + (s[1] > 0 ? 1 : 0));
       float tm2 = crossAt(o, inv, 2, z + (s[2] > 0 ? 1 : 0));
       while (true) {
-        const float v = leaf->getValue((uint32_t(x & 7) << 6) | (uint32_t(y & 7) << 3) | uint32_t(z & 7));
-        if (v < 0.0f) {
+        const uint32_t off = (uint32_t(x & 7) << 6) | (uint32_t(y & 7) << 3) | uint32_t(z & 7);
+        if (lm ? maskBit(lm, off) : leaf->getValue(off) < 0.0f) {
           if (armed && t >= t_skip) {
             nanovdb::Vec3f g(0.0f);
             if (!P.refine) {
@@ -481,6 +509,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
     armed = true;
     if (dim == 8) {  // leaf-sized cells of the current lower node: the cell DDA, one mask test per step
       const auto* lo = cur.lo;
+      const uint64_t* lo_mask = cur.lo_mask;
       const int l0 = C[0] >> 4, l1 = C[1] >> 4, l2 = C[2] >> 4;  // the lower node (16^3 cells)
       while (true) {
         const int a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
@@ -490,8 +519,13 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
         tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
         entry_axis = a;
         if ((C[a] >> 4) != (a == 0 ? l0 : (a == 1 ? l1 : l2))) break;  // left the lower node
-        const auto* next = lo->probeChild(nanovdb::Coord(C[0] * 8, C[1] * 8, C[2] * 8));
-        if (next && next->minimum() < 0.0f) break;  // a leaf that may hold the shell
+        const nanovdb::Coord q(C[0] * 8, C[1] * 8, C[2] * 8);
+        if (lo_mask) {
+          if (maskBit(lo_mask, lo->CoordToOffset(q))) break;  // a leaf that may hold the shell
+        } else {
+          const auto* next = lo->probeChild(q);
+          if (next && next->minimum() < 0.0f) break;
+        }
       }
       voxel_known = false;
       continue;
@@ -550,7 +584,7 @@ struct RayOut {
 template <typename GridT, typename AccT, typename IAccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, const IAccT* iacc, const CastParams& P,
                                                 int mode, const Rigid3f& T, const float* dir_s, float min_r,
-                                                float max_r, RayOut& out) {
+                                                float max_r, RayOut& out, const MarchMasks* mm = nullptr) {
   out = RayOut();
   const nanovdb::Vec3f o(T.m[3], T.m[7], T.m[11]);
   const nanovdb::Vec3f d(T.m[0] * dir_s[0] + T.m[1] * dir_s[1] + T.m[2] * dir_s[2],
@@ -563,7 +597,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, co
     const float len = d.length();
     hit = len > 1e-6f && len < 1e30f && castRayNaive(grid, acc, o, d * (1.0f / len), t) && t >= min_r && t <= max_r;
   } else {
-    hit = castRay(acc, P, o, d, min_r, max_r, t, n);
+    hit = castRay(acc, P, o, d, min_r, max_r, t, n, mm);
   }
   if (!hit) return;
   const float sl = nanovdb::Vec3f(dir_s[0], dir_s[1], dir_s[2]).length();  // sensor-frame direction length
