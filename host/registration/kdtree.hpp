@@ -45,6 +45,9 @@ public:
     buildNode(0, 0, static_cast<std::uint32_t>(n));
   }
   std::size_t size() const noexcept { return pts_.size(); }
+  /// Original index of the point at leaf-order position `pos` (visiting points in this order
+  /// keeps successive queries close in space and in memory).
+  std::uint32_t indexAt(std::size_t pos) const { return pts_[pos].idx; }
   bool empty() const noexcept { return pts_.empty(); }
 
   /// Nearest point closer than sqrt(max_d2); returns its index or -1 and sets *out_d2 (max_d2
@@ -83,10 +86,10 @@ public:
   }
 
   /// Candidates kept per query by nearestCached().
-  static constexpr int kCacheK = 8;
+  static constexpr int kCacheK = 6;
   /// Margin of the candidate lists [m]: a list stays exact while its query moves less than about
   /// this (ICP steps near convergence move points by millimetres to centimetres).
-  static constexpr float kCacheMargin = 0.05f;
+  static constexpr float kCacheMargin = 0.04f;
   /// A query that moved more than this since its last search (early, large ICP steps) is answered
   /// by a plain (hinted) search without building a list, which would not survive the next step.
   static constexpr float kCacheBuildMove = 0.1f;
@@ -239,9 +242,10 @@ private:
     const Pt* base;
     float bound() const { return count < k ? max_d2 : d2[k - 1]; }
     void leaf(const Pt* p, const Pt* e, const Eigen::Vector3f& q) {
+      float worst = bound();
       for (; p != e; ++p) {
         const float d = dist2(*p, q);
-        if (!(d < bound())) continue;
+        if (!(d < worst)) continue;
         int j = count < k ? count++ : k - 1;
         while (j > 0 && d2[j - 1] > d) {
           d2[j] = d2[j - 1];
@@ -250,6 +254,7 @@ private:
         }
         d2[j] = d;
         idx[j] = static_cast<int>(p - base);  // tree position (mapped to the index by the caller)
+        worst = bound();
       }
     }
   };

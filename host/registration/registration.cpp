@@ -247,8 +247,10 @@ struct Problem {
   std::function<Sys(const Pose3&, bool)> eval;
 };
 
-/// Solves for the step restricted to the free DOFs: (H + damping) delta = -b.
-bool solveStep(const Mat6& H, const Vec6& b, const DofMask& dof, double lambda_rel, Vec6& delta) {
+/// Solves for the step restricted to the free DOFs: (H + damping) delta = -b, with damping
+/// lambda_rel * diag(H) (marquardt) or lambda_rel * max(diag H) * I.
+bool solveStep(const Mat6& H, const Vec6& b, const DofMask& dof, double lambda_rel, Vec6& delta,
+               bool marquardt = false) {
   int idx[6], n = 0;
   for (int i = 0; i < 6; ++i)
     if (dof.free[static_cast<std::size_t>(i)]) idx[n++] = i;
@@ -262,11 +264,12 @@ bool solveStep(const Mat6& H, const Vec6& b, const DofMask& dof, double lambda_r
   }
   // Newton on the NDT score may see an indefinite Hessian: use |eigenvalues| (saddle-free
   // Newton), floored relative to the largest, plus the LM damping
+  if (marquardt) Hr.diagonal() *= 1.0 + lambda_rel;
   Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Hr);
   if (es.info() != Eigen::Success) return false;
   Eigen::VectorXd ev = es.eigenvalues().cwiseAbs();
   const double emax = std::max(ev.maxCoeff(), 1e-300);
-  const double damp = lambda_rel * std::max(dmax, 1e-12);
+  const double damp = marquardt ? 0.0 : lambda_rel * std::max(dmax, 1e-12);
   for (int i = 0; i < n; ++i) ev(i) = std::max(ev(i), 1e-9 * emax) + damp;
   const Eigen::VectorXd d = es.eigenvectors() * (ev.cwiseInverse().asDiagonal() * (es.eigenvectors().transpose() * -br));
   if (!d.allFinite()) return false;
@@ -288,7 +291,10 @@ Pose3 gaussNewton(const Problem& P, Pose3 T, int& iterations, bool& converged, S
     iterations = it + 1;
     if (sys.inliers < 6) break;
     Vec6 d;
-    if (!solveStep(sys.H, sys.b, s.dof, s.lm_initial_lambda, d)) break;
+    // Marquardt scaling (H + lambda diag(H)): an isotropic lambda * max(diag H) would damp the
+    // translation (diag ~ n) relative to the rotation (diag ~ n r^2, r ~ 10-20 m on LiDAR scans)
+    // by a few percent per step and cost ICP-like methods two extra iterations to converge
+    if (!solveStep(sys.H, sys.b, s.dof, s.lm_initial_lambda, d, /*marquardt=*/true)) break;
     T = retract(T, d);
     if (std::getenv("VDBLOC_REG_DEBUG"))
       std::fprintf(stderr, "gn %d e %.6f inl %ld |dt| %.6f |dr| %.6f\n", it, sys.e, sys.inliers, d.head<3>().norm(), d.tail<3>().norm());

@@ -84,7 +84,7 @@ struct RegistrationSettings {
   int max_iterations = 64;                           ///< outer iterations (correspondence updates / Newton steps)
   double translation_eps_m = 1e-4;                   ///< converged when |delta t| < this ...
   double rotation_eps_rad = 0.1 * 3.14159265358979 / 180.0;  ///< ... and |delta r| < this
-  double lm_initial_lambda = 1e-4;                   ///< Levenberg-Marquardt damping start (relative to diag(H))
+  double lm_initial_lambda = 1e-4;                   ///< damping: Gauss-Newton (ICP-like) H + lambda diag(H); LM (NDT/direct) start, times max diag(H)
   int lm_max_inner_iterations = 8;                   ///< LM retries with larger lambda per iteration
   DofMask dof;                                       ///< optimised degrees of freedom
 
