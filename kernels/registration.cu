@@ -29,6 +29,88 @@ struct Rigid {
   float m[12];
 };
 
+// ---- per-thread pieces shared by the kernels -----------------------------------------------
+
+/// One thread's source point p, the pose (R, t) and the transformed point q = R p + t.
+struct ThreadPoint {
+  Eigen::Vector3f p, t, q;
+  Eigen::Matrix3f R;
+  __device__ ThreadPoint(const float4* src, int i, const Rigid& T) {
+    const float4 s = src[i];
+    p = Eigen::Vector3f(s.x, s.y, s.z);
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) R(r, c) = T.m[r * 4 + c];
+      t(r) = T.m[r * 4 + 3];
+    }
+    q = R * p + t;
+  }
+};
+
+/// Per-thread record of NV floats, zeroed (threads past the end contribute nothing).
+template <int NV>
+struct Record {
+  float v[NV];
+  __device__ Record() {
+#pragma unroll
+    for (int k = 0; k < NV; ++k) v[k] = 0.f;
+  }
+};
+
+/// Record layout of one point's system: H upper triangle (21), b (6), then per-kernel extras.
+__device__ inline void packSystem(const kern::LinearSystem<float>& sys, float* v) {
+  int u = 0;
+  for (int r = 0; r < 6; ++r)
+    for (int c = r; c < 6; ++c) v[u++] = sys.H(r, c);
+  for (int r = 0; r < 6; ++r) v[21 + r] = sys.b(r);
+}
+
+/// Block tree reduction of NV values per thread (kBlock threads) into one kRecord-float record
+/// per block (unused tail zeroed); the host sums the records in double (sumPartials).
+template <int NV>
+__device__ inline void blockReduceToRecord(float (*sh)[kBlock], const float* v, float* partial) {
+  static_assert(NV <= kRecord, "record too small");
+  const int lid = threadIdx.x;
+#pragma unroll
+  for (int k = 0; k < NV; ++k) sh[k][lid] = v[k];
+  __syncthreads();
+  for (int stride = kBlock / 2; stride > 0; stride >>= 1) {
+    if (lid < stride)
+      for (int k = 0; k < NV; ++k) sh[k][lid] += sh[k][lid + stride];
+    __syncthreads();
+  }
+  if (lid < NV) partial[blockIdx.x * kRecord + lid] = sh[lid][0];
+  if (lid >= NV && lid < kRecord) partial[blockIdx.x * kRecord + lid] = 0.f;
+}
+
+/// Exact nearest target point within sqrt(max_d2) of q in the 27 grid cells around it (cell edge
+/// >= the correspondence distance); ties go to the lower index, as on the CPU. -1 if none.
+__device__ inline int gridNearest(float qx, float qy, float qz, const float4* tgt, const kern::VoxelTableView& cells,
+                                  const int* start, const int* pts, float inv_cell, float max_d2) {
+  int ci, cj, ck;
+  kern::voxelCoord(qx, qy, qz, inv_cell, ci, cj, ck);
+  float best = max_d2;
+  int best_i = -1;
+  for (int dx = -1; dx <= 1; ++dx)
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dz = -1; dz <= 1; ++dz) {
+        const int cell = kern::voxelLookup(cells, ci + dx, cj + dy, ck + dz);
+        if (cell < 0) continue;
+        for (int k = start[cell]; k < start[cell + 1]; ++k) {
+          const int j = pts[k];
+          const float4 t = tgt[j];
+          const float ddx = t.x - qx, ddy = t.y - qy, ddz = t.z - qz;
+          const float d2 = ddx * ddx + ddy * ddy + ddz * ddz;
+          if (d2 < best || (d2 == best && best_i >= 0 && j < best_i)) {
+            best = d2;
+            best_i = j;
+          }
+        }
+      }
+  return best_i;
+}
+
+// ---- NDT -----------------------------------------------------------------------------------
+
 struct NdtArgs {
   const float4* src;
   int n;
@@ -44,22 +126,16 @@ struct NdtArgs {
 };
 
 __global__ void ndtKernel(NdtArgs a) {
-  __shared__ float sh[29][kBlock];
-  const int lid = threadIdx.x;
-  const int i = blockIdx.x * kBlock + lid;
-  float v[29];
-#pragma unroll
-  for (int k = 0; k < 29; ++k) v[k] = 0.f;
+  constexpr int NV = 29;  // H (21), b (6), e, inliers
+  __shared__ float sh[NV][kBlock];
+  const int i = blockIdx.x * kBlock + threadIdx.x;
+  Record<NV> rec;
+  float* v = rec.v;
   if (i < a.n) {
-    const float4 s = a.src[i];
-    const Eigen::Vector3f p(s.x, s.y, s.z);
-    Eigen::Matrix3f R;
-    Eigen::Vector3f t;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) R(r, c) = a.T.m[r * 4 + c];
-      t(r) = a.T.m[r * 4 + 3];
-    }
-    const Eigen::Vector3f q = R * p + t;
+    const ThreadPoint tp(a.src, i, a.T);
+    const Eigen::Vector3f& p = tp.p;
+    const Eigen::Matrix3f& R = tp.R;
+    const Eigen::Vector3f& q = tp.q;
     int ci, cj, ck;
     kern::voxelCoord(q.x(), q.y(), q.z(), a.inv_res, ci, cj, ck);
     const int cell = kern::voxelLookup(a.cells, ci, cj, ck);
@@ -83,24 +159,14 @@ __global__ void ndtKernel(NdtArgs a) {
       if (contributed) {
         kern::LinearSystem<float> sys;
         kern::ndtPointToSystem<float>(R, p, g3, M3, a.want_hessian != 0, sys);
-        int u = 0;
-        for (int r = 0; r < 6; ++r)
-          for (int c = r; c < 6; ++c) v[u++] = sys.H(r, c);
-        for (int r = 0; r < 6; ++r) v[21 + r] = sys.b(r);
+        packSystem(sys, v);
       }
     }
   }
-#pragma unroll
-  for (int k = 0; k < 29; ++k) sh[k][lid] = v[k];
-  __syncthreads();
-  for (int stride = kBlock / 2; stride > 0; stride >>= 1) {
-    if (lid < stride)
-      for (int k = 0; k < 29; ++k) sh[k][lid] += sh[k][lid + stride];
-    __syncthreads();
-  }
-  if (lid < 29) a.partial[blockIdx.x * kRecord + lid] = sh[lid][0];
-  if (lid >= 29 && lid < kRecord) a.partial[blockIdx.x * kRecord + lid] = 0.f;
+  blockReduceToRecord<NV>(sh, v, a.partial);
 }
+
+// ---- correspondences -------------------------------------------------------------------------
 
 struct CorrArgs {
   const float4* src;
@@ -122,28 +188,10 @@ __global__ void corrKernel(CorrArgs a) {
   const float qx = m[0] * s.x + m[1] * s.y + m[2] * s.z + m[3];
   const float qy = m[4] * s.x + m[5] * s.y + m[6] * s.z + m[7];
   const float qz = m[8] * s.x + m[9] * s.y + m[10] * s.z + m[11];
-  int ci, cj, ck;
-  kern::voxelCoord(qx, qy, qz, a.inv_cell, ci, cj, ck);
-  float best = a.max_d2;
-  int best_i = -1;
-  for (int dx = -1; dx <= 1; ++dx)
-    for (int dy = -1; dy <= 1; ++dy)
-      for (int dz = -1; dz <= 1; ++dz) {
-        const int cell = kern::voxelLookup(a.cells, ci + dx, cj + dy, ck + dz);
-        if (cell < 0) continue;
-        for (int k = a.start[cell]; k < a.start[cell + 1]; ++k) {
-          const int j = a.pts[k];
-          const float4 t = a.tgt[j];
-          const float ddx = t.x - qx, ddy = t.y - qy, ddz = t.z - qz;
-          const float d2 = ddx * ddx + ddy * ddy + ddz * ddz;
-          if (d2 < best || (d2 == best && best_i >= 0 && j < best_i)) {
-            best = d2;
-            best_i = j;
-          }
-        }
-      }
-  a.corr[i] = best_i;
+  a.corr[i] = gridNearest(qx, qy, qz, a.tgt, a.cells, a.start, a.pts, a.inv_cell, a.max_d2);
 }
+
+// ---- fused ICP / point-to-plane / GICP -----------------------------------------------------
 
 struct IcpArgs {
   const float4* src;
@@ -171,46 +219,22 @@ __device__ inline Eigen::Matrix3f unpackCov(const float* c) {
 // Fused: nearest neighbour (as corrKernel) + ICP / point-to-plane / GICP factor (kern::, the CPU
 // code in float) + block reduction (31 values per 128 points).
 __global__ void icpKernel(IcpArgs a) {
-  __shared__ float sh[31][kBlock];
-  const int lid = threadIdx.x;
-  const int i = blockIdx.x * kBlock + lid;
-  float v[31];
-#pragma unroll
-  for (int k = 0; k < 31; ++k) v[k] = 0.f;
+  constexpr int NV = 31;  // H (21), b (6), e, inliers, r2, r2_euclid
+  __shared__ float sh[NV][kBlock];
+  const int i = blockIdx.x * kBlock + threadIdx.x;
+  Record<NV> rec;
+  float* v = rec.v;
   if (i < a.n) {
-    const float4 s = a.src[i];
-    const Eigen::Vector3f p(s.x, s.y, s.z);
-    Eigen::Matrix3f R;
-    Eigen::Vector3f t;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) R(r, c) = a.T.m[r * 4 + c];
-      t(r) = a.T.m[r * 4 + 3];
-    }
-    const Eigen::Vector3f q = R * p + t;
-    int ci, cj, ck;
-    kern::voxelCoord(q.x(), q.y(), q.z(), a.inv_cell, ci, cj, ck);
-    float best = a.max_d2;
-    int best_i = -1;
-    for (int dx = -1; dx <= 1; ++dx)
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dz = -1; dz <= 1; ++dz) {
-          const int cell = kern::voxelLookup(a.cells, ci + dx, cj + dy, ck + dz);
-          if (cell < 0) continue;
-          for (int k = a.start[cell]; k < a.start[cell + 1]; ++k) {
-            const int j = a.pts[k];
-            const float4 tp = a.tgt[j];
-            const float ddx = tp.x - q.x(), ddy = tp.y - q.y(), ddz = tp.z - q.z();
-            const float d2 = ddx * ddx + ddy * ddy + ddz * ddz;
-            if (d2 < best || (d2 == best && best_i >= 0 && j < best_i)) {
-              best = d2;
-              best_i = j;
-            }
-          }
-        }
+    const ThreadPoint tp(a.src, i, a.T);
+    const Eigen::Vector3f& p = tp.p;
+    const Eigen::Matrix3f& R = tp.R;
+    const Eigen::Vector3f& t = tp.t;
+    const Eigen::Vector3f& q = tp.q;
+    const int best_i = gridNearest(q.x(), q.y(), q.z(), a.tgt, a.cells, a.start, a.pts, a.inv_cell, a.max_d2);
     a.corr[i] = best_i;
     if (best_i >= 0) {
-      const float4 tp = a.tgt[best_i];
-      const Eigen::Vector3f target(tp.x, tp.y, tp.z);
+      const float4 tq = a.tgt[best_i];
+      const Eigen::Vector3f target(tq.x, tq.y, tq.z);
       kern::LinearSystem<float> sys;
       if (a.mode == 0) {
         kern::linearizePointToPoint<float>(R, t, p, target, a.robust, a.scale, sys);
@@ -221,26 +245,14 @@ __global__ void icpKernel(IcpArgs a) {
         kern::linearizeGicp<float>(R, t, p, unpackCov(a.src_cov + 6 * i), target, unpackCov(a.tgt_cov + 6 * best_i),
                                    a.robust, a.scale, sys);
       }
-      int u = 0;
-      for (int r = 0; r < 6; ++r)
-        for (int c = r; c < 6; ++c) v[u++] = sys.H(r, c);
-      for (int r = 0; r < 6; ++r) v[21 + r] = sys.b(r);
+      packSystem(sys, v);
       v[27] = sys.e;
       v[28] = 1.f;
       v[29] = sys.r2;
       v[30] = sys.r2_euclid;
     }
   }
-#pragma unroll
-  for (int k = 0; k < 31; ++k) sh[k][lid] = v[k];
-  __syncthreads();
-  for (int stride = kBlock / 2; stride > 0; stride >>= 1) {
-    if (lid < stride)
-      for (int k = 0; k < 31; ++k) sh[k][lid] += sh[k][lid + stride];
-    __syncthreads();
-  }
-  if (lid < 31) a.partial[blockIdx.x * kRecord + lid] = sh[lid][0];
-  if (lid == 31) a.partial[blockIdx.x * kRecord + lid] = 0.f;
+  blockReduceToRecord<NV>(sh, v, a.partial);
 }
 
 std::vector<float> packCovs(const std::vector<Eigen::Matrix3d>& c) {
