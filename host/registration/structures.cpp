@@ -179,12 +179,10 @@ void estimateCovariances(const std::vector<Eigen::Vector4f>& pts, const KdTree& 
       }
       Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
       es.computeDirect(C);
-      const Eigen::Matrix3d V = es.eigenvectors();
-      if (normals) (*normals)[i] = V.col(0).normalized();
-      if (covs) {
-        const Eigen::Vector3d ev(eps, 1.0, 1.0);
-        (*covs)[i] = V * ev.asDiagonal() * V.transpose();
-      }
+      const Eigen::Vector3d nrm = es.eigenvectors().col(0).normalized();
+      if (normals) (*normals)[i] = nrm;
+      // V diag(eps, 1, 1) V^T = I - (1 - eps) n n^T for orthonormal V with n = V.col(0)
+      if (covs) (*covs)[i] = Eigen::Matrix3d::Identity() - (1.0 - eps) * nrm * nrm.transpose();
     }
   });
 }
