@@ -32,8 +32,6 @@ public:
   /// Builds over pts[0..n) (copied). Leaves hold at most `leaf_size` points.
   void build(const Eigen::Vector4f* pts, std::size_t n, int leaf_size = 12) {
     nodes_.clear();
-    meta_.clear();
-    leaves_.clear();
     pts_.resize(n);
     for (std::size_t i = 0; i < n; ++i)
       pts_[i] = Pt{pts[i].x(), pts[i].y(), pts[i].z(), static_cast<std::uint32_t>(i)};
@@ -41,7 +39,6 @@ public:
     if (n == 0) return;
     nodes_.reserve(2 * (n / static_cast<std::size_t>(leaf_size_) + 1) + 1);
     nodes_.push_back({});
-    meta_.push_back({});
     buildNode(0, 0, static_cast<std::uint32_t>(n));
   }
   std::size_t size() const noexcept { return pts_.size(); }
@@ -172,10 +169,15 @@ private:
   }
   static float coord(const Pt& p, int d) { return d == 0 ? p.x : (d == 1 ? p.y : p.z); }
 
-  // position of original index i in pts_ (built lazily: only the hinted nearest needs it)
+  // position of original index i in pts_ (for the hint of nearest())
   std::uint32_t inverse(int i) const { return inv_[static_cast<std::size_t>(i)]; }
 
   void buildNode(std::uint32_t node, std::uint32_t a, std::uint32_t b) {
+    if (b - a <= static_cast<std::uint32_t>(leaf_size_)) {
+      nodes_[node] = Node{0.f, -1, a, b};
+      if (node == 0) finishBuild();
+      return;
+    }
     float lo[3] = {std::numeric_limits<float>::max(), std::numeric_limits<float>::max(),
                    std::numeric_limits<float>::max()};
     float hi[3] = {-lo[0], -lo[1], -lo[2]};
@@ -184,17 +186,6 @@ private:
       lo[0] = std::min(lo[0], p.x), hi[0] = std::max(hi[0], p.x);
       lo[1] = std::min(lo[1], p.y), hi[1] = std::max(hi[1], p.y);
       lo[2] = std::min(lo[2], p.z), hi[2] = std::max(hi[2], p.z);
-    }
-    Meta& m = meta_[node];
-    m.lo = Eigen::Vector3f(lo[0], lo[1], lo[2]);
-    m.hi = Eigen::Vector3f(hi[0], hi[1], hi[2]);
-    m.begin = a;
-    m.end = b;
-    if (b - a <= static_cast<std::uint32_t>(leaf_size_)) {
-      nodes_[node] = Node{0.f, -1, a, b};
-      leaves_.push_back(node);
-      if (node == 0) finishBuild();
-      return;
     }
     int dim = 0;
     for (int d = 1; d < 3; ++d)
@@ -206,9 +197,6 @@ private:
     const auto c0 = static_cast<std::uint32_t>(nodes_.size());
     nodes_.push_back({});
     nodes_.push_back({});
-    meta_.push_back({});
-    meta_.push_back({});
-    meta_[c0].parent = meta_[c0 + 1].parent = static_cast<int>(node);
     nodes_[node] = Node{split, dim, c0, c0 + 1};
     // low side [a, mid) has coord <= split, high side [mid, b) has coord >= split
     buildNode(c0, a, mid);
@@ -294,31 +282,7 @@ private:
     }
   }
 
-  struct Meta {
-    Eigen::Vector3f lo = Eigen::Vector3f::Zero(), hi = Eigen::Vector3f::Zero();  // bounding box of the points
-    std::uint32_t begin = 0, end = 0;  // point range of the subtree (contiguous in leaf order)
-    int parent = -1;
-  };
-  static float boxDist2(const Eigen::Vector3f& lo, const Eigen::Vector3f& hi, const Eigen::Vector3f& q) {
-    float s = 0.f;
-    for (int d = 0; d < 3; ++d) {
-      const float v = q[d] < lo[d] ? lo[d] - q[d] : (q[d] > hi[d] ? q[d] - hi[d] : 0.f);
-      s += v * v;
-    }
-    return s;
-  }
-  static float boxBoxDist2(const Meta& a, const Meta& b) {
-    float s = 0.f;
-    for (int d = 0; d < 3; ++d) {
-      const float v = a.hi[d] < b.lo[d] ? b.lo[d] - a.hi[d] : (b.hi[d] < a.lo[d] ? a.lo[d] - b.hi[d] : 0.f);
-      s += v * v;
-    }
-    return s;
-  }
-
   std::vector<Pt> pts_;
-  std::vector<Meta> meta_;
-  std::vector<std::uint32_t> leaves_;
   std::vector<std::uint32_t> inv_;
   std::vector<Node> nodes_;
   int leaf_size_ = 8;
