@@ -8,6 +8,7 @@
 
 #include <filesystem>
 
+#include "bench_data.hpp"
 #include "vdbloc/core/transform.hpp"
 #include "vdbloc/eval/cloud_metrics.hpp"
 #include "vdbloc/fusion/depth_camera.hpp"
@@ -20,7 +21,7 @@
 using namespace vdbloc;
 
 namespace {
-std::string dataFile(const std::string& rel) { return std::string(VDBLOC_BENCH_DATA_DIR) + "/" + rel; }
+std::string dataFile(const std::string& rel) { return vdbloc::bench::dataFile(rel); }
 bool haveData(benchmark::State& st, const std::string& rel) {
   if (std::filesystem::exists(dataFile(rel))) return true;
   st.SkipWithError(("data missing: " + dataFile(rel)).c_str());

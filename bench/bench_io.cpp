@@ -12,13 +12,14 @@
 #include <memory>
 #include <string>
 
+#include "bench_data.hpp"
 #include "vdbloc/core/filters.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
 
 using namespace vdbloc;
 
 namespace {
-std::string dataFile(const char* rel) { return std::string(VDBLOC_BENCH_DATA_DIR) + "/" + rel; }
+std::string dataFile(const char* rel) { return vdbloc::bench::dataFile(rel); }
 bool haveData(benchmark::State& st, const std::string& f) {
   if (std::filesystem::exists(f)) return true;
   st.SkipWithError(("missing " + f).c_str());

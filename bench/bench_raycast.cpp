@@ -19,6 +19,7 @@
 #include <string>
 #include <unordered_map>
 
+#include "bench_data.hpp"
 #include "vdbloc/core/transform.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
 #include "vdbloc/io/trajectory_io.hpp"
@@ -29,10 +30,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-fs::path dataDir() {
-  if (const char* e = std::getenv("VDBLOC_DATA_DIR")) return e;
-  return VDBLOC_BENCH_DATA_DIR;
-}
+fs::path dataDir() { return vdbloc::bench::dataDir(); }
 
 struct BenchMap {
   LevelSetMap map;

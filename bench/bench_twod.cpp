@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <memory>
 
+#include "bench_data.hpp"
 #include "vdbloc/core/backend.hpp"
 #include "vdbloc/twod/amcl.hpp"
 #include "vdbloc/twod/knn.hpp"
@@ -20,7 +21,7 @@ struct AcesData {
 const AcesData& aces() {
   static AcesData d = [] {
     AcesData a;
-    const std::string dir = std::string(VDBLOC_BENCH_DATA_DIR) + "/carmen2d";
+    const std::string dir = vdbloc::bench::dataFile("carmen2d");
     if (!std::filesystem::exists(dir + "/aces.clf.bz2")) return a;
     a.map = std::make_shared<const OccupancyGrid>(OccupancyGrid::load(dir + "/maps/aces-corrected.yaml"));
     a.log = readCarmenLog(dir + "/aces.clf.bz2");
@@ -34,7 +35,7 @@ const AcesData& aces() {
 void BM_AmclUpdateLF(benchmark::State& st) {
   const auto& d = aces();
   if (!d.ok) {
-    st.SkipWithError("../shared/data/carmen2d missing");
+    st.SkipWithError("carmen2d data missing (set VDBLOC_DATA_DIR)");
     return;
   }
   AmclSettings s;
@@ -69,7 +70,7 @@ BENCHMARK(BM_AmclUpdateLF)
 void BM_AmclMeasurementBatch(benchmark::State& st) {
   const auto& d = aces();
   if (!d.ok) {
-    st.SkipWithError("../shared/data/carmen2d missing");
+    st.SkipWithError("carmen2d data missing (set VDBLOC_DATA_DIR)");
     return;
   }
   AmclSettings s;

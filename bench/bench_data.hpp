@@ -1,0 +1,19 @@
+/// @file bench_data.hpp
+/// @brief Where the benchmarks find the real data: $VDBLOC_DATA_DIR when set (the GPU machine gets a
+/// packed subset that way), else the ../shared/data configured at build time.
+#pragma once
+
+#include <cstdlib>
+#include <string>
+
+namespace vdbloc::bench {
+
+inline std::string dataDir() {
+  if (const char* e = std::getenv("VDBLOC_DATA_DIR"); e && *e) return e;
+  return VDBLOC_BENCH_DATA_DIR;
+}
+
+/// dataDir() + "/" + rel.
+inline std::string dataFile(const std::string& rel) { return dataDir() + "/" + rel; }
+
+}  // namespace vdbloc::bench
