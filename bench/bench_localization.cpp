@@ -1,11 +1,14 @@
-// Localization benchmarks: time per localization step (VLP-16 scan) per submap mode and method,
-// candidate scoring by batched virtual scans, and memory over a 10,000-scan looped run.
+// Localization benchmarks: time per localization step (VLP-16 scan) per submap mode and method, the
+// step per backend on a full OS0-128 scan, candidate scoring by batched virtual scans, and memory
+// over a 10,000-scan looped run.
 //   build/bench/vdbloc_bench --benchmark_filter=BM_Loc
 #include <benchmark/benchmark.h>
 #include <unistd.h>
 
 #include <fstream>
+#include <map>
 #include <random>
+#include <string>
 
 #include "../tests/localization_scene.hpp"
 #include "vdbloc/core/backend.hpp"
@@ -15,27 +18,33 @@ using namespace vdbloc;
 
 namespace {
 
+/// The test room, its map, a path and full scans of one sensor along it.
 struct Data {
   test::RoomScene scene;
-  SensorModel sensor = SensorModel::preset("vlp16");
+  SensorModel sensor;
   std::shared_ptr<const LocalizationMap> map;
   std::vector<Pose3> gt;
   std::vector<PointCloud> scans;
-  Data() {
+  Data(const std::string& sensor_name, int n, unsigned seed) : sensor(SensorModel::preset(sensor_name)) {
     map = std::make_shared<LocalizationMap>(LocalizationMap::fromPoints(scene.mapCloud(0.1), true, 0.1));
-    std::mt19937 rng(1);
-    const int n = 100;  // 0.14 m per scan: 1.4 m/s at 10 Hz
+    std::mt19937 rng(seed);
     for (int k = 0; k < n; ++k) {
       gt.push_back(test::roomPath(double(k) / (n - 1)));
-      // Full VLP-16 scan: 16 x 1800 rays.
-      scans.push_back(scene.scan(sensor, gt.back(), rng, 0.01, 1));
+      scans.push_back(scene.scan(sensor, gt.back(), rng, 0.01, 1));  // every column (VLP-16: 16 x 1800 rays)
       scans.back().stamp = 0.1 * k;
     }
   }
 };
 
+/// VLP-16, 100 scans 0.14 m apart (1.4 m/s at 10 Hz).
 const Data& data() {
-  static const Data d;
+  static const Data d("vlp16", 100, 1);
+  return d;
+}
+
+/// OS0-128 (128 x 1024 rays), 40 scans 0.35 m apart: the GPU step case.
+const Data& os0Data() {
+  static const Data d("os0-128", 40, 3);
   return d;
 }
 
@@ -46,11 +55,11 @@ double rssMb() {
   return double(res * std::size_t(::sysconf(_SC_PAGESIZE))) / 1048576.0;
 }
 
-void runSteps(benchmark::State& state, LocalizerConfig cfg) {
-  const auto& d = data();
+void runSteps(benchmark::State& state, LocalizerConfig cfg, const Data& d = data()) {
   Localizer loc(d.map, d.sensor, cfg);
   std::size_t k = 0, ok = 0, steps = 0;
   double err = 0;
+  std::map<std::string, double> stage_ms;
   loc.setInitialPose(d.gt[0]);
   for (auto _ : state) {
     if (k == d.scans.size()) {  // loop: back to the start
@@ -60,6 +69,7 @@ void runSteps(benchmark::State& state, LocalizerConfig cfg) {
     // Odometry = ground truth here: the step cost is what is measured, accuracy is in the tests.
     const auto r = loc.process(d.scans[k], d.gt[k]);
     ok += r.status == LocalizationStatus::Ok;
+    for (const auto& [name, ms] : r.milliseconds) stage_ms[name] += ms;
     err += (r.T_world_lidar.translation() - d.gt[k].translation()).norm();
     ++k;
     ++steps;
@@ -67,6 +77,7 @@ void runSteps(benchmark::State& state, LocalizerConfig cfg) {
   state.counters["ok_ratio"] = double(ok) / double(steps);
   state.counters["mean_err_m"] = err / double(steps);
   state.counters["scan_points"] = double(d.scans[0].size());
+  for (const auto& [name, ms] : stage_ms) state.counters[name + "_ms"] = ms / double(steps);
 }
 
 void BM_LocStep(benchmark::State& state, SubmapMode submap, RegistrationMethod method) {
@@ -82,6 +93,30 @@ BENCHMARK_CAPTURE(BM_LocStep, ndt_raycast, SubmapMode::Raycast, RegistrationMeth
 BENCHMARK_CAPTURE(BM_LocStep, ndt_radius, SubmapMode::Radius, RegistrationMethod::Ndt)->Unit(benchmark::kMillisecond)->Iterations(200);
 BENCHMARK_CAPTURE(BM_LocStep, icp_raycast, SubmapMode::Raycast, RegistrationMethod::Icp)->Unit(benchmark::kMillisecond)->Iterations(200);
 BENCHMARK_CAPTURE(BM_LocStep, direct, SubmapMode::Raycast, RegistrationMethod::Direct)->Unit(benchmark::kMillisecond)->Iterations(200);
+
+/// Localization step per backend on a full OS0-128 scan (GPU target <= 2 ms); the CPU rows are the
+/// baseline of the same run. Submap cast and registration hot paths run on `backend`.
+void BM_LocStepOs0(benchmark::State& state, RegistrationMethod method, Backend backend) {
+  if (backend == Backend::Cuda && !cudaStatus().available) {
+    state.SkipWithError("no CUDA device");
+    return;
+  }
+  if (backend == Backend::Vulkan && !vulkanStatus(true).available) {
+    state.SkipWithError("Vulkan unavailable");
+    return;
+  }
+  LocalizerConfig c;
+  c.registration.method = method;
+  c.backend = backend;
+  c.registration.backend = backend;
+  runSteps(state, c, os0Data());
+}
+BENCHMARK_CAPTURE(BM_LocStepOs0, gicp_cpu, RegistrationMethod::Gicp, Backend::Cpu)->Unit(benchmark::kMillisecond)->Iterations(40);
+BENCHMARK_CAPTURE(BM_LocStepOs0, gicp_cuda, RegistrationMethod::Gicp, Backend::Cuda)->Unit(benchmark::kMillisecond)->Iterations(200);
+BENCHMARK_CAPTURE(BM_LocStepOs0, gicp_vulkan, RegistrationMethod::Gicp, Backend::Vulkan)->Unit(benchmark::kMillisecond)->Iterations(200);
+BENCHMARK_CAPTURE(BM_LocStepOs0, ndt_cpu, RegistrationMethod::Ndt, Backend::Cpu)->Unit(benchmark::kMillisecond)->Iterations(40);
+BENCHMARK_CAPTURE(BM_LocStepOs0, ndt_cuda, RegistrationMethod::Ndt, Backend::Cuda)->Unit(benchmark::kMillisecond)->Iterations(200);
+BENCHMARK_CAPTURE(BM_LocStepOs0, ndt_vulkan, RegistrationMethod::Ndt, Backend::Vulkan)->Unit(benchmark::kMillisecond)->Iterations(200);
 
 /// Candidate scoring: 512 poses x 600 scan rays in one batched cast.
 void BM_LocCandidateScoring(benchmark::State& state, Backend backend) {
