@@ -86,7 +86,9 @@ TEST(RaycastCpu, SphereRangesAndNormalsAreSubVoxel) {
   EXPECT_LT(quantile(st.normal_deg, 0.95), kP95NormalErrDeg);
   // normals face the ray origin
   for (std::size_t i = 0; i < O.size(); ++i) {
-    if (r.hit[i]) ASSERT_LT(r.normal_map[i].head<3>().dot(D[i].head<3>()), 0.f);
+    if (r.hit[i]) {
+      ASSERT_LT(r.normal_map[i].head<3>().dot(D[i].head<3>()), 0.f);
+    }
   }
 }
 

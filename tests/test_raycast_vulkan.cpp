@@ -65,7 +65,9 @@ TEST(RaycastVulkan, SphereParityWithCpu) {
   EXPECT_EQ(b.backend, Backend::Vulkan);
   expectParity(compare(a, b), "sphere");
   for (std::size_t i = 0; i < a.size(); ++i)
-    if (a.hit[i] && b.hit[i]) ASSERT_LT((a.point_sensor[i] - b.point_sensor[i]).norm(), 2 * kRangeTolM + 1e-5f);
+    if (a.hit[i] && b.hit[i]) {
+      ASSERT_LT((a.point_sensor[i] - b.point_sensor[i]).norm(), 2 * kRangeTolM + 1e-5f);
+    }
 }
 
 TEST(RaycastVulkan, RealMapParityAndSubmap) {

@@ -153,14 +153,14 @@ struct RayCell {
   }
 };
 
-/// Illinois regula falsi on [ta, tb] inside cell K with f(ta), f(tb) of opposite signs; returns the
-/// root and the trilinear gradient at the last iterate (index units).
-VDBLOC_HOSTDEV VDBLOC_INLINE float falsi(const RayCell& K, const IndexRay& R, float ta, float fa, float tb, float fb,
-                                         nanovdb::Vec3f* grad) {
+/// Illinois regula falsi on [ta, tb] with f(ta), f(tb) of opposite signs, kFalsiIters steps;
+/// `f(t, last)` evaluates the distance at t (`last`: the final iterate). Returns the root.
+template <typename F>
+VDBLOC_HOSTDEV VDBLOC_INLINE float illinois(const F& f, float ta, float fa, float tb, float fb) {
   int side = 0;
   for (int it = 0; it < kFalsiIters; ++it) {
     const float tm = (fa * tb - fb * ta) / (fa - fb);
-    const float fm = K.phi(R, tm, it + 1 == kFalsiIters ? grad : nullptr);
+    const float fm = f(tm, it + 1 == kFalsiIters);
     if ((fm < 0.0f) == (fa < 0.0f)) {
       ta = tm;
       fa = fm;
@@ -176,26 +176,17 @@ VDBLOC_HOSTDEV VDBLOC_INLINE float falsi(const RayCell& K, const IndexRay& R, fl
   return (fa * tb - fb * ta) / (fa - fb);
 }
 
+/// Illinois regula falsi inside cell K (its 8 corner values); the trilinear gradient at the last
+/// iterate goes to *grad (index units).
+VDBLOC_HOSTDEV VDBLOC_INLINE float falsi(const RayCell& K, const IndexRay& R, float ta, float fa, float tb, float fb,
+                                         nanovdb::Vec3f* grad) {
+  return illinois([&](float t, bool last) { return K.phi(R, t, last ? grad : nullptr); }, ta, fa, tb, fb);
+}
+
 /// Illinois regula falsi on [ta, tb] (f(ta) < 0 <= f(tb)) sampling the grid (the bracket may span cells).
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE float falsiSampled(const AccT& acc, const IndexRay& R, float ta, float fa, float tb, float fb) {
-  int side = 0;
-  for (int it = 0; it < kFalsiIters; ++it) {
-    const float tm = (fa * tb - fb * ta) / (fa - fb);
-    const float fm = phiAt(acc, R.o, R.d, tm);
-    if ((fm < 0.0f) == (fa < 0.0f)) {
-      ta = tm;
-      fa = fm;
-      if (side == -1) fb *= 0.5f;
-      side = -1;
-    } else {
-      tb = tm;
-      fb = fm;
-      if (side == 1) fa *= 0.5f;
-      side = 1;
-    }
-  }
-  return (fa * tb - fb * ta) / (fa - fb);
+  return illinois([&](float t, bool) { return phiAt(acc, R.o, R.d, t); }, ta, fa, tb, fb);
 }
 
 /// Refines a voxel-level candidate (the ray entered cell (cx, cy, cz), whose lower corner is < 0,
