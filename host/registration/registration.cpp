@@ -306,6 +306,10 @@ Pose3 gaussNewton(const Problem& P, Pose3 T, int& iterations, bool& converged, S
   return T;
 }
 
+/// Convergence test of the NDT DIRECT1 warm stage, relative to the final one.
+constexpr double kWarmStartTranslationEpsScale = 10.0;
+constexpr double kWarmStartRotationEpsScale = 3.0;
+
 /// Largest rotation of one NDT step (like PCL's step-length bound, a trust region).
 constexpr double kMaxRotationStepRad = 0.1;
 
@@ -602,7 +606,16 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
         if (!g && s.ndt_direct1_warm_start && s.ndt_neighbors != NdtNeighbors::Direct1) {
           ndt_mode = static_cast<int>(NdtNeighbors::Direct1);
           converged = false;
-          T = levenbergMarquardt(P, T, iterations, converged, 0.5 * level->resolution, fin);
+          // the warm stage only has to reach the refinement's basin: it stops on a step below
+          // 10x / 3x the translation / rotation eps (1 mm / 0.3 deg by default). Measured
+          // (docs/registration.md): 1x / 1x was slower from every start, 100x / 10x and 30x / 5x
+          // were 1.3-1.7x slower on room_scans; the final pose is the same in all cases.
+          RegistrationSettings ws = s;
+          ws.translation_eps_m *= kWarmStartTranslationEpsScale;
+          ws.rotation_eps_rad *= kWarmStartRotationEpsScale;
+          Problem Pw = P;
+          Pw.s = &ws;
+          T = levenbergMarquardt(Pw, T, iterations, converged, 0.5 * level->resolution, fin);
           ndt_mode = static_cast<int>(s.ndt_neighbors);
         }
         converged = false;
