@@ -257,51 +257,15 @@ struct Localizer::Impl {
     return search::scoreCandidates(*scanner, rays, cands, tol, float(cfg.scan_min_range_m), float(cfg.scan_max_range_m));
   }
 
-  /// Height of the sensor above the map surface below it (a ray cast straight down), if any.
   std::optional<double> groundClearance(const Pose3& T) const {
     if (!scanner) return std::nullopt;
-    const Eigen::Vector3d t = T.translation();
-    const std::vector<Eigen::Vector4f> o{Eigen::Vector4f(float(t.x()), float(t.y()), float(t.z()), 1.f)};
-    const std::vector<Eigen::Vector4f> d{Eigen::Vector4f(0.f, 0.f, -1.f, 0.f)};
     quietScanner();
-    const auto res = scanner->castRays(o, d, 0.0f, 5.0f);
-    if (res.hit.empty() || !res.hit[0]) return std::nullopt;
-    return double(res.range_m[0]);
+    return search::groundClearance(*scanner, T);
   }
-
-  /// Candidates that follow the map surface: at each distinct position of `cands` a ray is cast
-  /// down from search_terrain_probe_m above it, and the candidates of that position are repeated
-  /// at `clearance` above the surface hit when that height differs from theirs by > 0.1 m.
   std::vector<Pose3> terrainCandidates(const std::vector<Pose3>& cands, double clearance) const {
-    std::vector<Pose3> out;
-    if (!scanner || cands.empty()) return out;
-    std::vector<std::size_t> first;  // first candidate of each run of equal positions (the yaws of one grid cell)
-    for (std::size_t i = 0; i < cands.size(); ++i)
-      if (i == 0 || (cands[i].translation() - cands[i - 1].translation()).squaredNorm() > 1e-12) first.push_back(i);
-    const double probe = cfg.search_terrain_probe_m;
-    std::vector<Eigen::Vector4f> o, d;
-    o.reserve(first.size());
-    d.reserve(first.size());
-    for (std::size_t i : first) {
-      const Eigen::Vector3d t = cands[i].translation();
-      o.emplace_back(float(t.x()), float(t.y()), float(t.z() + probe), 1.f);
-      d.emplace_back(0.f, 0.f, -1.f, 0.f);
-    }
+    if (!scanner) return {};
     quietScanner();
-    const auto res = scanner->castRays(o, d, 0.0f, float(probe + clearance + 2.0));
-    for (std::size_t g = 0; g < first.size(); ++g) {
-      if (!res.hit[g]) continue;
-      const double z0 = cands[first[g]].translation().z();
-      const double z = z0 + probe - double(res.range_m[g]) + clearance;
-      if (std::abs(z - z0) <= 0.1) continue;
-      const std::size_t end = g + 1 < first.size() ? first[g + 1] : cands.size();
-      for (std::size_t j = first[g]; j < end; ++j) {
-        Pose3 T = cands[j];
-        T.translation().z() = z;
-        out.push_back(T);
-      }
-    }
-    return out;
+    return search::terrainCandidates(*scanner, cands, clearance, cfg.search_terrain_probe_m);
   }
 
   void quietScanner() const {

@@ -69,6 +69,46 @@ std::vector<Pose3> boxCandidates(const Eigen::Vector3d& lo, const Eigen::Vector3
   return out;
 }
 
+std::optional<double> groundClearance(const VirtualScanner& scanner, const Pose3& T, double max_m) {
+  const Eigen::Vector3d t = T.translation();
+  const std::vector<Eigen::Vector4f> o{Eigen::Vector4f(float(t.x()), float(t.y()), float(t.z()), 1.f)};
+  const std::vector<Eigen::Vector4f> d{Eigen::Vector4f(0.f, 0.f, -1.f, 0.f)};
+  const auto res = scanner.castRays(o, d, 0.0f, float(max_m));
+  if (res.hit.empty() || !res.hit[0]) return std::nullopt;
+  return double(res.range_m[0]);
+}
+
+std::vector<Pose3> terrainCandidates(const VirtualScanner& scanner, const std::vector<Pose3>& cands, double clearance,
+                                     double probe) {
+  std::vector<Pose3> out;
+  if (cands.empty()) return out;
+  std::vector<std::size_t> first;  // first candidate of each run of equal positions (the yaws of one grid cell)
+  for (std::size_t i = 0; i < cands.size(); ++i)
+    if (i == 0 || (cands[i].translation() - cands[i - 1].translation()).squaredNorm() > 1e-12) first.push_back(i);
+  std::vector<Eigen::Vector4f> o, d;
+  o.reserve(first.size());
+  d.reserve(first.size());
+  for (std::size_t i : first) {
+    const Eigen::Vector3d t = cands[i].translation();
+    o.emplace_back(float(t.x()), float(t.y()), float(t.z() + probe), 1.f);
+    d.emplace_back(0.f, 0.f, -1.f, 0.f);
+  }
+  const auto res = scanner.castRays(o, d, 0.0f, float(probe + clearance + 2.0));
+  for (std::size_t g = 0; g < first.size(); ++g) {
+    if (!res.hit[g]) continue;
+    const double z0 = cands[first[g]].translation().z();
+    const double z = z0 + probe - double(res.range_m[g]) + clearance;
+    if (std::abs(z - z0) <= 0.1) continue;
+    const std::size_t end = g + 1 < first.size() ? first[g + 1] : cands.size();
+    for (std::size_t j = first[g]; j < end; ++j) {
+      Pose3 T = cands[j];
+      T.translation().z() = z;
+      out.push_back(T);
+    }
+  }
+  return out;
+}
+
 std::vector<double> scoreCandidates(const VirtualScanner& scanner, const ScanRays& rays, const std::vector<Pose3>& cands,
                                     double tol_m, float min_range_m, float max_range_m) {
   std::vector<double> scores(cands.size(), 0.0);

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <optional>
 #include <vector>
 
 #include "vdbloc/core/point_cloud.hpp"
@@ -38,6 +39,16 @@ struct GridSpec {
 std::vector<Pose3> gridCandidates(const std::vector<Pose3>& centers, const GridSpec& spec);
 /// Candidates over an x/y box at height z, roll = pitch = 0 (global initialization).
 std::vector<Pose3> boxCandidates(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, double z, const GridSpec& spec);
+
+/// Height of the sensor at T above the map surface straight below it (a ray cast down, up to
+/// max_m); nullopt when nothing is hit.
+std::optional<double> groundClearance(const VirtualScanner& scanner, const Pose3& T, double max_m = 5.0);
+/// Candidates that follow the map surface: at each distinct position of `cands` (candidates of one
+/// position consecutive, as gridCandidates emits them) a ray is cast down from probe_m above it, and
+/// that position's candidates are repeated at `clearance_m` above the surface hit when that height
+/// differs from theirs by more than 0.1 m (stairs, ramps, platforms). Returns only the new ones.
+std::vector<Pose3> terrainCandidates(const VirtualScanner& scanner, const std::vector<Pose3>& cands, double clearance_m,
+                                     double probe_m);
 
 /// Casts the rays from every candidate (one castRays launch per chunk) and returns per candidate
 /// the share of rays whose virtual range agrees with the measured one within tol_m.
