@@ -104,3 +104,28 @@ TEST(LocalizationSearch, TerrainHeightScoresWhereThePredictedHeightDoesNot) {
   EXPECT_GT(s[1], 0.6);
   EXPECT_LT(s[0], s[1] - 0.2);
 }
+
+TEST(LocalizationSearch, SlopeCandidatesLevelAPitchedGuessOnFlatGround) {
+  const auto& r = room();
+  VirtualScanner vs(*r.map->level_set, r.sensor, Backend::Cpu);
+  constexpr double kDeg = M_PI / 180.0;
+  // Flat floor and flat platform top: no slope.
+  const auto p_floor = search::surfacePitch(vs, poseFromXYZRPY(7, 7, kClearance_m, 0, 0, 0.4), 1.5);
+  ASSERT_TRUE(p_floor.has_value());
+  EXPECT_NEAR(*p_floor, 0.0, 2 * kDeg);
+  // Guesses pitched 30 deg (the pitch a prediction keeps from a staircase) over flat ground: each
+  // gets a level twin at the clearance above the surface; level guesses get none.
+  const std::vector<Pose3> pitched{poseFromXYZRPY(7, 7, kClearance_m, 0, -30 * kDeg, 0.4),
+                                   poseFromXYZRPY(15, 8, kPlatform_m + kClearance_m, 0, 30 * kDeg, -1.0)};
+  const auto level = search::slopeCandidates(vs, pitched, kClearance_m, 1.5, 0.0);
+  ASSERT_EQ(level.size(), pitched.size());
+  for (std::size_t i = 0; i < level.size(); ++i) {
+    const auto a = poseToXYZRPY(level[i]), b = poseToXYZRPY(pitched[i]);
+    EXPECT_NEAR(a[4], 0.0, 2 * kDeg) << i;                      // level
+    EXPECT_NEAR(a[5], b[5], 1e-6) << i;                         // same heading
+    EXPECT_NEAR(a[2], b[2], kHeightTol_m) << i;                 // clearance above the surface below
+    EXPECT_NEAR((a.head<2>() - b.head<2>()).norm(), 0.0, 1e-9) << i;
+  }
+  const std::vector<Pose3> flat{poseFromXYZRPY(7, 7, kClearance_m, 0, 0, 0.4)};
+  EXPECT_TRUE(search::slopeCandidates(vs, flat, kClearance_m, 1.5, 0.0).empty());
+}

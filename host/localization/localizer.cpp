@@ -325,10 +325,17 @@ struct Localizer::Impl {
     coarse.yaw_step_rad = cfg.search_yaw_step_deg * kDeg;
     const std::size_t keep = std::size_t(cfg.search_keep + cfg.search_keep_growth * level);
     auto cands = search::gridCandidates(centers, coarse);
-    if (cfg.search_terrain_z) {
+    if (cfg.search_terrain_z && scanner) {
       if (const auto h = groundClearance(T_last_good)) {
         const auto more = terrainCandidates(cands, *h);
+        // Tilted like the surface (the sensor's pitch over the surface taken from the last good pose).
+        std::vector<Pose3> tilted;
+        if (const auto p0 = search::surfacePitch(*scanner, T_last_good, cfg.search_terrain_probe_m)) {
+          const double mount = poseToXYZRPY(T_last_good)[4] - *p0;
+          tilted = search::slopeCandidates(*scanner, cands, *h, cfg.search_terrain_probe_m, mount);
+        }
         cands.insert(cands.end(), more.begin(), more.end());
+        cands.insert(cands.end(), tilted.begin(), tilted.end());
       }
     }
     return searchAndRefine(filtered, src, cands, coarse, extra, requiredRecoveryFit(), scored, fit_out, keep);

@@ -109,6 +109,60 @@ std::vector<Pose3> terrainCandidates(const VirtualScanner& scanner, const std::v
   return out;
 }
 
+namespace {
+double headingOf(const Pose3& T) {
+  const Eigen::Vector3d x = T.rotation().col(0);
+  return std::atan2(x.y(), x.x());
+}
+/// Surface heights below (p, p + h*heading, p - h*heading), probing from probe above p.z, for every
+/// pose; NaN where a ray misses.
+std::vector<Eigen::Vector3d> surfaceSamples(const VirtualScanner& scanner, const std::vector<Pose3>& poses, double probe, double h,
+                                            double max_drop) {
+  std::vector<Eigen::Vector4f> o, d;
+  o.reserve(3 * poses.size());
+  d.reserve(3 * poses.size());
+  for (const auto& T : poses) {
+    const Eigen::Vector3d t = T.translation();
+    const double a = headingOf(T);
+    const Eigen::Vector3d f(std::cos(a) * h, std::sin(a) * h, 0.0);
+    for (const Eigen::Vector3d& q : {t, Eigen::Vector3d(t + f), Eigen::Vector3d(t - f)}) {
+      o.emplace_back(float(q.x()), float(q.y()), float(q.z() + probe), 1.f);
+      d.emplace_back(0.f, 0.f, -1.f, 0.f);
+    }
+  }
+  const auto res = scanner.castRays(o, d, 0.0f, float(probe + max_drop));
+  std::vector<Eigen::Vector3d> z(poses.size());
+  for (std::size_t i = 0; i < poses.size(); ++i)
+    for (int k = 0; k < 3; ++k) {
+      const std::size_t r = 3 * i + std::size_t(k);
+      z[i][k] = res.hit[r] ? poses[i].translation().z() + probe - double(res.range_m[r]) : std::nan("");
+    }
+  return z;
+}
+}  // namespace
+
+std::optional<double> surfacePitch(const VirtualScanner& scanner, const Pose3& T, double probe, double h) {
+  const auto z = surfaceSamples(scanner, {T}, probe, h, probe + 5.0);
+  if (!z[0].allFinite()) return std::nullopt;
+  return std::atan2(z[0][2] - z[0][1], 2.0 * h);  // front higher -> nose up -> negative pitch
+}
+
+std::vector<Pose3> slopeCandidates(const VirtualScanner& scanner, const std::vector<Pose3>& cands, double clearance, double probe,
+                                   double mount_pitch, double h, double min_diff) {
+  std::vector<Pose3> out;
+  if (cands.empty()) return out;
+  const auto z = surfaceSamples(scanner, cands, probe, h, probe + clearance + 2.0);
+  for (std::size_t i = 0; i < cands.size(); ++i) {
+    if (!z[i].allFinite()) continue;
+    const double pitch = std::atan2(z[i][2] - z[i][1], 2.0 * h) + mount_pitch;
+    const auto rpy = poseToXYZRPY(cands[i]);
+    if (std::abs(pitch - rpy[4]) <= min_diff) continue;
+    const Eigen::Vector3d t = cands[i].translation();
+    out.push_back(poseFromXYZRPY(t.x(), t.y(), z[i][0] + clearance, 0.0, pitch, rpy[5]));
+  }
+  return out;
+}
+
 std::vector<double> scoreCandidates(const VirtualScanner& scanner, const ScanRays& rays, const std::vector<Pose3>& cands,
                                     double tol_m, float min_range_m, float max_range_m) {
   std::vector<double> scores(cands.size(), 0.0);

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cmath>
 #include <optional>
 #include <vector>
 
@@ -49,6 +50,19 @@ std::optional<double> groundClearance(const VirtualScanner& scanner, const Pose3
 /// differs from theirs by more than 0.1 m (stairs, ramps, platforms). Returns only the new ones.
 std::vector<Pose3> terrainCandidates(const VirtualScanner& scanner, const std::vector<Pose3>& cands, double clearance_m,
                                      double probe_m);
+
+/// Candidates tilted like the map surface: for each candidate the surface height is sampled (rays
+/// cast down from probe_m above) at its position and half_base_m ahead of and behind it along its
+/// heading; the surface's pitch along the heading plus `mount_pitch_rad` (the sensor's pitch over
+/// the surface, e.g. measured at the last good pose with surfacePitch) gives the pitch of a new
+/// candidate (roll 0, same yaw, `clearance_m` above the surface) when it differs from the
+/// candidate's by more than min_diff_rad (a kidnapping from a staircase onto a landing: the
+/// prediction's pitch is the stairs'). Returns only the new ones.
+std::vector<Pose3> slopeCandidates(const VirtualScanner& scanner, const std::vector<Pose3>& cands, double clearance_m, double probe_m,
+                                   double mount_pitch_rad, double half_base_m = 0.6, double min_diff_rad = 5.0 * M_PI / 180.0);
+/// The map surface's pitch along T's heading (heights sampled as in slopeCandidates, probing from
+/// probe_m above T); nullopt when a sample misses.
+std::optional<double> surfacePitch(const VirtualScanner& scanner, const Pose3& T, double probe_m, double half_base_m = 0.6);
 
 /// Casts the rays from every candidate (one castRays launch per chunk) and returns per candidate
 /// the share of rays whose virtual range agrees with the measured one within tol_m.

@@ -168,9 +168,11 @@ struct LocalizerConfig {
   /// before status returns to ok; meanwhile status stays `recovered` (a flagged pose) and a
   /// rejection re-opens the search at once, at the level that found it, instead of from the start.
   int recovery_confirm_scans = 2;
-  /// Candidate heights follow the map: at each grid position a ray is cast down and the candidate
-  /// is also placed at the last good pose's clearance above the surface it hits (stairs, ramps:
-  /// a shifted pose has another height), besides the centre's height.
+  /// Candidate heights and pitch follow the map: at each grid position a ray is cast down and the
+  /// candidate is also placed at the last good pose's clearance above the surface it hits (stairs,
+  /// ramps: a shifted pose has another height), and where the surface's slope along the
+  /// candidate's heading (plus the last good pose's pitch over its own surface) differs from the
+  /// candidate's pitch by > 5 deg, also tilted like the surface (off a staircase onto a landing).
   bool search_terrain_z = true;
   double search_terrain_probe_m = 1.5;  ///< the down ray starts this far above the centre's height [m]
 
