@@ -330,10 +330,13 @@ struct Localizer::Impl {
         const auto more = terrainCandidates(cands, *h);
         // Tilted like the surface (the sensor's pitch over the surface taken from the last good pose).
         std::vector<Pose3> tilted;
-        if (const auto p0 = search::surfacePitch(*scanner, T_last_good, cfg.search_terrain_probe_m)) {
-          const double mount = poseToXYZRPY(T_last_good)[4] - *p0;
-          tilted = search::slopeCandidates(*scanner, cands, *h, cfg.search_terrain_probe_m, mount);
-        }
+        // Probing from just above the last good pose (free space there; from higher up, a stairwell's
+        // upper floor can be in the way).
+        const auto p0 = search::surfacePitch(*scanner, T_last_good, 0.3);
+        if (p0) tilted = search::slopeCandidates(*scanner, cands, *h, cfg.search_terrain_probe_m, poseToXYZRPY(T_last_good)[4] - *p0);
+        spdlog::debug("search level {}: {} grid candidates, clearance {:.2f} m, {} at the surface height, {} tilted like it "
+                      "(last good pitch {:.1f} deg, surface {:.1f} deg)", level, cands.size(), *h, more.size(), tilted.size(),
+                      poseToXYZRPY(T_last_good)[4] / kDeg, p0 ? *p0 / kDeg : std::nan(""));
         cands.insert(cands.end(), more.begin(), more.end());
         cands.insert(cands.end(), tilted.begin(), tilted.end());
       }

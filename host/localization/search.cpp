@@ -139,12 +139,20 @@ std::vector<Eigen::Vector3d> surfaceSamples(const VirtualScanner& scanner, const
     }
   return z;
 }
+/// Pitch of the surface from heights (centre, front, back) half_base apart (front higher -> nose up
+/// -> negative pitch); with one of front/back missing (a hole in the map: treads a survey from below
+/// did not see), from the centre and the other one; nullopt when that fails too.
+std::optional<double> slopePitch(const Eigen::Vector3d& z, double h) {
+  const bool c = std::isfinite(z[0]), f = std::isfinite(z[1]), b = std::isfinite(z[2]);
+  if (f && b) return std::atan2(z[2] - z[1], 2.0 * h);
+  if (c && f) return std::atan2(z[0] - z[1], h);
+  if (c && b) return std::atan2(z[2] - z[0], h);
+  return std::nullopt;
+}
 }  // namespace
 
 std::optional<double> surfacePitch(const VirtualScanner& scanner, const Pose3& T, double probe, double h) {
-  const auto z = surfaceSamples(scanner, {T}, probe, h, probe + 5.0);
-  if (!z[0].allFinite()) return std::nullopt;
-  return std::atan2(z[0][2] - z[0][1], 2.0 * h);  // front higher -> nose up -> negative pitch
+  return slopePitch(surfaceSamples(scanner, {T}, probe, h, probe + 5.0)[0], h);
 }
 
 std::vector<Pose3> slopeCandidates(const VirtualScanner& scanner, const std::vector<Pose3>& cands, double clearance, double probe,
@@ -153,8 +161,9 @@ std::vector<Pose3> slopeCandidates(const VirtualScanner& scanner, const std::vec
   if (cands.empty()) return out;
   const auto z = surfaceSamples(scanner, cands, probe, h, probe + clearance + 2.0);
   for (std::size_t i = 0; i < cands.size(); ++i) {
-    if (!z[i].allFinite()) continue;
-    const double pitch = std::atan2(z[i][2] - z[i][1], 2.0 * h) + mount_pitch;
+    const auto slope = slopePitch(z[i], h);
+    if (!slope || !std::isfinite(z[i][0])) continue;
+    const double pitch = *slope + mount_pitch;
     const auto rpy = poseToXYZRPY(cands[i]);
     if (std::abs(pitch - rpy[4]) <= min_diff) continue;
     const Eigen::Vector3d t = cands[i].translation();
