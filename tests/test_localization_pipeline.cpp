@@ -180,7 +180,7 @@ TEST(LocalizationPipeline, FitDropCatchesAKidnapThePermissiveGatePasses) {
   // limit) that the match at the kidnapped scan passes it: only the consistency check against the
   // recent accepted fits (fit_drop_margin) can flag it.
   const int kid = 12, skip = 8;
-  auto run = [&](double fit_drop_margin, std::vector<Pose3>* truth) {
+  auto run = [&](double fit_drop_margin, std::vector<Pose3>* truth, int last) {
     LocalizerConfig c;
     c.min_inlier_ratio = 0.3;
     c.max_rmse_m = 0.2;
@@ -190,7 +190,7 @@ TEST(LocalizationPipeline, FitDropCatchesAKidnapThePermissiveGatePasses) {
     Localizer loc(f.map, f.sensor, c);
     std::vector<LocalizationResult> res;
     truth->clear();
-    for (int k = 0; k + skip < kScans; ++k) {
+    for (int k = 0; k + skip < kScans && k <= last; ++k) {
       const int src = k < kid ? k : k + skip;
       truth->push_back(f.gt[std::size_t(src)]);
       if (k == 0) loc.setInitialPose(f.odom[0]);
@@ -206,13 +206,13 @@ TEST(LocalizationPipeline, FitDropCatchesAKidnapThePermissiveGatePasses) {
   };
   std::vector<Pose3> truth;
   // Without the check the look-alike match passes: the failure goes unnoticed (the test can fail).
-  const auto off = run(0.0, &truth);
+  const auto off = run(0.0, &truth, kid);
   ASSERT_EQ(off[kid].status, LocalizationStatus::Ok);
   EXPECT_GT(posErr(off[kid], truth[kid]), 1.0);
   EXPECT_LT(off[kid].map_inlier_ratio, 0.9);  // it fits clearly worse than tracking did (~1.0)
   // With it: flagged at the kidnapped scan, re-localized there or soon after, and the recovery is
   // confirmed by the following scans (status recovered while they confirm it, then ok).
-  const auto on = run(LocalizerConfig{}.fit_drop_margin, &truth);
+  const auto on = run(LocalizerConfig{}.fit_drop_margin, &truth, kScans);
   EXPECT_NE(on[kid].status, LocalizationStatus::Ok);
   EXPECT_TRUE(on[kid].gate_flags & kGateFitDrop) << gateFlagsToString(on[kid].gate_flags);
   EXPECT_TRUE(on[kid].relocalized);  // checked against alternatives at once, not after 2 rejections
