@@ -4,7 +4,7 @@
 //
 //   vdbloc_bench --benchmark_filter=Registration     # everything below
 //   vdbloc_bench --benchmark_filter=RegGpu           # the GPU cases only (prints skips)
-// Data: VDBLOC_BENCH_DATA_DIR (../shared/data); the GPU cases use a synthetic scene unless
+// Data: $VDBLOC_DATA_DIR, else ../shared/data; the GPU cases use a synthetic scene unless
 // VDBLOC_BENCH_REG_SOURCE and VDBLOC_BENCH_REG_TARGET name point-cloud files.
 #include <benchmark/benchmark.h>
 
@@ -21,6 +21,7 @@
 #include <memory>
 #include <random>
 
+#include "bench_data.hpp"
 #include "vdbloc/core/filters.hpp"
 #include "vdbloc/core/transform.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
@@ -30,7 +31,7 @@
 using namespace vdbloc;
 
 namespace {
-std::string dataPath(const std::string& rel) { return std::string(VDBLOC_BENCH_DATA_DIR) + "/" + rel; }
+std::string dataPath(const std::string& rel) { return vdbloc::bench::dataFile(rel); }
 
 struct Pair {
   PointCloud source, target;
@@ -127,7 +128,7 @@ void BM_Registration_vdbloc(benchmark::State& st, int which, RegistrationMethod 
                             double translation_eps_m = 1e-4) {
   const Pair& P = pairFor(which);
   if (!P.ok) {
-    st.SkipWithError("data not found (VDBLOC_BENCH_DATA_DIR)");
+    st.SkipWithError("data not found (set VDBLOC_DATA_DIR)");
     return;
   }
   if (!backendOk(st, b)) return;
@@ -155,7 +156,7 @@ using PclCloud = pcl::PointCloud<pcl::PointXYZ>;
 void BM_Registration_pcl(benchmark::State& st, int which, const std::string& method) {
   const Pair& P = pairFor(which);
   if (!P.ok) {
-    st.SkipWithError("data not found (VDBLOC_BENCH_DATA_DIR)");
+    st.SkipWithError("data not found (set VDBLOC_DATA_DIR)");
     return;
   }
   auto src = toPcl<pcl::PointXYZ>(P.source).makeShared();
@@ -242,7 +243,7 @@ void BM_Registration_pcl(benchmark::State& st, int which, const std::string& met
 void BM_Registration_basin(benchmark::State& st, RegistrationMethod m) {
   const Pair& P = kitti();
   if (!P.ok) {
-    st.SkipWithError("data not found (VDBLOC_BENCH_DATA_DIR)");
+    st.SkipWithError("data not found (set VDBLOC_DATA_DIR)");
     return;
   }
   const int trials = static_cast<int>(st.range(0));
