@@ -30,5 +30,6 @@ add_test(NAME package_consumer
   COMMAND ${CMAKE_COMMAND} -DVDBLOC_BINARY_DIR=${PROJECT_BINARY_DIR}
           -DCONSUMER_SOURCE=${CMAKE_CURRENT_SOURCE_DIR}/consumer
           -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer_work
+          "-DVDBLOC_SANITIZE=${VDBLOC_SANITIZE}"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer_test.cmake)
 set_tests_properties(package_consumer PROPERTIES LABELS "cpu;package" TIMEOUT 300)

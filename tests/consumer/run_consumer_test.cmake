@@ -5,8 +5,13 @@ execute_process(COMMAND ${CMAKE_COMMAND} --install ${VDBLOC_BINARY_DIR} --prefix
 if(NOT r EQUAL 0)
   message(FATAL_ERROR "install failed: ${r}")
 endif()
+# A sanitizer build installs an instrumented library: the consumer must link the same runtime.
+set(san_args "")
+if(VDBLOC_SANITIZE)
+  set(san_args "-DCMAKE_CXX_FLAGS=-fsanitize=${VDBLOC_SANITIZE}" "-DCMAKE_EXE_LINKER_FLAGS=-fsanitize=${VDBLOC_SANITIZE}")
+endif()
 execute_process(COMMAND ${CMAKE_COMMAND} -S ${CONSUMER_SOURCE} -B ${WORK_DIR}/build
-                -DCMAKE_PREFIX_PATH=${WORK_DIR}/prefix -DCMAKE_BUILD_TYPE=Release RESULT_VARIABLE r)
+                -DCMAKE_PREFIX_PATH=${WORK_DIR}/prefix -DCMAKE_BUILD_TYPE=Release ${san_args} RESULT_VARIABLE r)
 if(NOT r EQUAL 0)
   message(FATAL_ERROR "consumer configure failed: ${r}")
 endif()
