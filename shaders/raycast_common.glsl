@@ -61,7 +61,7 @@ const int kBackSteps = 12;
 const float kBracketAhead = 2.0;
 const int kFalsiIters = 3;
 const int kExitSteps = 16;
-const float kExitStep = 2.0;
+const float kExitStep = 1.0;
 const int kMaxCells = 64;
 const float kMidpointBelowCos = 0.3;
 

@@ -37,9 +37,9 @@ constexpr int kBackSteps = 12;         ///< ... plus this many voxels [index uni
 constexpr float kBracketAhead = 2.0f;  ///< the forward search ends in the cell entered this far past the candidate [index]
 constexpr int kFalsiIters = 3;         ///< Illinois regula-falsi iterations per crossing (inside one cell)
 constexpr int kExitSteps = 16;         ///< shell exit search: up to 16 voxels past the entry ...
-constexpr float kExitStep = 2.0f;      ///< ... sampled every 2 voxels: the chord of a plane below kMidpointBelowCos
-                                       ///< is 2w/cos >= 5.7 voxels (sim agreement as with 1 voxel; a chord-scaled step
-                                       ///< changed grazing hits: sim p80 +3 mm)
+constexpr float kExitStep = 1.0f;      ///< ... sampled every voxel. A 2-voxel step (slightly faster casts)
+                                       ///< moved 1 % of hits by > 1 mm and the default localization ATE on the
+                                       ///< demo from 0.010 to 0.015 m; a chord-scaled step changed grazing hits
 constexpr int kMaxCells = 64;          ///< cells one search may visit (>= the reach above x sqrt(3))
 constexpr float kMidpointBelowCos = 0.3f;  ///< below this incidence cosine: entry/exit midpoint, validated
 
