@@ -221,10 +221,11 @@ Context::~Context() {
   if (instance_) vkDestroyInstance(instance_, nullptr);
 }
 
-std::uint32_t Context::findMemory(std::uint32_t bits, VkMemoryPropertyFlags want, VkMemoryPropertyFlags* got) const {
+std::uint32_t Context::findMemory(std::uint32_t bits, VkMemoryPropertyFlags want, VkMemoryPropertyFlags* got,
+                                  VkMemoryPropertyFlags avoid) const {
   for (std::uint32_t i = 0; i < mem_props_.memoryTypeCount; ++i) {
     const VkMemoryPropertyFlags f = mem_props_.memoryTypes[i].propertyFlags;
-    if ((bits & (1u << i)) && (f & want) == want) {
+    if ((bits & (1u << i)) && (f & want) == want && (f & avoid) == 0) {
       if (got) *got = f;
       return i;
     }
@@ -255,14 +256,8 @@ Buffer Context::createRaw(std::size_t bytes, bool host_visible) {
     // discrete GPU take a type that is not host-visible: a mapped BAR (ReBAR) type would make every
     // download an uncached read over PCIe; staging copies through cached host memory are faster.
     if (cpu_device_) type = findMemory(req.memoryTypeBits, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT | hv, &got);
-    for (std::uint32_t i = 0; type == UINT32_MAX && i < mem_props_.memoryTypeCount; ++i) {
-      const VkMemoryPropertyFlags f = mem_props_.memoryTypes[i].propertyFlags;
-      if ((req.memoryTypeBits & (1u << i)) && (f & VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT) &&
-          !(f & VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT)) {
-        type = i;
-        got = f;
-      }
-    }
+    if (type == UINT32_MAX)
+      type = findMemory(req.memoryTypeBits, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT, &got, VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT);
     if (type == UINT32_MAX) type = findMemory(req.memoryTypeBits, VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT, &got);
     if (type == UINT32_MAX) type = findMemory(req.memoryTypeBits, hv, &got);
   }

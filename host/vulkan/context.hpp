@@ -106,7 +106,9 @@ public:
 private:
   Context();
   friend class Buffer;
-  std::uint32_t findMemory(std::uint32_t type_bits, VkMemoryPropertyFlags want, VkMemoryPropertyFlags* got) const;
+  /// First memory type in type_bits with all `want` flags and none of `avoid`; UINT32_MAX if none.
+  std::uint32_t findMemory(std::uint32_t type_bits, VkMemoryPropertyFlags want, VkMemoryPropertyFlags* got,
+                           VkMemoryPropertyFlags avoid = 0) const;
   void copyBuffer(VkBuffer src, VkBuffer dst, std::size_t bytes, std::size_t src_off, std::size_t dst_off);
   Buffer createRaw(std::size_t bytes, bool host_visible);
   /// The reusable staging buffer, at least `bytes` large (hold mutex_ while using it).
