@@ -4,16 +4,17 @@
 #pragma once
 
 #include <cstdlib>
+#include <filesystem>
 #include <string>
 
 namespace vdbloc::bench {
 
-inline std::string dataDir() {
+inline std::filesystem::path dataDir() {
   if (const char* e = std::getenv("VDBLOC_DATA_DIR"); e && *e) return e;
   return VDBLOC_BENCH_DATA_DIR;
 }
 
-/// dataDir() + "/" + rel.
-inline std::string dataFile(const std::string& rel) { return dataDir() + "/" + rel; }
+/// dataDir() / rel, as a string.
+inline std::string dataFile(const std::string& rel) { return (dataDir() / rel).string(); }
 
 }  // namespace vdbloc::bench

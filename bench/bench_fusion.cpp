@@ -21,7 +21,7 @@
 using namespace vdbloc;
 
 namespace {
-std::string dataFile(const std::string& rel) { return vdbloc::bench::dataFile(rel); }
+using vdbloc::bench::dataFile;
 bool haveData(benchmark::State& st, const std::string& rel) {
   if (std::filesystem::exists(dataFile(rel))) return true;
   st.SkipWithError(("data missing: " + dataFile(rel)).c_str());

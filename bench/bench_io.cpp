@@ -19,7 +19,7 @@
 using namespace vdbloc;
 
 namespace {
-std::string dataFile(const char* rel) { return vdbloc::bench::dataFile(rel); }
+using vdbloc::bench::dataFile;
 bool haveData(benchmark::State& st, const std::string& f) {
   if (std::filesystem::exists(f)) return true;
   st.SkipWithError(("missing " + f).c_str());

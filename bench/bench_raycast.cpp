@@ -30,7 +30,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-fs::path dataDir() { return vdbloc::bench::dataDir(); }
+using vdbloc::bench::dataDir;
 
 struct BenchMap {
   LevelSetMap map;

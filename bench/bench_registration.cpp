@@ -31,7 +31,7 @@
 using namespace vdbloc;
 
 namespace {
-std::string dataPath(const std::string& rel) { return vdbloc::bench::dataFile(rel); }
+using vdbloc::bench::dataFile;
 
 struct Pair {
   PointCloud source, target;
@@ -51,10 +51,10 @@ PointCloud load(const std::string& p, double leaf) {
 const Pair& kitti() {
   static const Pair p = [] {
     Pair k;
-    if (!std::filesystem::exists(dataPath("kitti_pair/source.ply"))) return k;
-    k.source = load(dataPath("kitti_pair/source.ply"), 0.25);
-    k.target = load(dataPath("kitti_pair/target.ply"), 0.25);
-    std::ifstream f(dataPath("kitti_pair/T_target_source.txt"));
+    if (!std::filesystem::exists(dataFile("kitti_pair/source.ply"))) return k;
+    k.source = load(dataFile("kitti_pair/source.ply"), 0.25);
+    k.target = load(dataFile("kitti_pair/target.ply"), 0.25);
+    std::ifstream f(dataFile("kitti_pair/T_target_source.txt"));
     Eigen::Matrix4d M;
     for (int i = 0; i < 16; ++i) f >> M(i / 4, i % 4);
     k.T_gt = orthonormalized(M);
@@ -68,9 +68,9 @@ const Pair& kitti() {
 const Pair& room() {
   static const Pair p = [] {
     Pair k;
-    if (!std::filesystem::exists(dataPath("room_scans/room_scan1.pcd"))) return k;
-    k.source = load(dataPath("room_scans/room_scan2.pcd"), 0.2);
-    k.target = load(dataPath("room_scans/room_scan1.pcd"), 0.2);
+    if (!std::filesystem::exists(dataFile("room_scans/room_scan1.pcd"))) return k;
+    k.source = load(dataFile("room_scans/room_scan2.pcd"), 0.2);
+    k.target = load(dataFile("room_scans/room_scan1.pcd"), 0.2);
     k.init = poseFromXYZRPY(1.79387, 0.720047, 0, 0, 0, 0.6931);
     k.ok = true;
     return k;
