@@ -5,7 +5,11 @@
 #include <cub/device/device_select.cuh>
 #include <cuda_runtime.h>
 
+#include <array>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <utility>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -52,9 +56,22 @@ struct KernelOut {
   unsigned long long* hits;    // submap: hit counter
 };
 
-__global__ void castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid, kern::CastParams P, int mode,
-                           const kern::Rigid3f* poses, const float4* dirs, std::uint64_t n_rays, std::uint64_t n_total,
-                           float min_r, float max_r, KernelOut o) {
+/// Launch shapes of the cast kernel. Registers bound occupancy (the unbounded kernel takes ~150
+/// registers: 3 blocks of 128 per SM); the masks (kern::MarchMasks, device copies) replace the
+/// march's reads of leaf/lower node headers and leaf values by bit tests. Chosen at construction
+/// from VDBLOC_CUDA_RAYCAST ("threads=T,minblocks=B,masks=0|1"; docs/raycast.md) for experiments;
+/// the default is the fastest measured shape.
+struct LaunchShape {
+  int threads = 128, min_blocks = 0;
+};
+constexpr LaunchShape kShapes[] = {{128, 0}, {128, 4}, {128, 6}, {128, 8}, {256, 2}, {256, 3}, {256, 4}, {64, 8}, {64, 12}};
+
+// One kernel per method (Mode: kern::kCastShell or kCastNaive), so that each gets its own registers.
+template <int Threads, int MinBlocks, int Mode>
+__global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
+    castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid, kern::CastParams P, int /*mode*/,
+               const kern::Rigid3f* poses, const float4* dirs, std::uint64_t n_rays, std::uint64_t n_total,
+               float min_r, float max_r, kern::MarchMasks mm, KernelOut o) {
   const std::uint64_t i = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
   bool hit = false;
   if (i < n_total) {
@@ -65,7 +82,8 @@ __global__ void castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32G
     const float ds[3] = {d.x, d.y, d.z};
     kern::RayOut r;
     const bool want_mp = o.map_point != nullptr || o.flags != nullptr;
-    kern::castSensorRay(*grid, acc, want_mp ? &iacc : nullptr, P, mode, poses[p], ds, min_r, max_r, r);
+    kern::castSensorRay(*grid, acc, want_mp ? &iacc : nullptr, P, Mode, poses[p], ds, min_r, max_r, r,
+                        mm.leaf_neg ? &mm : nullptr);
     hit = r.hit != 0;
     if (o.hit) o.hit[i] = std::uint8_t(r.hit);
     if (o.range) o.range[i] = r.range;
@@ -80,6 +98,41 @@ __global__ void castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32G
     const unsigned mask = __ballot_sync(0xffffffffu, hit);
     if ((threadIdx.x & 31) == 0 && mask) atomicAdd(o.hits, (unsigned long long)__popc(mask));
   }
+}
+
+using CastKernelFn = void (*)(const nanovdb::FloatGrid*, const nanovdb::Int32Grid*, kern::CastParams, int,
+                              const kern::Rigid3f*, const float4*, std::uint64_t, std::uint64_t, float, float,
+                              kern::MarchMasks, KernelOut);
+template <int Mode, std::size_t... I>
+constexpr std::array<CastKernelFn, sizeof...(I)> castKernels(std::index_sequence<I...>) {
+  return {&castKernel<kShapes[I].threads, kShapes[I].min_blocks, Mode>...};
+}
+constexpr std::size_t kNumShapes = sizeof(kShapes) / sizeof(kShapes[0]);
+
+/// Parses VDBLOC_CUDA_RAYCAST; unknown shapes fall back to the default with a warning.
+struct Tuning {
+  std::size_t shape = 0;
+  bool masks = true;
+};
+Tuning readTuning() {
+  Tuning t;
+  const char* e = std::getenv("VDBLOC_CUDA_RAYCAST");
+  if (!e) return t;
+  int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, masks = 1;
+  const std::string s(e);
+  auto num = [&](const char* key, int& v) {
+    const auto at = s.find(key);
+    if (at != std::string::npos) v = std::atoi(s.c_str() + at + std::strlen(key));
+  };
+  num("threads=", threads);
+  num("minblocks=", minb);
+  num("masks=", masks);
+  t.masks = masks != 0;
+  bool found = false;
+  for (std::size_t k = 0; k < kNumShapes; ++k)
+    if (kShapes[k].threads == threads && kShapes[k].min_blocks == minb) t.shape = k, found = true;
+  if (!found) std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST: no kernel shape threads=%d minblocks=%d; using the default\n", threads, minb);
+  return t;
 }
 
 __global__ void iotaKernel(std::uint32_t* a, std::size_t n) {
@@ -97,6 +150,23 @@ public:
     igrid_.reserve(ib);
     check(cudaMemcpy(grid_.p, grid, gb, cudaMemcpyHostToDevice), "upload grid");
     check(cudaMemcpy(igrid_.p, igrid, ib, cudaMemcpyHostToDevice), "upload index grid");
+    if (tuning_.masks) {
+      // the march masks (host/raycast/virtual_scanner.cpp), with node pointers rebased to the device grid
+      MarchMaskStore ms;
+      buildMarchMasks(grid, ms);
+      if (ms.masks.leaf_neg) {
+        leaf_neg_.reserve(ms.leaf_neg.size() * 8);
+        lower_neg_.reserve(ms.lower_neg.size() * 8);
+        check(cudaMemcpy(leaf_neg_.p, ms.leaf_neg.data(), ms.leaf_neg.size() * 8, cudaMemcpyHostToDevice), "upload masks");
+        check(cudaMemcpy(lower_neg_.p, ms.lower_neg.data(), ms.lower_neg.size() * 8, cudaMemcpyHostToDevice), "upload masks");
+        const char* hb = static_cast<const char*>(grid);
+        char* db = grid_.as<char>();
+        mm_.leaf_neg = leaf_neg_.as<const std::uint64_t>();
+        mm_.lower_neg = lower_neg_.as<const std::uint64_t>();
+        mm_.first_leaf = db + (static_cast<const char*>(ms.masks.first_leaf) - hb);
+        mm_.first_lower = db + (static_cast<const char*>(ms.masks.first_lower) - hb);
+      }
+    }
     flags_.reserve(n_points_ > 0 ? n_points_ : 1);
     check(cudaMemset(flags_.p, 0, flags_.bytes), "cudaMemset");
     counter_.reserve(sizeof(unsigned long long) * 2);
@@ -125,11 +195,15 @@ public:
 
   void launch(const RayBatch& b, const KernelOut& o) {
     const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
-    const unsigned threads = 128;
+    static const auto shell = castKernels<kern::kCastShell>(std::make_index_sequence<kNumShapes>());
+    static const auto naive = castKernels<kern::kCastNaive>(std::make_index_sequence<kNumShapes>());
+    const auto& kernels = b.mode == kern::kCastNaive ? naive : shell;
+    const unsigned threads = unsigned(kShapes[tuning_.shape].threads);
     const std::uint64_t blocks = (n + threads - 1) / threads;
-    castKernel<<<unsigned(blocks), threads>>>(grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(),
-                                              b.params, b.mode, poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
-                                              b.n_rays, n, b.min_range, b.max_range, o);
+    kernels[tuning_.shape]<<<unsigned(blocks), threads>>>(grid_.as<const nanovdb::FloatGrid>(),
+                                                          igrid_.as<const nanovdb::Int32Grid>(), b.params, b.mode,
+                                                          poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
+                                                          b.n_rays, n, b.min_range, b.max_range, mm_, o);
     check(cudaGetLastError(), "castKernel launch");
   }
 
@@ -211,7 +285,10 @@ public:
   double lastKernelMs() const override { return last_kernel_ms_; }
 
 private:
+  Tuning tuning_ = readTuning();
   std::size_t n_points_;
+  kern::MarchMasks mm_;
+  DevBuf leaf_neg_, lower_neg_;
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
   std::vector<float> dirs_host_;
   cudaEvent_t ev0_ = nullptr, ev1_ = nullptr;

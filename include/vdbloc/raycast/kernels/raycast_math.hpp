@@ -43,6 +43,16 @@ constexpr float kExitStep = 1.0f;      ///< ... sampled every voxel. A 2-voxel s
 constexpr int kMaxCells = 64;          ///< cells one search may visit (>= the reach above x sqrt(3))
 constexpr float kMidpointBelowCos = 0.3f;  ///< below this incidence cosine: entry/exit midpoint, validated
 
+/// Calls f(std::integral_constant<int, a>) for a runtime axis a in {0, 1, 2}: per-axis arrays are
+/// then indexed by constants, so the GPU keeps them in registers (a runtime index puts the whole
+/// array in local memory). The arithmetic is unchanged.
+template <typename F>
+VDBLOC_HOSTDEV VDBLOC_INLINE void withAxis(int a, const F& f) {
+  if (a == 0) f(std::integral_constant<int, 0>());
+  else if (a == 1) f(std::integral_constant<int, 1>());
+  else f(std::integral_constant<int, 2>());
+}
+
 /// Clips the index-space ray o + t d (|d| = 1) to the box [lo, hi + 1]. Returns false if empty.
 VDBLOC_HOSTDEV VDBLOC_INLINE bool clipToBox(const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, const int* lo,
                                             const int* hi, float& t0, float& t1) {
@@ -100,12 +110,13 @@ struct RayCell {
   int ax_in, ax_out;
 
   VDBLOC_HOSTDEV VDBLOC_INLINE void minmax() {
+    const float l01 = lo[1] > lo[0] ? lo[1] : lo[0], h01 = hi[1] < hi[0] ? hi[1] : hi[0];
     ax_in = lo[1] > lo[0] ? 1 : 0;
-    ax_in = lo[2] > lo[ax_in] ? 2 : ax_in;
+    ax_in = lo[2] > l01 ? 2 : ax_in;
     ax_out = hi[1] < hi[0] ? 1 : 0;
-    ax_out = hi[2] < hi[ax_out] ? 2 : ax_out;
-    t_in = lo[ax_in];
-    t_out = hi[ax_out];
+    ax_out = hi[2] < h01 ? 2 : ax_out;
+    t_in = lo[2] > l01 ? lo[2] : l01;
+    t_out = hi[2] < h01 ? hi[2] : h01;
   }
   template <typename AccT>
   VDBLOC_HOSTDEV VDBLOC_INLINE void load(const AccT& acc, const IndexRay& R, int i, int j, int k) {
@@ -129,15 +140,17 @@ struct RayCell {
   template <typename AccT>
   VDBLOC_HOSTDEV VDBLOC_INLINE void step(const AccT& acc, const IndexRay& R, int dir) {
     if (dir > 0) {
-      const int a = ax_out;
-      x[a] += R.s[a];
-      lo[a] = hi[a];
-      hi[a] = R.cross(a, x[a] + (R.s[a] > 0 ? 1 : 0));
+      withAxis(ax_out, [&](auto a) {
+        x[a] += R.s[a];
+        lo[a] = hi[a];
+        hi[a] = R.cross(a, x[a] + (R.s[a] > 0 ? 1 : 0));
+      });
     } else {
-      const int a = ax_in;
-      x[a] -= R.s[a];
-      hi[a] = lo[a];
-      lo[a] = R.cross(a, x[a] + (R.s[a] < 0 ? 1 : 0));
+      withAxis(ax_in, [&](auto a) {
+        x[a] -= R.s[a];
+        hi[a] = lo[a];
+        lo[a] = R.cross(a, x[a] + (R.s[a] < 0 ? 1 : 0));
+      });
     }
     minmax();
     loadCorners(acc, x[0], x[1], x[2], v);
@@ -485,11 +498,15 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
         }
         if (!(t <= t1)) return false;
         const int q = a == 0 ? x : (a == 1 ? y : z);
-        if ((q >> 3) != C[a]) {
-          C[a] = q >> 3;
-          tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
-          break;
-        }
+        bool left = false;
+        withAxis(a, [&](auto A) {
+          if ((q >> 3) != C[A]) {
+            C[A] = q >> 3;
+            tc[A] = crossAt(o, inv, A, (C[A] + (s[A] > 0 ? 1 : 0)) * 8);
+            left = true;
+          }
+        });
+        if (left) break;
       }
       c[0] = x;
       c[1] = y;
@@ -504,12 +521,16 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
       const int l0 = C[0] >> 4, l1 = C[1] >> 4, l2 = C[2] >> 4;  // the lower node (16^3 cells)
       while (true) {
         const int a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
-        t = tc[a];
+        t = a == 0 ? tc[0] : (a == 1 ? tc[1] : tc[2]);
         if (!(t <= t1)) return false;
-        C[a] += s[a];
-        tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
+        bool left = false;
+        withAxis(a, [&](auto A) {
+          C[A] += s[A];
+          tc[A] = crossAt(o, inv, A, (C[A] + (s[A] > 0 ? 1 : 0)) * 8);
+          left = (C[A] >> 4) != (A == 0 ? l0 : (A == 1 ? l1 : l2));
+        });
         entry_axis = a;
-        if ((C[a] >> 4) != (a == 0 ? l0 : (a == 1 ? l1 : l2))) break;  // left the lower node
+        if (left) break;  // left the lower node
         const nanovdb::Coord q(C[0] * 8, C[1] * 8, C[2] * 8);
         if (lo_mask) {
           if (maskBit(lo_mask, lo->CoordToOffset(q))) break;  // a leaf that may hold the shell
