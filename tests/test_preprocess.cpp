@@ -10,6 +10,7 @@
 #include <tuple>
 #include <vector>
 
+#include "localization_scene.hpp"
 #include "preprocess_clouds.hpp"
 #include "test_support.hpp"
 #include "vdbloc/core/errors.hpp"
@@ -17,6 +18,7 @@
 #include "vdbloc/core/kernels/voxel_math.hpp"
 #include "vdbloc/core/preprocess.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
+#include "vdbloc/localization/localizer.hpp"
 
 using namespace vdbloc;
 
@@ -194,4 +196,26 @@ TEST(ScanPreprocessor, CudaWithoutDeviceIsUnavailable) {
   EXPECT_THROW(ScanPreprocessor{Backend::Cuda}, BackendUnavailable);
   EXPECT_THROW(preprocessScan(PointCloud{}, 0.5, 80.0, 0.25, Backend::Cuda), BackendUnavailable);
   EXPECT_EQ(ScanPreprocessor(Backend::Auto).backend(), Backend::Cpu);
+}
+
+// The localizer's step 2 on the CPU is the reference (tests/gpu/test_preprocess_cuda.cpp checks
+// the same with backend cuda on an OS0-128).
+TEST(ScanPreprocessor, LocalizerStepMatchesTheReference) {
+  test::RoomScene scene;
+  const SensorModel sensor = SensorModel::preset("vlp16");
+  auto map = std::make_shared<LocalizationMap>(LocalizationMap::fromPoints(scene.mapCloud(0.1), true, 0.1));
+  LocalizerConfig cfg;
+  Localizer loc(map, sensor, cfg);
+  std::mt19937 rng(4);
+  const int n = 4;
+  loc.setInitialPose(test::roomPath(0.0));
+  for (int k = 0; k < n; ++k) {
+    const Pose3 gt = test::roomPath(0.1 * k / (n - 1));
+    PointCloud scan = scene.scan(sensor, gt, rng, 0.01, 1);
+    scan.stamp = 0.1 * k;
+    const auto r = loc.process(scan, gt);
+    EXPECT_EQ(r.scan_points, reference(scan, cfg.scan_min_range_m, cfg.scan_max_range_m, cfg.scan_voxel_m).size()) << "scan " << k;
+    EXPECT_EQ(r.status, LocalizationStatus::Ok) << "scan " << k;
+    EXPECT_LT((r.T_world_lidar.translation() - gt.translation()).norm(), 0.05) << "scan " << k;
+  }
 }

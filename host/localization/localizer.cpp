@@ -12,6 +12,7 @@
 #include "localization/search.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/core/filters.hpp"
+#include "vdbloc/core/preprocess.hpp"
 #include "vdbloc/map/level_set_map.hpp"
 #include "vdbloc/raycast/virtual_scanner.hpp"
 #include "vdbloc/registration/level_set_field.hpp"
@@ -53,6 +54,7 @@ struct Localizer::Impl {
   Registration reg;
   std::unique_ptr<VirtualScanner> scanner;  // strided sensor; castRays for the search
   PointCloud map_ds;                        // map points downsampled (radius / whole submaps)
+  std::unique_ptr<ScanPreprocessor> cuda_pre;  // backend cuda: step 2 on the device (else the CPU calls below)
 
   // --- bounded state
   bool initialized = false;
@@ -91,6 +93,7 @@ struct Localizer::Impl {
       scanner = std::make_unique<VirtualScanner>(*map->level_set, strided(sensor, cfg.raycast_beam_stride, cfg.raycast_column_stride),
                                                  cfg.backend);
     }
+    if (resolveBackend(cfg.backend) == Backend::Cuda) cuda_pre = std::make_unique<ScanPreprocessor>(Backend::Cuda);
     map_ds = cfg.map_voxel_m > 0 ? voxelDownsample(map->points, cfg.map_voxel_m) : map->points;
     if (cfg.registration.method == RegistrationMethod::Direct) {
       reg.setTarget(std::make_shared<LevelSetDistanceField>(*map->level_set));
@@ -473,10 +476,16 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
   out.T_world_lidar_predicted = T_pred;
   ms["predict"] = msSince(t);
 
-  // 2. preprocess: range filter (drops NaN too), voxel downsampling
+  // 2. preprocess: range filter (drops NaN too), voxel downsampling (backend cuda: both on the
+  //    device, same result; `filtered` is then made only if a recovery needs it)
   t = Clock::now();
-  const PointCloud filtered = scan.empty() ? PointCloud{} : rangeFilter(scan, s.cfg.scan_min_range_m, s.cfg.scan_max_range_m);
-  const PointCloud src = (s.cfg.scan_voxel_m > 0 && !filtered.empty()) ? voxelDownsample(filtered, s.cfg.scan_voxel_m) : filtered;
+  PointCloud filtered, src;
+  if (s.cuda_pre) {
+    src = s.cuda_pre->process(scan, {s.cfg.scan_min_range_m, s.cfg.scan_max_range_m, s.cfg.scan_voxel_m});
+  } else {
+    filtered = scan.empty() ? PointCloud{} : rangeFilter(scan, s.cfg.scan_min_range_m, s.cfg.scan_max_range_m);
+    src = (s.cfg.scan_voxel_m > 0 && !filtered.empty()) ? voxelDownsample(filtered, s.cfg.scan_voxel_m) : filtered;
+  }
   out.scan_points = src.size();
   ms["preprocess"] = msSince(t);
 
@@ -577,6 +586,7 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
       }
       Impl::Fit fit;
       const bool relaxed = s.cfg.recovery_fit_margin > 0 && s.failed_attempts >= s.cfg.recovery_relax_attempts;
+      if (s.cuda_pre) filtered = rangeFilter(scan, s.cfg.scan_min_range_m, s.cfg.scan_max_range_m);
       auto found = s.relocalize(filtered, src, centers, s.search_level, extra, &out.candidates_scored, &fit);
       if (found) {
         s.accept(found->T_target_source, found->covariance, scan.stamp);
