@@ -5,6 +5,7 @@
 #include <cub/device/device_select.cuh>
 #include <cuda_runtime.h>
 
+#include <algorithm>
 #include <array>
 #include <cstdio>
 #include <cstdlib>
@@ -56,56 +57,83 @@ struct KernelOut {
   unsigned long long* hits;    // submap: hit counter
 };
 
-/// Launch shapes of the cast kernel. Registers bound occupancy (the unbounded kernel takes ~150
-/// registers: 3 blocks of 128 per SM); the masks (kern::MarchMasks, device copies) replace the
-/// march's reads of leaf/lower node headers and leaf values by bit tests. Chosen at construction
-/// from VDBLOC_CUDA_RAYCAST ("threads=T,minblocks=B,masks=0|1"; docs/raycast.md) for experiments;
-/// the default is the fastest measured shape.
+/// Launch shapes of the cast kernel. Registers bound occupancy (the unbounded refined kernel takes
+/// ~160 registers: 3 blocks of 128 per SM); the masks (kern::MarchMasks, device copies) replace the
+/// march's reads of leaf/lower node headers and leaf values by bit tests; persistent threads take
+/// rays from a global counter until none is left, so a lane whose ray is done does not idle until
+/// the slowest ray of its warp is (per-ray cost is skewed: on hdl_map the refined cast of the
+/// slowest rays is ~100x the median, one such ray per warp held 32 lanes). Which ray a thread
+/// casts changes nothing in the result (each ray writes its own slot). Chosen at construction from
+/// VDBLOC_CUDA_RAYCAST ("threads=T,minblocks=B,masks=0|1,persist=0|1"; docs/raycast.md) for
+/// experiments; the default is the fastest measured shape.
 struct LaunchShape {
   int threads = 128, min_blocks = 0;
 };
-constexpr LaunchShape kShapes[] = {{128, 0}, {128, 4}, {128, 6}, {128, 8}, {256, 2}, {256, 3}, {256, 4}, {64, 8}, {64, 12}};
+constexpr LaunchShape kShapes[] = {{128, 0}, {128, 4}, {128, 6}, {256, 2}, {256, 3}, {64, 8}};
 
-// One kernel per method (Mode: kern::kCastShell or kCastNaive), so that each gets its own registers.
-template <int Threads, int MinBlocks, int Mode>
-__global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
-    castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid, kern::CastParams P, int /*mode*/,
-               const kern::Rigid3f* poses, const float4* dirs, std::uint64_t n_rays, std::uint64_t n_total,
-               float min_r, float max_r, kern::MarchMasks mm, KernelOut o) {
-  const std::uint64_t i = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
-  bool hit = false;
-  if (i < n_total) {
-    const std::uint64_t p = i / n_rays, k = i - p * n_rays;
-    auto acc = grid->getAccessor();
-    auto iacc = igrid->getAccessor();
-    const float4 d = dirs[k];
-    const float ds[3] = {d.x, d.y, d.z};
-    kern::RayOut r;
-    const bool want_mp = o.map_point != nullptr || o.flags != nullptr;
-    kern::castSensorRay(*grid, acc, want_mp ? &iacc : nullptr, P, Mode, poses[p], ds, min_r, max_r, r,
-                        mm.leaf_neg ? &mm : nullptr);
-    hit = r.hit != 0;
-    if (o.hit) o.hit[i] = std::uint8_t(r.hit);
-    if (o.range) o.range[i] = r.range;
-    const float w = r.hit ? 1.f : 0.f;
-    if (o.p_sensor) o.p_sensor[i] = make_float4(r.p_sensor[0], r.p_sensor[1], r.p_sensor[2], w);
-    if (o.p_map) o.p_map[i] = make_float4(r.p_map[0], r.p_map[1], r.p_map[2], w);
-    if (o.normal) o.normal[i] = make_float4(r.n_map[0], r.n_map[1], r.n_map[2], 0.f);
-    if (o.map_point) o.map_point[i] = r.map_point;
-    if (o.flags && r.hit && r.map_point >= 0) o.flags[r.map_point] = 1;  // benign race: all write 1
-  }
-  if (o.hits) {
-    const unsigned mask = __ballot_sync(0xffffffffu, hit);
-    if ((threadIdx.x & 31) == 0 && mask) atomicAdd(o.hits, (unsigned long long)__popc(mask));
-  }
+/// One ray (flat index i over poses x rays); returns 1 on a hit.
+template <int Mode>
+__device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid,
+                                       const kern::CastParams& P, const kern::Rigid3f* poses, const float4* dirs,
+                                       std::uint64_t n_rays, std::uint64_t i, float min_r, float max_r,
+                                       const kern::MarchMasks& mm, const KernelOut& o) {
+  const std::uint64_t p = i / n_rays, k = i - p * n_rays;
+  auto acc = grid->getAccessor();
+  auto iacc = igrid->getAccessor();
+  const float4 d = dirs[k];
+  const float ds[3] = {d.x, d.y, d.z};
+  kern::RayOut r;
+  const bool want_mp = o.map_point != nullptr || o.flags != nullptr;
+  kern::castSensorRay(*grid, acc, want_mp ? &iacc : nullptr, P, Mode, poses[p], ds, min_r, max_r, r,
+                      mm.leaf_neg ? &mm : nullptr);
+  if (o.hit) o.hit[i] = std::uint8_t(r.hit);
+  if (o.range) o.range[i] = r.range;
+  const float w = r.hit ? 1.f : 0.f;
+  if (o.p_sensor) o.p_sensor[i] = make_float4(r.p_sensor[0], r.p_sensor[1], r.p_sensor[2], w);
+  if (o.p_map) o.p_map[i] = make_float4(r.p_map[0], r.p_map[1], r.p_map[2], w);
+  if (o.normal) o.normal[i] = make_float4(r.n_map[0], r.n_map[1], r.n_map[2], 0.f);
+  if (o.map_point) o.map_point[i] = r.map_point;
+  if (o.flags && r.hit && r.map_point >= 0) o.flags[r.map_point] = 1;  // benign race: all write 1
+  return r.hit != 0 ? 1 : 0;
 }
 
-using CastKernelFn = void (*)(const nanovdb::FloatGrid*, const nanovdb::Int32Grid*, kern::CastParams, int,
+// One kernel per method (Mode: kern::kCastShell or kCastNaive), so that each gets its own registers.
+template <int Threads, int MinBlocks, int Mode, bool Persistent>
+__global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
+    castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid, kern::CastParams P,
+               const kern::Rigid3f* poses, const float4* dirs, std::uint64_t n_rays, std::uint64_t n_total,
+               float min_r, float max_r, kern::MarchMasks mm, KernelOut o, unsigned long long* next) {
+  unsigned long long hits = 0;
+  if (!Persistent) {
+    const std::uint64_t i = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
+    if (i < n_total) hits = castOne<Mode>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
+    if (o.hits) {
+      const unsigned mask = __ballot_sync(0xffffffffu, hits != 0);
+      if ((threadIdx.x & 31) == 0 && mask) atomicAdd(o.hits, (unsigned long long)__popc(mask));
+    }
+    return;
+  }
+  // persistent: the lanes that are free together take consecutive rays with one atomic
+  const unsigned lane = threadIdx.x & 31u;
+  while (true) {
+    const unsigned m = __activemask();
+    const int leader = __ffs(m) - 1;
+    unsigned long long base = 0;
+    if (int(lane) == leader) base = atomicAdd(next, (unsigned long long)__popc(m));
+    base = __shfl_sync(m, base, leader);
+    const std::uint64_t i = base + __popc(m & ((1u << lane) - 1u));
+    if (i >= n_total) break;
+    hits += castOne<Mode>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
+  }
+  if (o.hits && hits) atomicAdd(o.hits, hits);
+}
+
+using CastKernelFn = void (*)(const nanovdb::FloatGrid*, const nanovdb::Int32Grid*, kern::CastParams,
                               const kern::Rigid3f*, const float4*, std::uint64_t, std::uint64_t, float, float,
-                              kern::MarchMasks, KernelOut);
-template <int Mode, std::size_t... I>
+                              kern::MarchMasks, KernelOut, unsigned long long*);
+template <int Mode, bool Persistent, std::size_t... I>
 constexpr std::array<CastKernelFn, sizeof...(I)> castKernels(std::index_sequence<I...>) {
-  return {&castKernel<kShapes[I].threads, kShapes[I].min_blocks, Mode>...};
+  return {&castKernel<kShapes[I].threads, kShapes[I].min_blocks, Mode, Persistent>...};
 }
 constexpr std::size_t kNumShapes = sizeof(kShapes) / sizeof(kShapes[0]);
 
@@ -113,12 +141,13 @@ constexpr std::size_t kNumShapes = sizeof(kShapes) / sizeof(kShapes[0]);
 struct Tuning {
   std::size_t shape = 0;
   bool masks = true;
+  bool persist = true;
 };
 Tuning readTuning() {
   Tuning t;
   const char* e = std::getenv("VDBLOC_CUDA_RAYCAST");
   if (!e) return t;
-  int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, masks = 1;
+  int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, masks = t.masks, persist = t.persist;
   const std::string s(e);
   auto num = [&](const char* key, int& v) {
     const auto at = s.find(key);
@@ -127,7 +156,9 @@ Tuning readTuning() {
   num("threads=", threads);
   num("minblocks=", minb);
   num("masks=", masks);
+  num("persist=", persist);
   t.masks = masks != 0;
+  t.persist = persist != 0;
   bool found = false;
   for (std::size_t k = 0; k < kNumShapes; ++k)
     if (kShapes[k].threads == threads && kShapes[k].min_blocks == minb) t.shape = k, found = true;
@@ -170,6 +201,10 @@ public:
     flags_.reserve(n_points_ > 0 ? n_points_ : 1);
     check(cudaMemset(flags_.p, 0, flags_.bytes), "cudaMemset");
     counter_.reserve(sizeof(unsigned long long) * 2);
+    next_.reserve(sizeof(unsigned long long));
+    int dev = 0;
+    check(cudaGetDevice(&dev), "cudaGetDevice");
+    check(cudaDeviceGetAttribute(&sms_, cudaDevAttrMultiProcessorCount, dev), "cudaDeviceGetAttribute");
     iota_.reserve((n_points_ > 0 ? n_points_ : 1) * sizeof(std::uint32_t));
     if (n_points_ > 0) iotaKernel<<<unsigned((n_points_ + 255) / 256), 256>>>(iota_.as<std::uint32_t>(), n_points_);
     check(cudaGetLastError(), "iotaKernel launch");
@@ -195,15 +230,25 @@ public:
 
   void launch(const RayBatch& b, const KernelOut& o) {
     const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
-    static const auto shell = castKernels<kern::kCastShell>(std::make_index_sequence<kNumShapes>());
-    static const auto naive = castKernels<kern::kCastNaive>(std::make_index_sequence<kNumShapes>());
-    const auto& kernels = b.mode == kern::kCastNaive ? naive : shell;
-    const unsigned threads = unsigned(kShapes[tuning_.shape].threads);
-    const std::uint64_t blocks = (n + threads - 1) / threads;
-    kernels[tuning_.shape]<<<unsigned(blocks), threads>>>(grid_.as<const nanovdb::FloatGrid>(),
-                                                          igrid_.as<const nanovdb::Int32Grid>(), b.params, b.mode,
-                                                          poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
-                                                          b.n_rays, n, b.min_range, b.max_range, mm_, o);
+    // the naive baseline runs as plain NanoVDB code would: one ray per thread, no masks
+    static const auto shell = castKernels<kern::kCastShell, false>(std::make_index_sequence<kNumShapes>());
+    static const auto shell_p = castKernels<kern::kCastShell, true>(std::make_index_sequence<kNumShapes>());
+    static const auto naive = castKernels<kern::kCastNaive, false>(std::make_index_sequence<kNumShapes>());
+    const bool naive_mode = b.mode == kern::kCastNaive, persist = tuning_.persist && !naive_mode;
+    const CastKernelFn fn = (naive_mode ? naive : (persist ? shell_p : shell))[tuning_.shape];
+    const int threads = kShapes[tuning_.shape].threads;
+    std::uint64_t blocks = (n + threads - 1) / threads;
+    if (persist) {
+      int per_sm = 0;
+      check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, fn, threads, 0), "occupancy");
+      blocks = std::min<std::uint64_t>(blocks, std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_));
+      check(cudaMemsetAsync(next_.p, 0, sizeof(unsigned long long)), "cudaMemset");
+    }
+    const kern::MarchMasks mm = naive_mode ? kern::MarchMasks() : mm_;
+    fn<<<unsigned(blocks), unsigned(threads)>>>(grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(),
+                                                b.params, poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
+                                                b.n_rays, n, b.min_range, b.max_range, mm, o,
+                                                next_.as<unsigned long long>());
     check(cudaGetLastError(), "castKernel launch");
   }
 
@@ -288,7 +333,8 @@ private:
   Tuning tuning_ = readTuning();
   std::size_t n_points_;
   kern::MarchMasks mm_;
-  DevBuf leaf_neg_, lower_neg_;
+  DevBuf leaf_neg_, lower_neg_, next_;
+  int sms_ = 1;
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
   std::vector<float> dirs_host_;
   cudaEvent_t ev0_ = nullptr, ev1_ = nullptr;
