@@ -3,7 +3,10 @@
 // every kernel, the download and the copy into the output cloud (wall time per scan).
 //   build/bench/vdbloc_bench --benchmark_filter='BM_Preprocess'
 #include <benchmark/benchmark.h>
+#include <pcl/filters/voxel_grid.h>
+#include <pcl/point_types.h>
 
+#include <cmath>
 #include <random>
 
 #include "../tests/localization_scene.hpp"
@@ -67,8 +70,34 @@ void BM_PreprocessOneShot(benchmark::State& st, Backend b) {
   }
 }
 
+/// Peer: the same range filter (a loop, as in vdbloc's CPU path) into a pcl::PointXYZ cloud, then
+/// pcl::VoxelGrid at 0.25 m (centroids too; its own output order). Single-threaded, as PCL's filter is.
+void BM_PreprocessPcl(benchmark::State& st) {
+  static const PointCloud scan = test::os0LikeScan(1, false);
+  std::size_t out_points = 0;
+  for (auto _ : st) {
+    pcl::PointCloud<pcl::PointXYZ>::Ptr kept(new pcl::PointCloud<pcl::PointXYZ>);
+    kept->reserve(scan.size());
+    for (const auto& p : scan.points) {
+      if (!std::isfinite(p.x()) || !std::isfinite(p.y()) || !std::isfinite(p.z())) continue;
+      const double r2 = p.head<3>().cast<double>().squaredNorm();
+      if (r2 >= 0.25 && r2 <= 6400.0) kept->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+    }
+    pcl::VoxelGrid<pcl::PointXYZ> vg;
+    vg.setInputCloud(kept);
+    vg.setLeafSize(0.25f, 0.25f, 0.25f);
+    pcl::PointCloud<pcl::PointXYZ> out;
+    vg.filter(out);
+    out_points = out.size();
+    benchmark::DoNotOptimize(out.points.data());
+  }
+  st.counters["in_points"] = double(scan.size());
+  st.counters["out_points"] = double(out_points);
+}
+
 }  // namespace
 
+BENCHMARK(BM_PreprocessPcl)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Preprocess, cpu, Backend::Cpu)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Preprocess, cuda, Backend::Cuda)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_PreprocessLocScan, cpu, Backend::Cpu)->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -219,3 +219,15 @@ TEST(ScanPreprocessor, LocalizerStepMatchesTheReference) {
     EXPECT_LT((r.T_world_lidar.translation() - gt.translation()).norm(), 0.05) << "scan " << k;
   }
 }
+
+TEST(ScanPreprocessor, LocalizerWithCudaWithoutDeviceIsUnavailable) {
+  if (cudaStatus().available) GTEST_SKIP() << "a CUDA device answers";
+  test::RoomScene scene;
+  auto map = std::make_shared<LocalizationMap>(LocalizationMap::fromPoints(scene.mapCloud(0.2), false, 0.2));
+  LocalizerConfig cfg;
+  cfg.submap = SubmapMode::Radius;  // no level set: the scan preprocessing is what asks for the device
+  cfg.backend = Backend::Cuda;
+  EXPECT_THROW(Localizer(map, SensorModel::preset("vlp16"), cfg), BackendUnavailable);
+  cfg.backend = Backend::Auto;  // no CUDA device: the CPU path
+  EXPECT_NO_THROW(Localizer(map, SensorModel::preset("vlp16"), cfg));
+}

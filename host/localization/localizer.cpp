@@ -93,7 +93,8 @@ struct Localizer::Impl {
       scanner = std::make_unique<VirtualScanner>(*map->level_set, strided(sensor, cfg.raycast_beam_stride, cfg.raycast_column_stride),
                                                  cfg.backend);
     }
-    if (resolveBackend(cfg.backend) == Backend::Cuda) cuda_pre = std::make_unique<ScanPreprocessor>(Backend::Cuda);
+    if (cfg.backend == Backend::Cuda || (cfg.backend == Backend::Auto && resolveBackend(Backend::Auto) == Backend::Cuda))
+      cuda_pre = std::make_unique<ScanPreprocessor>(Backend::Cuda);  // BackendUnavailable for an explicit cuda without a device
     map_ds = cfg.map_voxel_m > 0 ? voxelDownsample(map->points, cfg.map_voxel_m) : map->points;
     if (cfg.registration.method == RegistrationMethod::Direct) {
       reg.setTarget(std::make_shared<LevelSetDistanceField>(*map->level_set));

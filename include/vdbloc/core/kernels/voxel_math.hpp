@@ -125,25 +125,78 @@ struct VoxelRunSink {
   std::uint16_t* ring = nullptr;
 };
 
+#if defined(__CUDA_ARCH__)
+#define VDBLOC_VOXEL_UNROLL _Pragma("unroll")
+#else
+#define VDBLOC_VOXEL_UNROLL
+#endif
+
+/// Points per batch of reduceVoxelRun: the batch's loads are issued together (memory-level
+/// parallelism for one GPU thread walking a long run), the sums still add one point after the other.
+constexpr std::uint32_t kVoxelRunBatch = 8;
+
 /// Output point j from the points order[b..e) of one voxel (input indices ascending): centroid,
 /// mean intensity and time offset (double sums in input order, like voxelDownsample), normal sum
 /// re-normalised (zero when it cancels), ring of the first point.
 VDBLOC_HOSTDEV VDBLOC_INLINE void reduceVoxelRun(const VoxelRunSource& in, const std::uint32_t* order, std::uint32_t b,
                                                  std::uint32_t e, const VoxelRunSink& out, std::uint32_t j) {
+  constexpr std::uint32_t B = kVoxelRunBatch;
   double sx = 0, sy = 0, sz = 0, si = 0, st = 0, nx = 0, ny = 0, nz = 0;
-  for (std::uint32_t k = b; k < e; ++k) {
-    const std::uint32_t i = order[k];
-    const float* p = in.xyzw + 4 * std::size_t(i);
-    sx = addRn(sx, double(p[0]));
-    sy = addRn(sy, double(p[1]));
-    sz = addRn(sz, double(p[2]));
-    if (in.intensity) si = addRn(si, double(in.intensity[i]));
-    if (in.time_offset) st = addRn(st, double(in.time_offset[i]));
+  for (std::uint32_t k0 = b; k0 < e; k0 += B) {
+    const std::uint32_t m = e - k0 < B ? e - k0 : B;  // points in this batch (1..B)
+    std::uint32_t id[B];
+    float px[B], py[B], pz[B];
+    // Loads first (past the run's end: the last point again, never used), then the sums in order.
+    VDBLOC_VOXEL_UNROLL
+    for (std::uint32_t t = 0; t < B; ++t) id[t] = order[k0 + (t < m ? t : m - 1)];
+    VDBLOC_VOXEL_UNROLL
+    for (std::uint32_t t = 0; t < B; ++t) {
+      const float* p = in.xyzw + 4 * std::size_t(id[t]);
+#if defined(__CUDA_ARCH__)
+      const float4 q = *reinterpret_cast<const float4*>(p);
+      px[t] = q.x, py[t] = q.y, pz[t] = q.z;
+#else
+      px[t] = p[0], py[t] = p[1], pz[t] = p[2];
+#endif
+    }
+    VDBLOC_VOXEL_UNROLL
+    for (std::uint32_t t = 0; t < B; ++t) {
+      if (t < m) {
+        sx = addRn(sx, double(px[t]));
+        sy = addRn(sy, double(py[t]));
+        sz = addRn(sz, double(pz[t]));
+      }
+    }
+    if (in.intensity) {
+      float v[B];
+      VDBLOC_VOXEL_UNROLL
+      for (std::uint32_t t = 0; t < B; ++t) v[t] = in.intensity[id[t]];
+      VDBLOC_VOXEL_UNROLL
+      for (std::uint32_t t = 0; t < B; ++t)
+        if (t < m) si = addRn(si, double(v[t]));
+    }
+    if (in.time_offset) {
+      float v[B];
+      VDBLOC_VOXEL_UNROLL
+      for (std::uint32_t t = 0; t < B; ++t) v[t] = in.time_offset[id[t]];
+      VDBLOC_VOXEL_UNROLL
+      for (std::uint32_t t = 0; t < B; ++t)
+        if (t < m) st = addRn(st, double(v[t]));
+    }
     if (in.normals) {
-      const float* q = in.normals + 4 * std::size_t(i);
-      nx = addRn(nx, double(q[0]));
-      ny = addRn(ny, double(q[1]));
-      nz = addRn(nz, double(q[2]));
+      VDBLOC_VOXEL_UNROLL
+      for (std::uint32_t t = 0; t < B; ++t) {
+        const float* q = in.normals + 4 * std::size_t(id[t]);
+        px[t] = q[0], py[t] = q[1], pz[t] = q[2];
+      }
+      VDBLOC_VOXEL_UNROLL
+      for (std::uint32_t t = 0; t < B; ++t) {
+        if (t < m) {
+          nx = addRn(nx, double(px[t]));
+          ny = addRn(ny, double(py[t]));
+          nz = addRn(nz, double(pz[t]));
+        }
+      }
     }
   }
   const double cnt = double(e - b);
