@@ -35,14 +35,34 @@ public:
   /// with the level's precomputed neighbourhood lists.
   virtual kern::LinearSystem<double> ndtLinearize(int level, const Pose3& T, bool hessian) = 0;
   /// Fused nearest neighbour + ICP/plane/GICP factor + reduction on the device (mode 0 icp,
-  /// 1 point-to-plane, 2 GICP; GICP needs setSourceCovariances). Fills corr. Only backends that
+  /// 1 point-to-plane, 2 GICP; GICP needs setSourceCovariances or computeSourceCovariances). The
+  /// correspondences stay on the device (lastCorrespondences downloads them). Only backends that
   /// return true from hasFusedLinearize() implement it.
   virtual bool hasFusedLinearize() const { return false; }
   virtual void setSourceCovariances(const std::vector<Eigen::Matrix3d>&) {}
   virtual kern::LinearSystem<double> icpLinearize(int /*mode*/, const Pose3& /*T*/, double /*max_dist*/, int /*robust*/,
-                                                  double /*scale*/, std::vector<int>& /*corr*/) {
+                                                  double /*scale*/) {
     return {};
   }
+  /// Correspondences of the last icpLinearize (target index or -1 per source point).
+  virtual void lastCorrespondences(std::vector<int>& corr) { corr.clear(); }
+  /// GICP covariances of the source computed on the device: the exact k nearest source points of
+  /// each source point (itself included, as the CPU kd-tree), kern::neighborCovariance with plane
+  /// regularisation eps; kept resident for icpLinearize. false: not available on this backend
+  /// (the caller computes them on the CPU and calls setSourceCovariances).
+  virtual bool computeSourceCovariances(int /*k*/, double /*eps*/) { return false; }
+  /// Downloads the source covariances in use (tests).
+  virtual void sourceCovariances(std::vector<Eigen::Matrix3d>& c) { c.clear(); }
+  /// NDT report at T on the device: the Gauss-Newton point-to-distribution system over the
+  /// containing voxels (ndtGaussNewtonCpu's math) and the geometric point-to-plane information
+  /// (voxel normals) of the same points. false: not available (the caller does it on the CPU).
+  virtual bool ndtReport(int /*level*/, const Pose3& /*T*/, kern::LinearSystem<double>& /*gn*/,
+                         Eigen::Matrix<double, 6, 6>& /*H_geo*/) {
+    return false;
+  }
+  /// Geometric point-to-plane information sum J^T n n^T J at T over the correspondences of the
+  /// last icpLinearize (target normals). false: not available.
+  virtual bool icpGeometricInformation(const Pose3& /*T*/, Eigen::Matrix<double, 6, 6>& /*H_geo*/) { return false; }
 };
 
 /// Uploads the target. Throws BackendUnavailable when the backend is not built.

@@ -465,17 +465,6 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     for (const auto& p : src) rr += p.head<3>().cast<double>().squaredNorm();
     const double rot_scale = std::max(std::sqrt(rr / double(n)), 1e-3);
 
-    // ---- source-side structures
-    const auto t_src = Clock::now();
-    std::vector<Eigen::Matrix3d> src_cov;
-    if (m == RegistrationMethod::Gicp) {
-      KdTree st;
-      st.build(src.data(), n);
-      estimateCovariances(src, st, std::min<int>(s.num_neighbors, static_cast<int>(n)), s.gicp_plane_epsilon,
-                          &src_cov, nullptr);
-    }
-    res.milliseconds["source"] = msSince(t_src);
-
     const int robust = static_cast<int>(s.robust_kernel);
     const double scale = s.robust_scale;
     std::shared_ptr<GpuTarget> g;
@@ -490,16 +479,32 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
       g = gpu;
     }
     std::unique_lock<std::mutex> gpu_lock(gpu_mutex, std::defer_lock);  // one alignment at a time per device target
+    const bool fused = g && g->hasFusedLinearize() &&
+                       (m == RegistrationMethod::Icp || m == RegistrationMethod::IcpPlane || m == RegistrationMethod::Gicp);
+
+    // ---- source-side structures (GPU: the source upload; GICP covariances on the device when the
+    // backend has them, else on the CPU)
+    const auto t_src = Clock::now();
     if (g) {
       gpu_lock.lock();
       g->setSource(src);
-      if (m == RegistrationMethod::Gicp && g->hasFusedLinearize()) g->setSourceCovariances(src_cov);
     }
-    const bool fused = g && g->hasFusedLinearize() &&
-                       (m == RegistrationMethod::Icp || m == RegistrationMethod::IcpPlane || m == RegistrationMethod::Gicp);
+    std::vector<Eigen::Matrix3d> src_cov;
+    if (m == RegistrationMethod::Gicp) {
+      const int k = std::min<int>(s.num_neighbors, static_cast<int>(n));
+      const bool on_device = fused && g->computeSourceCovariances(k, s.gicp_plane_epsilon);
+      if (!on_device) {
+        KdTree st;
+        st.build(src.data(), n);
+        estimateCovariances(src, st, k, s.gicp_plane_epsilon, &src_cov, nullptr);
+        if (fused) g->setSourceCovariances(src_cov);
+      }
+    }
+    res.milliseconds["source"] = msSince(t_src);
+
     auto fusedEval = [&](const Pose3& T, int mode) {
       const auto t0 = Clock::now();
-      Sys sys = g->icpLinearize(mode, T, s.max_correspondence_distance_m, robust, scale, corr);
+      Sys sys = g->icpLinearize(mode, T, s.max_correspondence_distance_m, robust, scale);
       lin_ms += msSince(t0);
       return sys;
     };
@@ -636,19 +641,27 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     long mres = fin.inliers;
     if (m == RegistrationMethod::Icp || m == RegistrationMethod::Gicp) mres = 3 * fin.inliers;
     long ndt_gn_inliers = 0;
+    // geometric (point-to-plane) information for the degeneracy report: independent of the
+    // method's weighting (GICP/NDT regularisation would otherwise hide flat directions). On a GPU
+    // backend that has them, the NDT Gauss-Newton system and this information come from the device.
+    Mat6 H_geo = Mat6::Zero();
+    bool geo_on_device = false;
     if (m == RegistrationMethod::Ndt) {
-      const Sys gn = ndtGaussNewtonCpu(*level, src, T);
+      Sys gn;
+      geo_on_device = g && g->ndtReport(static_cast<int>(level - ndt.data()), T, gn, H_geo);
+      if (!geo_on_device) gn = ndtGaussNewtonCpu(*level, src, T);
       ndt_gn_inliers = gn.inliers;
       H_gn = gn.H;
       r2 = gn.r2;
       mres = 3 * gn.inliers;
+    } else if (fused) {
+      geo_on_device = g->icpGeometricInformation(T, H_geo);
+      if (!geo_on_device) g->lastCorrespondences(corr);
     }
-    // geometric (point-to-plane) information for the degeneracy report: independent of the
-    // method's weighting (GICP/NDT regularisation would otherwise hide flat directions)
     const Mat3 Rd = T.linear();
     const Eigen::Matrix3f Rf = Rd.cast<float>();
     const Eigen::Vector3f tf = T.translation().cast<float>();
-    const Sys geo = reduce(n, [&](std::size_t i, Sys& acc) {
+    if (!geo_on_device) H_geo = reduce(n, [&](std::size_t i, Sys& acc) {
       Vec3 nrm;
       const Eigen::Vector3f q = Rf * src[i].head<3>() + tf;
       if (m == RegistrationMethod::Ndt) {
@@ -669,11 +682,11 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
       const Eigen::Matrix<double, 1, 6> J = nrm.transpose() * kern::pointJacobian<double>(Rd, src[i].head<3>().cast<double>());
       acc.H += J.transpose() * J;
       acc.inliers += 1;
-    });
+    }).H;
     res.T_target_source = T;
     res.converged = converged;
     res.iterations = iterations;
-    fillReport(res, fin, H_gn, r2, mres, geo.H, s, rot_scale);
+    fillReport(res, fin, H_gn, r2, mres, H_geo, s, rot_scale);
     if (m == RegistrationMethod::Ndt) {
       // inliers: points whose containing voxel holds a Gaussian
       res.num_inliers = static_cast<std::size_t>(std::max<long>(0, ndt_gn_inliers));

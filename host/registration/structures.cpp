@@ -163,26 +163,12 @@ void estimateCovariances(const std::vector<Eigen::Vector4f>& pts, const KdTree& 
     std::vector<float> d2(static_cast<std::size_t>(k));
     for (std::size_t i = r.begin(); i != r.end(); ++i) {
       const int got = tree.knn(pts[i].head<3>(), k, idx.data(), d2.data());
-      // moments about the query point (small numbers: no cancellation for far-away clouds)
+      // moments about the query point, covariance and normal: kern::neighborCovariance (shared with CUDA)
       const Eigen::Vector3d o = pts[i].head<3>().cast<double>();
-      Eigen::Vector3d mu = Eigen::Vector3d::Zero();
-      Eigen::Matrix3d S = Eigen::Matrix3d::Zero();
-      for (int j = 0; j < got; ++j) {
-        const Eigen::Vector3d d = pts[static_cast<std::size_t>(idx[static_cast<std::size_t>(j)])].head<3>().cast<double>() - o;
-        mu += d;
-        S += d * d.transpose();
-      }
-      Eigen::Matrix3d C = Eigen::Matrix3d::Identity() * 1e-3;
-      if (got >= 3) {
-        mu /= got;
-        C = (S - got * mu * mu.transpose()) / got;
-      }
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
-      es.computeDirect(C);
-      const Eigen::Vector3d nrm = es.eigenvectors().col(0).normalized();
-      if (normals) (*normals)[i] = nrm;
-      // V diag(eps, 1, 1) V^T = I - (1 - eps) n n^T for orthonormal V with n = V.col(0)
-      if (covs) (*covs)[i] = Eigen::Matrix3d::Identity() - (1.0 - eps) * nrm * nrm.transpose();
+      kern::NeighborMoments mom;
+      for (int j = 0; j < got; ++j)
+        mom.add(pts[static_cast<std::size_t>(idx[static_cast<std::size_t>(j)])].head<3>().cast<double>() - o);
+      kern::neighborCovariance(mom, eps, covs ? &(*covs)[i] : nullptr, normals ? &(*normals)[i] : nullptr);
     }
   });
 }

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/Eigenvalues>
 #include <cmath>
 
 #include "vdbloc/core/hostdev.hpp"
@@ -293,6 +294,169 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int voxelLookup(const VoxelTableView& tab, int i, i
     h = (h + 1) & tab.mask;
   }
   return -1;
+}
+
+
+// ---- per-point covariances (GICP, point-to-plane normals) ------------------------------------
+
+/// Moments of a point's k neighbours about the query point o (small numbers: no cancellation for
+/// far-away clouds). add() in neighbour order, then neighborCovariance().
+struct NeighborMoments {
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d sq = Eigen::Matrix3d::Zero();
+  int count = 0;
+  VDBLOC_HOSTDEV VDBLOC_INLINE void add(const Eigen::Vector3d& d) {
+    sum += d;
+    sq += d * d.transpose();
+    ++count;
+  }
+};
+
+/// Normal (smallest-eigenvalue direction of the neighbours' covariance; of 1e-3 I below 3
+/// neighbours) and the plane-regularised GICP covariance V diag(eps, 1, 1) V^T = I - (1 - eps) n n^T.
+/// The CPU (reg::estimateCovariances) and the CUDA source covariances both call this, in double.
+VDBLOC_HOSTDEV VDBLOC_INLINE void neighborCovariance(const NeighborMoments& m, double eps, Eigen::Matrix3d* cov,
+                                                     Eigen::Vector3d* normal) {
+  Eigen::Matrix3d C = Eigen::Matrix3d::Identity() * 1e-3;
+  if (m.count >= 3) {
+    const Eigen::Vector3d mu = m.sum / m.count;
+    C = (m.sq - m.count * mu * mu.transpose()) / m.count;
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+  es.computeDirect(C);
+  const Eigen::Vector3d nrm = es.eigenvectors().col(0).normalized();
+  if (normal) *normal = nrm;
+  if (cov) *cov = Eigen::Matrix3d::Identity() - (1.0 - eps) * nrm * nrm.transpose();
+}
+
+// ---- exact k nearest neighbours in a uniform grid (GPU source covariances) -------------------
+
+/// A point of a kNN grid, grouped by cell: coordinates and original index (16 B).
+struct alignas(16) GridPoint {
+  float x, y, z;
+  int idx;
+};
+
+/// Slot key of an empty kNN-grid hash slot.
+constexpr unsigned long long kGridEmptyKey = ~0ull;
+
+/// Uniform grid over a point set for exact kNN: cell (i, j, k) in [0, dims) of edge `cell` from
+/// `origin`, open-addressing hash of the occupied cells (voxelHash, linear probing, 64-bit keys
+/// gridKey()), points grouped by slot (CSR over the slots). Built on the host
+/// (reg::buildKnnGrid, tests) or on the device (kernels/registration.cu), searched by gridKnn().
+struct KnnGridView {
+  const unsigned long long* keys;  ///< capacity slots
+  const int* start;                ///< capacity + 1: slot s holds points[start[s] .. start[s + 1])
+  const GridPoint* points;
+  unsigned mask;                   ///< capacity - 1 (capacity a power of two)
+  float origin[3];
+  float cell, inv_cell;
+  int dims[3];                     ///< cells per axis (each < 2^21)
+};
+
+VDBLOC_HOSTDEV VDBLOC_INLINE unsigned long long gridKey(int i, int j, int k) {
+  return (static_cast<unsigned long long>(i) << 42) | (static_cast<unsigned long long>(j) << 21) |
+         static_cast<unsigned long long>(k);
+}
+
+/// Cell of a point (clamped into the grid: rounding at the far faces).
+VDBLOC_HOSTDEV VDBLOC_INLINE void gridCell(const KnnGridView& g, float x, float y, float z, int c[3]) {
+  const float p[3] = {x, y, z};
+  for (int a = 0; a < 3; ++a) {
+    int v = static_cast<int>(floorf((p[a] - g.origin[a]) * g.inv_cell));
+    v = v < 0 ? 0 : (v >= g.dims[a] ? g.dims[a] - 1 : v);
+    c[a] = v;
+  }
+}
+
+/// Hash slot of an occupied cell, or -1.
+VDBLOC_HOSTDEV VDBLOC_INLINE int gridSlot(const KnnGridView& g, int i, int j, int k) {
+  const unsigned long long key = gridKey(i, j, k);
+  unsigned h = voxelHash(i, j, k) & g.mask;
+  for (unsigned probe = 0; probe <= g.mask; ++probe) {
+    const unsigned long long s = g.keys[h];
+    if (s == key) return static_cast<int>(h);
+    if (s == kGridEmptyKey) return -1;
+    h = (h + 1) & g.mask;
+  }
+  return -1;
+}
+
+/// (d, i) before (d2, i2): distance, then index (the tie rule of the GPU kNN).
+VDBLOC_HOSTDEV VDBLOC_INLINE bool knnBefore(float d, int i, float d2, int i2) { return d < d2 || (d == d2 && i < i2); }
+
+/// Inserts (d, j) into the sorted list idx/d2 of at most k entries (count of them used).
+VDBLOC_HOSTDEV VDBLOC_INLINE void knnInsert(int k, int& count, int* idx, float* d2, float d, int j) {
+  if (count == k && !knnBefore(d, j, d2[k - 1], idx[k - 1])) return;
+  int p = count < k ? count++ : k - 1;
+  while (p > 0 && knnBefore(d, j, d2[p - 1], idx[p - 1])) {
+    d2[p] = d2[p - 1];
+    idx[p] = idx[p - 1];
+    --p;
+  }
+  d2[p] = d;
+  idx[p] = j;
+}
+
+/// Exact k nearest grid points of q (ascending by (distance, index); the query point itself is
+/// one of them when it is in the grid). Visits shells of cells s = 0, 1, ... (Chebyshev distance s
+/// from q's cell; cells farther than the current k-th distance skipped) and stops once the k-th
+/// distance is within the radius the visited shells cover, s * cell + (q's distance to its cell's
+/// faces), or the whole grid is visited. Returns false when that takes more than max_shell shells
+/// (sparse neighbourhood: the caller searches all points instead); count = neighbours found.
+VDBLOC_HOSTDEV VDBLOC_INLINE bool gridKnn(const KnnGridView& g, float qx, float qy, float qz, int k, int max_shell,
+                                          int* idx, float* d2, int& count) {
+  int c[3];
+  gridCell(g, qx, qy, qz, c);
+  const float q[3] = {qx, qy, qz};
+  float m = g.cell;
+  int smax = 0;
+  for (int a = 0; a < 3; ++a) {
+    const float lo = g.origin[a] + c[a] * g.cell;
+    const float f = fminf(q[a] - lo, lo + g.cell - q[a]);
+    m = fminf(m, f);
+    const int far = c[a] > g.dims[a] - 1 - c[a] ? c[a] : g.dims[a] - 1 - c[a];
+    smax = far > smax ? far : smax;
+  }
+  m = fmaxf(m, 0.f);
+  count = 0;
+  for (int s = 0; s <= smax; ++s) {
+    if (s > max_shell) return false;
+    for (int dx = -s; dx <= s; ++dx) {
+      const int ci = c[0] + dx;
+      if (ci < 0 || ci >= g.dims[0]) continue;
+      for (int dy = -s; dy <= s; ++dy) {
+        const int cj = c[1] + dy;
+        if (cj < 0 || cj >= g.dims[1]) continue;
+        const bool rim = dx == -s || dx == s || dy == -s || dy == s;
+        const int step = rim || s == 0 ? 1 : 2 * s;
+        for (int dz = -s; dz <= s; dz += step) {
+          const int ck = c[2] + dz;
+          if (ck < 0 || ck >= g.dims[2]) continue;
+          if (count == k) {  // skip cells entirely beyond the current k-th distance
+            const int cc[3] = {ci, cj, ck};
+            float bd = 0.f;
+            for (int a = 0; a < 3; ++a) {
+              const float lo = g.origin[a] + cc[a] * g.cell;
+              const float o = fmaxf(fmaxf(lo - q[a], q[a] - (lo + g.cell)), 0.f);
+              bd += o * o;
+            }
+            if (bd > d2[k - 1]) continue;
+          }
+          const int slot = gridSlot(g, ci, cj, ck);
+          if (slot < 0) continue;
+          for (int e = g.start[slot]; e < g.start[slot + 1]; ++e) {
+            const GridPoint p = g.points[e];
+            const float ex = p.x - qx, ey = p.y - qy, ez = p.z - qz;
+            knnInsert(k, count, idx, d2, ex * ex + ey * ey + ez * ez, p.idx);
+          }
+        }
+      }
+    }
+    const float r = s * g.cell + m;
+    if (count == k && d2[k - 1] <= r * r) return true;
+  }
+  return true;
 }
 
 }  // namespace vdbloc::kern
