@@ -347,6 +347,7 @@ void BM_RegGpu(benchmark::State& st, RegistrationMethod m, Backend b) {
   st.counters["optimize_ms"] = r.milliseconds["optimize"];
   st.counters["report_ms"] = r.milliseconds["report"];
   st.counters["source_ms"] = r.milliseconds["source"];
+  st.counters["linearize_ms"] = r.milliseconds["linearize"];  // device evaluations incl. launch + copy-back
   st.counters["src_pts"] = static_cast<double>(C.source.size());
   st.counters["tgt_pts"] = static_cast<double>(C.target.size());
 }

@@ -14,6 +14,7 @@
 
 #include <algorithm>
 #include <climits>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 
@@ -32,7 +33,7 @@ void check(cudaError_t e, const char* what) {
   }
 }
 
-constexpr int kBlock = 128;
+constexpr int kBlock = 256;  // 79 blocks for 20k points: 10 block records per thread in the final sum
 constexpr int kWarps = kBlock / 32;
 constexpr int kMaxRecord = 64;  // doubles of one reduced record
 constexpr int kSysValues = 31;  // H upper triangle (21), b (6), e, inliers, r2, r2_euclid
@@ -84,6 +85,7 @@ __device__ __forceinline__ void gridReduce(T (&v)[NV], double* partial, unsigned
   for (int t = threadIdx.x; t < kSplit * NV; t += kBlock) {
     const int k = t % NV, s = t / NV;
     double sum = 0.0;
+#pragma unroll 4
     for (unsigned b = static_cast<unsigned>(s); b < gridDim.x; b += kSplit) sum += __ldcg(partial + b * NV + k);
     acc[s][k] = sum;
   }
@@ -613,11 +615,11 @@ struct PinnedBuf {
   ~PinnedBuf() {
     if (ptr) cudaFreeHost(ptr);
   }
-  void alloc(std::size_t n) {
+  void alloc(std::size_t n, unsigned flags = cudaHostAllocDefault) {
     if (n <= count && ptr) return;
     if (ptr) cudaFreeHost(ptr);
     ptr = nullptr;
-    check(cudaHostAlloc(reinterpret_cast<void**>(&ptr), std::max<std::size_t>(1, n) * sizeof(T), cudaHostAllocDefault),
+    check(cudaHostAlloc(reinterpret_cast<void**>(&ptr), std::max<std::size_t>(1, n) * sizeof(T), flags),
           "cudaHostAlloc");
     count = n;
   }
@@ -683,7 +685,14 @@ public:
     if (n == 0) throw BackendUnavailable("registration (cuda): no CUDA device");
     check(cudaStreamCreateWithFlags(&stream_, cudaStreamNonBlocking), "cudaStreamCreate");
     out_.alloc(kMaxRecord);
-    host_out_.alloc(kMaxRecord);
+    // VDBLOC_CUDA_REG_RESULT=mapped: the last block writes the reduced record straight into
+    // mapped pinned memory (no copy per evaluation); default: cudaMemcpyAsync into pinned memory
+    const char* rm = std::getenv("VDBLOC_CUDA_REG_RESULT");
+    mapped_ = rm && std::string(rm) == "mapped";
+    host_out_.alloc(kMaxRecord, mapped_ ? cudaHostAllocMapped : cudaHostAllocDefault);
+    if (mapped_)
+      check(cudaHostGetDevicePointer(reinterpret_cast<void**>(&out_mapped_), host_out_.ptr, 0),
+            "cudaHostGetDevicePointer");
     counter_.alloc(1);
     check(cudaMemsetAsync(counter_.ptr, 0, sizeof(unsigned), stream_), "cudaMemsetAsync");
     if (d.ndt) {
@@ -742,6 +751,7 @@ public:
     corr_.alloc(n_);
     partial_.alloc(std::max<std::size_t>(1, blocks_) * kMaxRecord);
     src_cov_ready_ = false;
+    corr_valid_ = false;
     if (n_ == 0) return;
     // through pinned staging: an asynchronous DMA instead of the driver's pageable path (after
     // any earlier copy out of the staging buffer has finished)
@@ -898,9 +908,13 @@ private:
       throw InvalidInput("registration (cuda): NDT level out of range");
     return levels_[static_cast<std::size_t>(level)];
   }
-  Reduce reduce() { return Reduce{partial_.ptr, counter_.ptr, out_.ptr}; }
-  /// Copies the reduced record (nv doubles) into pinned memory and waits for it.
+  Reduce reduce() { return Reduce{partial_.ptr, counter_.ptr, mapped_ ? out_mapped_ : out_.ptr}; }
+  /// Waits for the reduced record (nv doubles) in pinned memory (copied there unless mapped).
   const double* fetch(int nv) {
+    if (mapped_) {
+      check(cudaStreamSynchronize(stream_), "evaluation");
+      return host_out_.ptr;
+    }
     check(cudaMemcpyAsync(host_out_.ptr, out_.ptr, static_cast<std::size_t>(nv) * sizeof(double),
                           cudaMemcpyDeviceToHost, stream_),
           "cudaMemcpyAsync D2H");
@@ -943,6 +957,8 @@ private:
   DevBuf<double> partial_, out_;
   DevBuf<unsigned> counter_;
   PinnedBuf<double> host_out_;
+  bool mapped_ = false;
+  double* out_mapped_ = nullptr;  // device address of host_out_ when mapped_
   PinnedBuf<float4> staging_;
   double grid_cell_ = 0.0;
   unsigned grid_mask_ = 0;
