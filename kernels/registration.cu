@@ -199,7 +199,7 @@ struct NdtArgs {
   Reduce red;
 };
 
-constexpr int kNdtValues = 29;  // H (21), b (6), e, inliers
+constexpr int kNdtValues = kSysValues;  // H (21), b (6), e, inliers, r2, r2_euclid (rmse)
 
 __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
   const int i = blockIdx.x * kBlock + threadIdx.x;
@@ -228,6 +228,8 @@ __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
       }
       v[27] = e;
       v[28] = hit ? 1.f : 0.f;
+      v[29] = r2;
+      v[30] = r2e;
       if (contributed) {
         kern::LinearSystem<float> sys;
         kern::ndtPointToSystem<float>(tp.R, tp.p, g3, M3, a.want_hessian != 0, sys);
