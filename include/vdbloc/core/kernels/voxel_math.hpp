@@ -133,7 +133,7 @@ struct VoxelRunSink {
 
 /// Points per batch of reduceVoxelRun: the batch's loads are issued together (memory-level
 /// parallelism for one GPU thread walking a long run), the sums still add one point after the other.
-constexpr std::uint32_t kVoxelRunBatch = 8;
+constexpr std::uint32_t kVoxelRunBatch = 16;
 
 /// Output point j from the points order[b..e) of one voxel (input indices ascending): centroid,
 /// mean intensity and time offset (double sums in input order, like voxelDownsample), normal sum
