@@ -25,7 +25,7 @@ PointCloud cpuReference(const PointCloud& scan, const ScanPreprocessSettings& s)
 
 /// The attribute-size part of PointCloud::validate (w is checked on the kept points only, as the
 /// CPU reference does).
-void checkAttributeSizes(const PointCloud& c) {
+[[maybe_unused]] void checkAttributeSizes(const PointCloud& c) {
   const std::size_t n = c.size();
   auto check = [n](std::size_t m, const char* what) {
     if (m != 0 && m != n)
