@@ -22,6 +22,8 @@
 #include <random>
 
 #include "bench_data.hpp"
+#include "registration/reg_gpu.hpp"
+#include "registration/reg_internal.hpp"
 #include "vdbloc/core/filters.hpp"
 #include "vdbloc/core/transform.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
@@ -351,6 +353,61 @@ void BM_RegGpu(benchmark::State& st, RegistrationMethod m, Backend b) {
   st.counters["src_pts"] = static_cast<double>(C.source.size());
   st.counters["tgt_pts"] = static_cast<double>(C.target.size());
 }
+
+// ---- one call of each device piece (same 20k / 100k case, pose = ground truth): per-evaluation
+// latency including launch, device reduction, copy-back and sync
+enum class GpuPiece { NdtEval, NdtReport, GicpEval, GicpGeo, SourceUpload, SourceCov };
+void BM_RegGpuPiece(benchmark::State& st, GpuPiece piece, Backend b) {
+  if (!backendOk(st, b)) return;
+  const BigCase& C = bigCase();
+  const bool ndt = piece == GpuPiece::NdtEval || piece == GpuPiece::NdtReport;
+  const RegistrationSettings s = settings(ndt ? RegistrationMethod::Ndt : RegistrationMethod::Gicp, 0, b);
+  std::vector<reg::NdtLevel> levels;
+  std::vector<Eigen::Matrix3d> tcov;
+  std::vector<Eigen::Vector3d> tn;
+  if (ndt) {
+    levels.push_back(reg::buildNdtLevel(C.target.points, s.ndt_resolution_m, std::max(3, s.ndt_min_points_per_voxel),
+                                        s.ndt_covariance_min_eigen_ratio, s.ndt_outlier_ratio,
+                                        static_cast<int>(s.ndt_neighbors)));
+  } else {
+    reg::KdTree tt;
+    tt.build(C.target.points.data(), C.target.size());
+    reg::estimateCovariances(C.target.points, tt, s.num_neighbors, s.gicp_plane_epsilon, &tcov, &tn);
+  }
+  std::shared_ptr<reg::GpuTarget> g;
+  try {
+    g = reg::makeGpuTarget(b, reg::GpuTargetData{&C.target.points, &levels, s.max_correspondence_distance_m,
+                                                 tn.empty() ? nullptr : &tn, tcov.empty() ? nullptr : &tcov});
+    g->setSource(C.source.points);
+    if (!ndt && !g->computeSourceCovariances(s.num_neighbors, s.gicp_plane_epsilon)) {
+      st.SkipWithError("no device covariances on this backend");
+      return;
+    }
+  } catch (const std::exception& e) {
+    st.SkipWithError(e.what());
+    return;
+  }
+  const Pose3 T = C.T_gt;
+  kern::LinearSystem<double> sys;
+  Eigen::Matrix<double, 6, 6> H;
+  if (!ndt) sys = g->icpLinearize(2, T, s.max_correspondence_distance_m, 0, 1.0);
+  for (auto _ : st) {
+    switch (piece) {
+      case GpuPiece::NdtEval: sys = g->ndtLinearize(0, T, true); break;
+      case GpuPiece::NdtReport: g->ndtReport(0, T, sys, H); break;
+      case GpuPiece::GicpEval: sys = g->icpLinearize(2, T, s.max_correspondence_distance_m, 0, 1.0); break;
+      case GpuPiece::GicpGeo: g->icpGeometricInformation(T, H); break;
+      case GpuPiece::SourceUpload: g->setSource(C.source.points); break;
+      case GpuPiece::SourceCov:
+        g->setSource(C.source.points);
+        g->computeSourceCovariances(s.num_neighbors, s.gicp_plane_epsilon);
+        break;
+    }
+    benchmark::DoNotOptimize(sys.e);
+    benchmark::DoNotOptimize(H(0, 0));
+  }
+  st.counters["inliers"] = static_cast<double>(sys.inliers);
+}
 }  // namespace
 
 #define REG_CASE(name, which, m, b) \
@@ -404,3 +461,11 @@ BENCHMARK_CAPTURE(BM_RegGpu, ndt_20k_100k_vulkan, RegistrationMethod::Ndt, Backe
 BENCHMARK_CAPTURE(BM_RegGpu, gicp_20k_100k_cpu, RegistrationMethod::Gicp, Backend::Cpu)->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(BM_RegGpu, gicp_20k_100k_cuda, RegistrationMethod::Gicp, Backend::Cuda)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 BENCHMARK_CAPTURE(BM_RegGpu, gicp_20k_100k_vulkan, RegistrationMethod::Gicp, Backend::Vulkan)->Unit(benchmark::kMillisecond);
+#define GPU_PIECE(name, piece) \
+  BENCHMARK_CAPTURE(BM_RegGpuPiece, name, GpuPiece::piece, Backend::Cuda)->Unit(benchmark::kMicrosecond)->MinTime(1.0)
+GPU_PIECE(ndt_eval_cuda, NdtEval);
+GPU_PIECE(ndt_report_cuda, NdtReport);
+GPU_PIECE(gicp_eval_cuda, GicpEval);
+GPU_PIECE(gicp_geo_cuda, GicpGeo);
+GPU_PIECE(source_upload_cuda, SourceUpload);
+GPU_PIECE(source_upload_cov_cuda, SourceCov);

@@ -39,7 +39,7 @@ constexpr int kMaxRecord = 64;  // doubles of one reduced record
 constexpr int kSysValues = 31;  // H upper triangle (21), b (6), e, inliers, r2, r2_euclid
 constexpr int kKnnMax = 32;     // largest k of the device covariances
 constexpr int kFallbackBlock = 256;
-constexpr int kFallbackGrid = 64;
+constexpr int kFallbackGrid = 264;  // 2 per H100 SM; blocks beyond the fallback count exit at once
 constexpr int kScanThreads = 1024;
 
 struct Rigid {
