@@ -183,7 +183,7 @@ struct LocalizerConfig {
   double global_search_z_m = 0.0;     ///< sensor height for global candidates (world z) [m]
 
   // --- misc --------------------------------------------------------------------------------
-  Backend backend = Backend::Cpu;     ///< backend of the virtual scanner (batched candidate scoring, raycast submap)
+  Backend backend = Backend::Cpu;     ///< backend of the virtual scanner (batched candidate scoring, raycast submap); cuda: scan preprocessing too
 
   /// Registration defaults tuned for localization in a prior map (GICP, 1 m correspondences).
   static RegistrationSettings defaultRegistration();
