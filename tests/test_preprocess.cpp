@@ -154,13 +154,16 @@ TEST(PreprocessMath, DeviceAlgorithmMatchesReferenceBitwise) {
   }
 }
 
-TEST(PreprocessMath, DeviceAlgorithmMatchesReferenceOnRealScan) {
+TEST(PreprocessMath, DeviceAlgorithmMatchesReferenceOnRealScans) {
   VDBLOC_REQUIRE_DATA("kitti_pair");
-  const PointCloud c = readPointCloud((test::dataDir() / "kitti_pair/source.ply").string());
-  ASSERT_TRUE(c.hasIntensity());
-  const PointCloud ref = reference(c, 0.5, 80.0, 0.25);
-  ASSERT_GT(ref.size(), 1000u);
-  EXPECT_EQ(test::bitwiseDifference(emulateDevice(c, 0.5, 80.0, 0.25), ref), "");
+  VDBLOC_REQUIRE_DATA("balm_seq");
+  VDBLOC_REQUIRE_DATA("room_scans");
+  for (const char* f : {"kitti_pair/source.ply", "balm_seq/scan_000.pcd", "room_scans/room_scan1.pcd"}) {
+    const PointCloud c = readPointCloud((test::dataDir() / f).string());
+    const PointCloud ref = reference(c, 0.5, 80.0, 0.25);
+    ASSERT_GT(ref.size(), 1000u) << f;
+    EXPECT_EQ(test::bitwiseDifference(emulateDevice(c, 0.5, 80.0, 0.25), ref), "") << f;
+  }
 }
 
 TEST(ScanPreprocessor, CpuAndVulkanRunTheReference) {
