@@ -194,8 +194,9 @@ struct NdtArgs {
   kern::VoxelTableView cells;
   const int* start;
   const int* vox;
+  kern::VoxelTableView table;  // containing voxel -> Gaussian (direct1)
   float d1, d2, inv_res;
-  int want_hessian;
+  int want_hessian, direct1;
   Reduce red;
 };
 
@@ -210,14 +211,26 @@ __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
     const ThreadPoint<float, Rigid> tp(a.src, i, a.T);
     int ci, cj, ck;
     kern::voxelCoord(tp.q.x(), tp.q.y(), tp.q.z(), a.inv_res, ci, cj, ck);
-    const int cell = kern::voxelLookup(a.cells, ci, cj, ck);
-    if (cell >= 0) {
+    // the Gaussians scoring q: the level's neighbourhood list of q's cell, or (direct1) the
+    // Gaussian of the voxel containing q
+    int begin = 0, end = 0, single = -1;
+    if (a.direct1) {
+      single = kern::voxelLookup(a.table, ci, cj, ck);
+      end = single >= 0 ? 1 : 0;
+    } else {
+      const int cell = kern::voxelLookup(a.cells, ci, cj, ck);
+      if (cell >= 0) {
+        begin = a.start[cell];
+        end = a.start[cell + 1];
+      }
+    }
+    if (end > begin) {
       Eigen::Vector3f g3 = Eigen::Vector3f::Zero();
       Eigen::Matrix3f M3 = Eigen::Matrix3f::Zero();
       float e = 0.f, r2 = 0.f, r2e = 0.f;
       bool hit = false, contributed = false;
-      for (int k = a.start[cell]; k < a.start[cell + 1]; ++k) {
-        const int g = a.vox[k];
+      for (int k = begin; k < end; ++k) {
+        const int g = a.direct1 ? single : a.vox[k];
         hit = true;
         const float4 mu = a.means[g];
         const float4 s0 = a.icov[3 * g], s1 = a.icov[3 * g + 1], s2 = a.icov[3 * g + 2];
@@ -879,11 +892,20 @@ public:
   }
 
   kern::LinearSystem<double> ndtLinearize(int level, const Pose3& T, bool hessian) override {
+    return ndtEval(level, T, hessian, false);
+  }
+  bool hasNdtDirect1() const override { return true; }
+  kern::LinearSystem<double> ndtLinearizeDirect1(int level, const Pose3& T, bool hessian) override {
+    return ndtEval(level, T, hessian, true);
+  }
+
+  kern::LinearSystem<double> ndtEval(int level, const Pose3& T, bool hessian, bool direct1) {
     CudaLevel& L = levelAt(level);
     if (n_ == 0) return {};
     NdtArgs a{src_.ptr, static_cast<int>(n_), toRigid(T), L.means.ptr, L.icov.ptr,
-              kern::VoxelTableView{L.keys.ptr, L.vals.ptr, L.mask}, L.start.ptr, L.vox.ptr, L.d1, L.d2, L.inv_res,
-              hessian ? 1 : 0, reduce()};
+              kern::VoxelTableView{L.keys.ptr, L.vals.ptr, L.mask}, L.start.ptr, L.vox.ptr,
+              kern::VoxelTableView{L.tkeys.ptr, L.tvals.ptr, L.tmask}, L.d1, L.d2, L.inv_res,
+              hessian ? 1 : 0, direct1 ? 1 : 0, reduce()};
     ndtKernel<<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "ndtKernel launch");
     return unpackSystem(fetch(kNdtValues), kNdtValues);

@@ -34,6 +34,13 @@ public:
   /// NDT score (e), gradient (b), Hessian (H, if hessian) and inliers at T for NDT level `level`
   /// with the level's precomputed neighbourhood lists.
   virtual kern::LinearSystem<double> ndtLinearize(int level, const Pose3& T, bool hessian) = 0;
+  /// The same on the voxel containing each point only (NdtNeighbors::Direct1, the CPU's warm
+  /// stage: ndtLinearizeCpu with neighbor_mode Direct1). Only backends that return true from
+  /// hasNdtDirect1() implement it; the others skip the warm stage.
+  virtual bool hasNdtDirect1() const { return false; }
+  virtual kern::LinearSystem<double> ndtLinearizeDirect1(int /*level*/, const Pose3& /*T*/, bool /*hessian*/) {
+    return {};
+  }
   /// Fused nearest neighbour + ICP/plane/GICP factor + reduction on the device (mode 0 icp,
   /// 1 point-to-plane, 2 GICP; GICP needs setSourceCovariances or computeSourceCovariances). The
   /// correspondences stay on the device (lastCorrespondences downloads them). Only backends that

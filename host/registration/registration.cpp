@@ -568,8 +568,16 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
       case RegistrationMethod::Ndt:
         P.eval = [&](const Pose3& T, bool hess) {
           const auto t0 = Clock::now();
-          Sys sys = g ? g->ndtLinearize(static_cast<int>(level - ndt.data()), T, hess)
-                      : ndtLinearizeCpu(*level, src, T, ndt_mode, hess);
+          Sys sys;
+          if (!g) {
+            sys = ndtLinearizeCpu(*level, src, T, ndt_mode, hess);
+          } else {
+            const int li = static_cast<int>(level - ndt.data());
+            // the DIRECT1 warm stage (GPU backends with hasNdtDirect1), else the level's neighbourhood
+            sys = ndt_mode != level->neighbor_mode && ndt_mode == static_cast<int>(NdtNeighbors::Direct1)
+                      ? g->ndtLinearizeDirect1(li, T, hess)
+                      : g->ndtLinearize(li, T, hess);
+          }
           lin_ms += msSince(t0);
           return sys;
         };
@@ -608,7 +616,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     if (m == RegistrationMethod::Ndt) {
       for (std::size_t li = 0; li < ndt.size(); ++li) {
         level = &ndt[li];
-        if (!g && s.ndt_direct1_warm_start && s.ndt_neighbors != NdtNeighbors::Direct1) {
+        if ((!g || g->hasNdtDirect1()) && s.ndt_direct1_warm_start && s.ndt_neighbors != NdtNeighbors::Direct1) {
           ndt_mode = static_cast<int>(NdtNeighbors::Direct1);
           converged = false;
           // the warm stage only has to reach the refinement's basin: it stops on a step below

@@ -253,3 +253,24 @@ TEST(RegistrationCuda, ResultReportMatchesCpu) {
     EXPECT_NEAR(g.rmse, cpu.rmse, kResultParityRel * cpu.rmse + 1e-4) << name;
   }
 }
+
+// The DIRECT1 warm stage on the device (containing voxel through the Gaussian table) against
+// ndtLinearizeCpu with neighbor_mode Direct1; same float-vs-double reasoning as the NDT parity.
+TEST(RegistrationCuda, NdtDirect1MatchesCpu) {
+  VDBLOC_REQUIRE_CUDA();
+  const Scene& S = scene();
+  std::vector<reg::NdtLevel> levels;
+  levels.push_back(reg::buildNdtLevel(S.target.points, 1.0, 6, 0.01, 0.55, 2));
+  auto g = reg::makeGpuTarget(Backend::Cuda, reg::GpuTargetData{&S.target.points, &levels, 1.0});
+  ASSERT_TRUE(g->hasNdtDirect1());
+  g->setSource(S.source.points);
+  for (const Pose3& T : {Pose3::Identity(), S.T_true, poseFromXYZRPY(0.1, 0.0, 0.0, 0.0, 0.0, 0.02)}) {
+    const auto cpu = reg::ndtLinearizeCpu(levels[0], S.source.points, T, static_cast<int>(NdtNeighbors::Direct1), true);
+    const auto gpu = g->ndtLinearizeDirect1(0, T, true);
+    EXPECT_EQ(cpu.inliers, gpu.inliers);
+    EXPECT_NEAR(gpu.e, cpu.e, kNdtParityRel * std::abs(cpu.e));
+    EXPECT_LT((gpu.b - cpu.b).norm(), kNdtParityRel * cpu.b.norm() + 1e-6);
+    EXPECT_LT((gpu.H - cpu.H).norm(), kNdtParityRel * cpu.H.norm());
+    EXPECT_NEAR(gpu.r2_euclid, cpu.r2_euclid, kNdtParityRel * cpu.r2_euclid);
+  }
+}

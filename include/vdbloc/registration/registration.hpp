@@ -104,11 +104,10 @@ struct RegistrationSettings {
   int ndt_min_points_per_voxel = 6;          ///< voxels with fewer points are dropped (PCL uses 6)
   double ndt_covariance_min_eigen_ratio = 0.01;  ///< covariance eigenvalues are clamped to >= ratio * max
   NdtNeighbors ndt_neighbors = NdtNeighbors::Direct27;  ///< voxels that score each point (27: smoothest score); the result is this score's optimum
-  /// CPU: at each resolution, first converge on the DIRECT1 score (the containing voxel only: about
-  /// 1 instead of 6-7 Gaussians per point, so each evaluation is 3-4x cheaper) to 10x / 3x the
-  /// translation / rotation eps, then refine on the `ndt_neighbors` score with the configured eps;
-  /// only the final refinement decides the pose. GPU backends evaluate 27 neighbours at about the
-  /// cost of 1 and skip this stage.
+  /// CPU and CUDA: at each resolution, first converge on the DIRECT1 score (the containing voxel
+  /// only: about 1 instead of 6-7 Gaussians per point, so each evaluation is 3-4x cheaper) to 10x /
+  /// 3x the translation / rotation eps, then refine on the `ndt_neighbors` score with the
+  /// configured eps; only the final refinement decides the pose. Vulkan skips this stage.
   bool ndt_direct1_warm_start = true;
 
   // --- direct (distance field) -------------------------------------------------------------
