@@ -15,6 +15,8 @@
 #include <pcl/registration/icp.h>
 #include <pcl/registration/ndt.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -340,9 +342,17 @@ void BM_RegGpu(benchmark::State& st, RegistrationMethod m, Backend b) {
     return;
   }
   RegistrationResult r;
+  std::vector<double> ms;  // per alignment: the targets are medians
   for (auto _ : st) {
+    const auto t0 = std::chrono::steady_clock::now();
     r = reg.align(C.source);
     benchmark::DoNotOptimize(r.T_target_source);
+    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::sort(ms.begin(), ms.end());
+  if (!ms.empty()) {
+    st.counters["median_ms"] = ms[ms.size() / 2];
+    st.counters["p90_ms"] = ms[std::min(ms.size() - 1, ms.size() * 9 / 10)];
   }
   setError(st, r.T_target_source, C.T_gt);
   st.counters["iters"] = r.iterations;
