@@ -9,6 +9,8 @@
 #include <cmath>
 #include <numeric>
 
+#include <tbb/parallel_invoke.h>
+
 #include "localization/search.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/core/filters.hpp"
@@ -117,8 +119,9 @@ struct Localizer::Impl {
     return T_last;
   }
 
-  /// Extracts the submap around T and makes it the registration target; returns its size.
-  std::size_t setSubmapAt(const Pose3& T) {
+  /// The submap around T (raycast or radius crop, optionally downsampled); const: it may run
+  /// alongside the scan's preprocessing.
+  PointCloud extractSubmap(const Pose3& T) const {
     PointCloud target;
     if (cfg.submap == SubmapMode::Raycast) {
       RaycastSettings rs;
@@ -129,14 +132,24 @@ struct Localizer::Impl {
       target = radiusCrop(map_ds, T.translation().cast<float>(), cfg.submap_radius_m);
     }
     if (cfg.submap_voxel_m > 0 && !target.empty()) target = voxelDownsample(target, cfg.submap_voxel_m);
+    return target;
+  }
+
+  /// Makes `target` (extracted at T) the submap and the registration target; returns its size.
+  std::size_t commitSubmap(const Pose3& T, const PointCloud& target, std::map<std::string, double>* ms = nullptr) {
     submap_points = target.size();
     T_submap = T;
     has_submap = false;
     if (target.size() < std::max<std::size_t>(cfg.registration.num_neighbors + 1, 20)) return target.size();
+    const auto t_target = Clock::now();
     reg.setTarget(target);
+    if (ms) (*ms)["submap_target"] = msSince(t_target);
     has_submap = true;
     return target.size();
   }
+
+  /// Extracts the submap around T and makes it the registration target; returns its size.
+  std::size_t setSubmapAt(const Pose3& T) { return commitSubmap(T, extractSubmap(T)); }
 
   bool needsRefresh(const Pose3& T) const {
     if (cfg.submap == SubmapMode::Whole || cfg.registration.method == RegistrationMethod::Direct) return false;
@@ -478,17 +491,36 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
   ms["predict"] = msSince(t);
 
   // 2. preprocess: range filter (drops NaN too), voxel downsampling (backend cuda: both on the
-  //    device, same result; `filtered` is then made only if a recovery needs it)
-  t = Clock::now();
-  PointCloud filtered, src;
-  if (s.cuda_pre) {
-    src = s.cuda_pre->process(scan, {s.cfg.scan_min_range_m, s.cfg.scan_max_range_m, s.cfg.scan_voxel_m});
-  } else {
-    filtered = scan.empty() ? PointCloud{} : rangeFilter(scan, s.cfg.scan_min_range_m, s.cfg.scan_max_range_m);
-    src = (s.cfg.scan_voxel_m > 0 && !filtered.empty()) ? voxelDownsample(filtered, s.cfg.scan_voxel_m) : filtered;
+  //    device, same result; `filtered` is then made only if a recovery needs it). When the
+  //    prediction left the last submap's neighbourhood, the new one is extracted (3.) alongside:
+  //    it needs only the prediction (on the CPU: the preprocessing's serial parts overlap the cast
+  //    instead of running in turn with it). It is committed below only when the scan has enough
+  //    points, as when run in turn.
+  const bool refresh = s.needsRefresh(T_pred);
+  PointCloud filtered, src, submap;
+  double extract_ms = 0.0;
+  auto preprocess = [&] {
+    const auto tp = Clock::now();
+    if (s.cuda_pre) {
+      src = s.cuda_pre->process(scan, {s.cfg.scan_min_range_m, s.cfg.scan_max_range_m, s.cfg.scan_voxel_m});
+    } else {
+      filtered = scan.empty() ? PointCloud{} : rangeFilter(scan, s.cfg.scan_min_range_m, s.cfg.scan_max_range_m);
+      src = (s.cfg.scan_voxel_m > 0 && !filtered.empty()) ? voxelDownsample(filtered, s.cfg.scan_voxel_m) : filtered;
+    }
+    ms["preprocess"] = msSince(tp);
+  };
+  auto extract = [&] {
+    const auto te = Clock::now();
+    submap = s.extractSubmap(T_pred);
+    extract_ms = msSince(te);
+  };
+  // (a device preprocessing and a device cast would only contend for the GPU: in turn then)
+  if (refresh && !s.cuda_pre) tbb::parallel_invoke(preprocess, extract);
+  else {
+    preprocess();
+    if (refresh && src.size() >= s.cfg.min_scan_points) extract();
   }
   out.scan_points = src.size();
-  ms["preprocess"] = msSince(t);
 
   std::uint32_t flags = kGateNone;
   bool accepted = false, registered = false;
@@ -498,9 +530,12 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
   } else {
     // 3. submap (re-extracted only when the prediction left the last one's neighbourhood)
     t = Clock::now();
-    if (s.needsRefresh(T_pred)) s.setSubmapAt(T_pred);
+    if (refresh) {
+      ms["submap_extract"] = extract_ms;
+      s.commitSubmap(T_pred, submap, &ms);
+    }
     out.submap_points = s.submap_points;
-    ms["submap"] = msSince(t);
+    ms["submap"] = extract_ms + msSince(t);
     if (!s.has_submap) {
       flags |= kGateTooFewPoints;
     } else {
@@ -508,6 +543,8 @@ LocalizationResult Localizer::process(const PointCloud& scan, const std::optiona
       t = Clock::now();
       r = s.reg.align(src, T_pred);
       ms["register"] = msSince(t);
+      for (const char* k : {"source", "optimize", "report"})
+        if (const auto it = r.milliseconds.find(k); it != r.milliseconds.end()) ms[std::string("register_") + k] = it->second;
       // 5. gate
       t = Clock::now();
       const auto fit = s.mapFit(src, r.T_target_source);

@@ -163,11 +163,31 @@ float LevelSetMap::sampleDistance(const Eigen::Vector3f& p, Eigen::Vector3f* gra
 }
 
 void LevelSetMap::sampleDistances(const Eigen::Vector4f* p, std::size_t n, float* distance, Eigen::Vector4f* gradient) const {
+  if (empty()) {
+    for (std::size_t i = 0; i < n; ++i) {
+      distance[i] = float(bandWidth() + halfThickness());
+      if (gradient) gradient[i].setZero();
+    }
+    return;
+  }
+  // As sampleDistance() per point, with one accessor per chunk: neighbouring points (scans come
+  // voxel- or ring-ordered) reuse its cached nodes instead of descending from the root each time.
+  const auto* grid = impl_->floatGrid();
+  const float inv = float(1.0 / voxelSize());
+  const float w = float(halfThickness());
+  const float far = float(bandWidth() + halfThickness());
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+    auto acc = grid->getAccessor();
     for (std::size_t i = r.begin(); i != r.end(); ++i) {
-      Eigen::Vector3f g;
-      distance[i] = sampleDistance(p[i].head<3>(), gradient ? &g : nullptr);
-      if (gradient) gradient[i] = Eigen::Vector4f(g.x(), g.y(), g.z(), 0.f);
+      const Eigen::Vector3f q = p[i].head<3>();
+      if (!q.allFinite()) {
+        distance[i] = far;
+        if (gradient) gradient[i].setZero();
+        continue;
+      }
+      nanovdb::Vec3f gi;
+      distance[i] = kern::sampleTrilinear(acc, nanovdb::Vec3f(q.x() * inv, q.y() * inv, q.z() * inv), gradient ? &gi : nullptr) + w;
+      if (gradient) gradient[i] = Eigen::Vector4f(gi[0] * inv, gi[1] * inv, gi[2] * inv, 0.f);
     }
   });
 }

@@ -3,6 +3,7 @@
 
 #include <tbb/parallel_for.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -303,13 +304,16 @@ Submap VirtualScanner::extractSubmap(const Pose3& T) const {
     o.range = range.data();
     o.map_point = mp.data();
     impl_->castCpu(b, o);
-    std::vector<std::uint8_t> flag(m.points().size(), 0);
+    // The hit map points, ascending and de-duplicated: sorting the (at most one per ray) hits
+    // costs O(rays log rays), where a flag per map point cost a pass over the whole map (0.8 M
+    // points on the Spot scenario) at every submap.
+    s.indices.reserve(mp.size());
     for (std::size_t i = 0; i < mp.size(); ++i) {
       s.hits += hit[i];
-      if (hit[i] && mp[i] >= 0) flag[std::size_t(mp[i])] = 1;
+      if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < m.points().size()) s.indices.push_back(std::uint32_t(mp[i]));
     }
-    for (std::size_t i = 0; i < flag.size(); ++i)
-      if (flag[i]) s.indices.push_back(std::uint32_t(i));
+    std::sort(s.indices.begin(), s.indices.end());
+    s.indices.erase(std::unique(s.indices.begin(), s.indices.end()), s.indices.end());
   }
   std::vector<std::size_t> idx(s.indices.begin(), s.indices.end());
   s.cloud = m.points().select(idx);

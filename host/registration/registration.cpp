@@ -456,8 +456,17 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
                               : Backend::Cpu;
   res.backend = backend;
 
-  tbb::task_arena arena(s.num_threads > 0 ? s.num_threads : tbb::task_arena::automatic);
-  arena.execute([&] {
+  // An arena only to cap the threads: constructing one per call costs 10-250 us (its workers have
+  // to join) on the 2-core VM, a few percent of a localization step; the default arena otherwise.
+  auto run = [&](const auto& f) {
+    if (s.num_threads > 0) {
+      tbb::task_arena arena(s.num_threads);
+      arena.execute(f);
+    } else {
+      f();
+    }
+  };
+  run([&] {
     const std::size_t n = source.size();
     const auto& src = source.points;
     // rotation scale for the degeneracy report: RMS distance of the source from its origin

@@ -215,7 +215,10 @@ struct LocalizationResult {
   int iterations = 0;                          ///< registration iterations
   std::size_t scan_points = 0;                 ///< scan points after filtering
   std::size_t submap_points = 0;               ///< target points
-  /// Milliseconds per stage: predict, preprocess, submap, register, gate, recover, total.
+  /// Milliseconds per stage: predict, preprocess, submap, register, gate, recover, total; and parts of
+  /// them: submap_extract / submap_target (raycast or crop / registration target build, on scans
+  /// that refreshed the submap), register_source / register_optimize / register_report (source
+  /// covariances, iterations, covariance and degeneracy report).
   std::map<std::string, double> milliseconds;
 };
 
