@@ -188,29 +188,36 @@ struct Reduce {
 struct NdtArgs {
   const float4* src;
   int n;
-  Rigid T;
+  Rigid T;    // float: the voxel lookups (as the CPU: q in float)
+  RigidD Td;  // the derivatives (double evaluations)
   const float4* means;
   const float4* icov;
   kern::VoxelTableView cells;
   const int* start;
   const int* vox;
   kern::VoxelTableView table;  // containing voxel -> Gaussian (direct1)
-  float d1, d2, inv_res;
+  double d1, d2;
+  float inv_res;
   int want_hessian, direct1;
   Reduce red;
 };
 
 constexpr int kNdtValues = kSysValues;  // H (21), b (6), e, inliers, r2, r2_euclid (rmse)
 
+/// S = double: the CPU's arithmetic (ndtLinearizeCpu) on float copies of the Gaussians; S =
+/// float: all-float per point (VDBLOC_CUDA_REG_PRECISION=float).
+template <typename S>
 __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
+  using V3 = Eigen::Matrix<S, 3, 1>;
+  using M3 = Eigen::Matrix<S, 3, 3>;
   const int i = blockIdx.x * kBlock + threadIdx.x;
-  float v[kNdtValues];
+  S v[kNdtValues];
 #pragma unroll
-  for (int k = 0; k < kNdtValues; ++k) v[k] = 0.f;
+  for (int k = 0; k < kNdtValues; ++k) v[k] = S(0);
   if (i < a.n) {
-    const ThreadPoint<float, Rigid> tp(a.src, i, a.T);
+    const ThreadPoint<float, Rigid> tf(a.src, i, a.T);
     int ci, cj, ck;
-    kern::voxelCoord(tp.q.x(), tp.q.y(), tp.q.z(), a.inv_res, ci, cj, ck);
+    kern::voxelCoord(tf.q.x(), tf.q.y(), tf.q.z(), a.inv_res, ci, cj, ck);
     // the Gaussians scoring q: the level's neighbourhood list of q's cell, or (direct1) the
     // Gaussian of the voxel containing q
     int begin = 0, end = 0, single = -1;
@@ -225,32 +232,33 @@ __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
       }
     }
     if (end > begin) {
-      Eigen::Vector3f g3 = Eigen::Vector3f::Zero();
-      Eigen::Matrix3f M3 = Eigen::Matrix3f::Zero();
-      float e = 0.f, r2 = 0.f, r2e = 0.f;
+      const ThreadPoint<S, RigidD> tp(a.src, i, a.Td);
+      V3 g3 = V3::Zero();
+      M3 Mx = M3::Zero();
+      S e = S(0), r2 = S(0), r2e = S(0);
       bool hit = false, contributed = false;
       for (int k = begin; k < end; ++k) {
         const int g = a.direct1 ? single : a.vox[k];
         hit = true;
         const float4 mu = a.means[g];
         const float4 s0 = a.icov[3 * g], s1 = a.icov[3 * g + 1], s2 = a.icov[3 * g + 2];
-        Eigen::Matrix3f S;
-        S << s0.x, s0.y, s0.z, s1.x, s1.y, s1.z, s2.x, s2.y, s2.z;
-        contributed |= kern::ndtAccumulateVoxel<float>(tp.q, Eigen::Vector3f(mu.x, mu.y, mu.z), S, a.d1, a.d2, e, g3,
-                                                        M3, r2, r2e);
+        M3 Si;
+        Si << s0.x, s0.y, s0.z, s1.x, s1.y, s1.z, s2.x, s2.y, s2.z;
+        contributed |= kern::ndtAccumulateVoxel<S>(tp.q, V3(mu.x, mu.y, mu.z), Si, S(a.d1), S(a.d2), e, g3, Mx, r2,
+                                                    r2e);
       }
       v[27] = e;
-      v[28] = hit ? 1.f : 0.f;
+      v[28] = hit ? S(1) : S(0);
       v[29] = r2;
       v[30] = r2e;
       if (contributed) {
-        kern::LinearSystem<float> sys;
-        kern::ndtPointToSystem<float>(tp.R, tp.p, g3, M3, a.want_hessian != 0, sys);
+        kern::LinearSystem<S> sys;
+        kern::ndtPointToSystem<S>(tp.R, tp.p, g3, Mx, a.want_hessian != 0, sys);
         packSystem(sys.H, sys.b, v);
       }
     }
   }
-  gridReduce<float, kNdtValues>(v, a.red.partial, a.red.counter, a.red.out);
+  gridReduce<S, kNdtValues>(v, a.red.partial, a.red.counter, a.red.out);
 }
 
 /// NDT report: Gauss-Newton point-to-distribution system over the containing voxel (as
@@ -338,57 +346,65 @@ struct IcpArgs {
   const float4* src;
   const float* src_cov;  // 6 per point (xx xy xz yy yz zz), GICP
   int n;
-  Rigid T;
+  Rigid T;    // float: the nearest-neighbour search (as the CPU: q in float)
+  RigidD Td;  // the factors (double evaluations)
   TargetGrid grid;
   const float4* tgt_normal;  // point-to-plane
   const float* tgt_cov;      // 6 per point, GICP
-  float scale;
+  double scale;
   int mode, robust;
   int* corr;
   Reduce red;
 };
 
-__device__ inline Eigen::Matrix3f unpackCov(const float* c) {
-  Eigen::Matrix3f C;
+template <typename S>
+__device__ inline Eigen::Matrix<S, 3, 3> unpackCov(const float* c) {
+  Eigen::Matrix<S, 3, 3> C;
   C << c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5];
   return C;
 }
 
-// Fused: nearest neighbour + ICP / point-to-plane / GICP factor (kern::, the CPU code in float) +
+// Fused: nearest neighbour (float, as the CPU kd-tree) + ICP / point-to-plane / GICP factor
+// (kern::, the CPU code; S = double by default, float with VDBLOC_CUDA_REG_PRECISION=float) +
 // grid reduction (31 values). The correspondences stay on the device (report, tests).
+template <typename S>
 __global__ void __launch_bounds__(kBlock) icpKernel(IcpArgs a) {
+  using V3 = Eigen::Matrix<S, 3, 1>;
   const int i = blockIdx.x * kBlock + threadIdx.x;
-  float v[kSysValues];
+  S v[kSysValues];
 #pragma unroll
-  for (int k = 0; k < kSysValues; ++k) v[k] = 0.f;
+  for (int k = 0; k < kSysValues; ++k) v[k] = S(0);
   if (i < a.n) {
-    const ThreadPoint<float, Rigid> tp(a.src, i, a.T);
     const TargetGrid& g = a.grid;
-    const int best_i =
-        gridNearest(tp.q.x(), tp.q.y(), tp.q.z(), g.tgt, g.cells, g.start, g.pts, g.cell, g.inv_cell, g.max_d2);
+    int best_i;
+    {
+      const ThreadPoint<float, Rigid> tf(a.src, i, a.T);
+      best_i = gridNearest(tf.q.x(), tf.q.y(), tf.q.z(), g.tgt, g.cells, g.start, g.pts, g.cell, g.inv_cell, g.max_d2);
+    }
     a.corr[i] = best_i;
     if (best_i >= 0) {
+      const ThreadPoint<S, RigidD> tp(a.src, i, a.Td);
       const float4 tq = g.tgt[best_i];
-      const Eigen::Vector3f target(tq.x, tq.y, tq.z);
-      kern::LinearSystem<float> sys;
+      const V3 target(tq.x, tq.y, tq.z);
+      const S scale = S(a.scale);
+      kern::LinearSystem<S> sys;
       if (a.mode == 0) {
-        kern::linearizePointToPoint<float>(tp.R, tp.t, tp.p, target, a.robust, a.scale, sys);
+        kern::linearizePointToPoint<S>(tp.R, tp.t, tp.p, target, a.robust, scale, sys);
       } else if (a.mode == 1) {
         const float4 nn = a.tgt_normal[best_i];
-        kern::linearizePointToPlane<float>(tp.R, tp.t, tp.p, target, Eigen::Vector3f(nn.x, nn.y, nn.z), a.robust,
-                                           a.scale, sys);
+        kern::linearizePointToPlane<S>(tp.R, tp.t, tp.p, target, V3(nn.x, nn.y, nn.z), a.robust, scale, sys);
       } else {
-        kern::linearizeGicp<float>(tp.R, tp.t, tp.p, unpackCov(a.src_cov + 6 * i), target,
-                                   unpackCov(a.tgt_cov + 6 * best_i), a.robust, a.scale, sys);
+        kern::linearizeGicp<S>(tp.R, tp.t, tp.p, unpackCov<S>(a.src_cov + 6 * i), target,
+                               unpackCov<S>(a.tgt_cov + 6 * best_i), a.robust, scale, sys);
       }
       packSystem(sys.H, sys.b, v);
       v[27] = sys.e;
-      v[28] = 1.f;
+      v[28] = S(1);
       v[29] = sys.r2;
       v[30] = sys.r2_euclid;
     }
   }
-  gridReduce<float, kSysValues>(v, a.red.partial, a.red.counter, a.red.out);
+  gridReduce<S, kSysValues>(v, a.red.partial, a.red.counter, a.red.out);
 }
 
 /// Geometric information J^T n n^T J over the correspondences (target normals), in double, as
@@ -645,7 +661,8 @@ struct CudaLevel {
   DevBuf<int> keys, vals, start, vox;  // neighbourhood lists (cell table -> Gaussians)
   DevBuf<int> tkeys, tvals;            // Gaussian table (containing voxel -> Gaussian)
   unsigned mask = 0, tmask = 0;
-  float d1 = 0, d2 = 0, inv_res = 1;
+  double d1 = 0, d2 = 0;
+  float inv_res = 1;
 };
 
 Rigid toRigid(const Pose3& T) {
@@ -705,6 +722,10 @@ public:
     const char* rm = std::getenv("VDBLOC_CUDA_REG_RESULT");
     mapped_ = rm && std::string(rm) == "mapped";
     host_out_.alloc(kMaxRecord, mapped_ ? cudaHostAllocMapped : cudaHostAllocDefault);
+    // VDBLOC_CUDA_REG_PRECISION=float: all-float per-point evaluations (default double: the CPU's
+    // arithmetic, so the optimiser takes the CPU's path; the points are few, latency dominates)
+    const char* pr = std::getenv("VDBLOC_CUDA_REG_PRECISION");
+    double_ = !(pr && std::string(pr) == "float");
     if (mapped_)
       check(cudaHostGetDevicePointer(reinterpret_cast<void**>(&out_mapped_), host_out_.ptr, 0),
             "cudaHostGetDevicePointer");
@@ -726,8 +747,8 @@ public:
         c.tvals.upload(L.table.values, stream_);
         c.mask = L.cell_table.mask;
         c.tmask = L.table.mask;
-        c.d1 = static_cast<float>(L.d1);
-        c.d2 = static_cast<float>(L.d2);
+        c.d1 = L.d1;
+        c.d2 = L.d2;
         c.inv_res = static_cast<float>(1.0 / L.resolution);
         levels_.push_back(std::move(c));
       }
@@ -851,9 +872,12 @@ public:
     if (max_dist != grid_cell_) buildGrid(max_dist);
     corr_valid_ = true;
     if (n_ == 0) return {};
-    IcpArgs a{src_.ptr, src_cov_.ptr, static_cast<int>(n_), toRigid(T), targetGrid(max_dist), tgt_normal_.ptr,
-              tgt_cov_.ptr, static_cast<float>(scale), mode, robust, corr_.ptr, reduce()};
-    icpKernel<<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
+    IcpArgs a{src_.ptr,     src_cov_.ptr, static_cast<int>(n_), toRigid(T), toRigidD(T), targetGrid(max_dist),
+              tgt_normal_.ptr, tgt_cov_.ptr, scale, mode, robust, corr_.ptr, reduce()};
+    if (double_)
+      icpKernel<double><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
+    else
+      icpKernel<float><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "icpKernel launch");
     return unpackSystem(fetch(kSysValues), kSysValues);
   }
@@ -902,11 +926,14 @@ public:
   kern::LinearSystem<double> ndtEval(int level, const Pose3& T, bool hessian, bool direct1) {
     CudaLevel& L = levelAt(level);
     if (n_ == 0) return {};
-    NdtArgs a{src_.ptr, static_cast<int>(n_), toRigid(T), L.means.ptr, L.icov.ptr,
+    NdtArgs a{src_.ptr,    static_cast<int>(n_), toRigid(T), toRigidD(T), L.means.ptr, L.icov.ptr,
               kern::VoxelTableView{L.keys.ptr, L.vals.ptr, L.mask}, L.start.ptr, L.vox.ptr,
               kern::VoxelTableView{L.tkeys.ptr, L.tvals.ptr, L.tmask}, L.d1, L.d2, L.inv_res,
               hessian ? 1 : 0, direct1 ? 1 : 0, reduce()};
-    ndtKernel<<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
+    if (double_)
+      ndtKernel<double><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
+    else
+      ndtKernel<float><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "ndtKernel launch");
     return unpackSystem(fetch(kNdtValues), kNdtValues);
   }
@@ -981,7 +1008,7 @@ private:
   DevBuf<double> partial_, out_;
   DevBuf<unsigned> counter_;
   PinnedBuf<double> host_out_;
-  bool mapped_ = false;
+  bool mapped_ = false, double_ = true;
   double* out_mapped_ = nullptr;  // device address of host_out_ when mapped_
   PinnedBuf<float4> staging_;
   double grid_cell_ = 0.0;
