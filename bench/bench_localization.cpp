@@ -96,7 +96,8 @@ BENCHMARK_CAPTURE(BM_LocStep, direct, SubmapMode::Raycast, RegistrationMethod::D
 
 /// Localization step per backend on a full OS0-128 scan (GPU target <= 2 ms); the CPU rows are the
 /// baseline of the same run. Submap cast and registration hot paths run on `backend`.
-void BM_LocStepOs0(benchmark::State& state, RegistrationMethod method, Backend backend) {
+void BM_LocStepOs0(benchmark::State& state, RegistrationMethod method, Backend backend,
+                   SubmapMode submap = SubmapMode::Raycast) {
   if (backend == Backend::Cuda && !cudaStatus().available) {
     state.SkipWithError("no CUDA device");
     return;
@@ -109,6 +110,7 @@ void BM_LocStepOs0(benchmark::State& state, RegistrationMethod method, Backend b
   c.registration.method = method;
   c.backend = backend;
   c.registration.backend = backend;
+  c.submap = submap;
   runSteps(state, c, os0Data());
 }
 BENCHMARK_CAPTURE(BM_LocStepOs0, gicp_cpu, RegistrationMethod::Gicp, Backend::Cpu)->Unit(benchmark::kMillisecond)->Iterations(40);
@@ -117,6 +119,10 @@ BENCHMARK_CAPTURE(BM_LocStepOs0, gicp_vulkan, RegistrationMethod::Gicp, Backend:
 BENCHMARK_CAPTURE(BM_LocStepOs0, ndt_cpu, RegistrationMethod::Ndt, Backend::Cpu)->Unit(benchmark::kMillisecond)->Iterations(40);
 BENCHMARK_CAPTURE(BM_LocStepOs0, ndt_cuda, RegistrationMethod::Ndt, Backend::Cuda)->Unit(benchmark::kMillisecond)->Iterations(200);
 BENCHMARK_CAPTURE(BM_LocStepOs0, ndt_vulkan, RegistrationMethod::Ndt, Backend::Vulkan)->Unit(benchmark::kMillisecond)->Iterations(200);
+// the whole map as the target (built and uploaded once, Autoware-style NDT): no submap stage
+BENCHMARK_CAPTURE(BM_LocStepOs0, ndt_whole_cpu, RegistrationMethod::Ndt, Backend::Cpu, SubmapMode::Whole)->Unit(benchmark::kMillisecond)->Iterations(40);
+BENCHMARK_CAPTURE(BM_LocStepOs0, ndt_whole_cuda, RegistrationMethod::Ndt, Backend::Cuda, SubmapMode::Whole)->Unit(benchmark::kMillisecond)->Iterations(200);
+BENCHMARK_CAPTURE(BM_LocStepOs0, gicp_whole_cuda, RegistrationMethod::Gicp, Backend::Cuda, SubmapMode::Whole)->Unit(benchmark::kMillisecond)->Iterations(200);
 
 /// Candidate scoring: 512 poses x 600 scan rays in one batched cast.
 void BM_LocCandidateScoring(benchmark::State& state, Backend backend) {
