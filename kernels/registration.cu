@@ -724,6 +724,10 @@ public:
     host_out_.alloc(kMaxRecord, mapped_ ? cudaHostAllocMapped : cudaHostAllocDefault);
     // VDBLOC_CUDA_REG_PRECISION=float: all-float per-point evaluations (default double: the CPU's
     // arithmetic, so the optimiser takes the CPU's path; the points are few, latency dominates)
+    // VDBLOC_CUDA_REG_REDUCE=host (diagnostics): copy the block records and sum them on the host
+    // instead of using the last block's sum (isolates the device-side final reduction)
+    const char* rr = std::getenv("VDBLOC_CUDA_REG_REDUCE");
+    host_reduce_ = rr && std::string(rr) == "host";
     const char* pr = std::getenv("VDBLOC_CUDA_REG_PRECISION");
     double_ = !(pr && std::string(pr) == "float");
     if (mapped_)
@@ -962,6 +966,17 @@ private:
   Reduce reduce() { return Reduce{partial_.ptr, counter_.ptr, mapped_ ? out_mapped_ : out_.ptr}; }
   /// Waits for the reduced record (nv doubles) in pinned memory (copied there unless mapped).
   const double* fetch(int nv) {
+    if (host_reduce_) {  // diagnostics: the block records summed here in block order
+      host_partial_.resize(blocks_ * static_cast<std::size_t>(nv));
+      check(cudaMemcpyAsync(host_partial_.data(), partial_.ptr, host_partial_.size() * sizeof(double),
+                            cudaMemcpyDeviceToHost, stream_),
+            "cudaMemcpyAsync D2H");
+      check(cudaStreamSynchronize(stream_), "evaluation");
+      host_sum_.assign(static_cast<std::size_t>(nv), 0.0);
+      for (std::size_t b = 0; b < blocks_; ++b)
+        for (int k = 0; k < nv; ++k) host_sum_[static_cast<std::size_t>(k)] += host_partial_[b * nv + k];
+      return host_sum_.data();
+    }
     if (mapped_) {
       check(cudaStreamSynchronize(stream_), "evaluation");
       return host_out_.ptr;
@@ -1008,7 +1023,8 @@ private:
   DevBuf<double> partial_, out_;
   DevBuf<unsigned> counter_;
   PinnedBuf<double> host_out_;
-  bool mapped_ = false, double_ = true;
+  bool mapped_ = false, double_ = true, host_reduce_ = false;
+  std::vector<double> host_partial_, host_sum_;
   double* out_mapped_ = nullptr;  // device address of host_out_ when mapped_
   PinnedBuf<float4> staging_;
   double grid_cell_ = 0.0;
