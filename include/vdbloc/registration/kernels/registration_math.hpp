@@ -300,14 +300,18 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int voxelLookup(const VoxelTableView& tab, int i, i
 // ---- per-point covariances (GICP, point-to-plane normals) ------------------------------------
 
 /// Moments of a point's k neighbours about the query point o (small numbers: no cancellation for
-/// far-away clouds). add() in neighbour order, then neighborCovariance().
+/// far-away clouds). add() in neighbour order, then neighborCovariance(). The sums and the six
+/// distinct entries of the symmetric scatter are kept as scalars: Eigen's 3x3 outer-product
+/// expressions computed all nine entries and were a third of the CPU covariance loop.
 struct NeighborMoments {
-  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-  Eigen::Matrix3d sq = Eigen::Matrix3d::Zero();
+  double sx = 0.0, sy = 0.0, sz = 0.0;                              ///< sum of d
+  double xx = 0.0, xy = 0.0, xz = 0.0, yy = 0.0, yz = 0.0, zz = 0.0;  ///< sum of d d^T (upper triangle)
   int count = 0;
   VDBLOC_HOSTDEV VDBLOC_INLINE void add(const Eigen::Vector3d& d) {
-    sum += d;
-    sq += d * d.transpose();
+    const double x = d.x(), y = d.y(), z = d.z();
+    sx += x, sy += y, sz += z;
+    xx += x * x, xy += x * y, xz += x * z;
+    yy += y * y, yz += y * z, zz += z * z;
     ++count;
   }
 };
@@ -319,8 +323,13 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void neighborCovariance(const NeighborMoments& m, d
                                                      Eigen::Vector3d* normal) {
   Eigen::Matrix3d C = Eigen::Matrix3d::Identity() * 1e-3;
   if (m.count >= 3) {
-    const Eigen::Vector3d mu = m.sum / m.count;
-    C = (m.sq - m.count * mu * mu.transpose()) / m.count;
+    const double g = m.count, mx = m.sx / g, my = m.sy / g, mz = m.sz / g;
+    C(0, 0) = (m.xx - g * (mx * mx)) / g;
+    C(1, 1) = (m.yy - g * (my * my)) / g;
+    C(2, 2) = (m.zz - g * (mz * mz)) / g;
+    C(0, 1) = C(1, 0) = (m.xy - g * (mx * my)) / g;
+    C(0, 2) = C(2, 0) = (m.xz - g * (mx * mz)) / g;
+    C(1, 2) = C(2, 1) = (m.yz - g * (my * mz)) / g;
   }
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
   es.computeDirect(C);
