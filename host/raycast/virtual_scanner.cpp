@@ -3,7 +3,6 @@
 
 #include <tbb/parallel_for.h>
 
-#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -304,16 +303,25 @@ Submap VirtualScanner::extractSubmap(const Pose3& T) const {
     o.range = range.data();
     o.map_point = mp.data();
     impl_->castCpu(b, o);
-    // The hit map points, ascending and de-duplicated: sorting the (at most one per ray) hits
-    // costs O(rays log rays), where a flag per map point cost a pass over the whole map (0.8 M
-    // points on the Spot scenario) at every submap.
-    s.indices.reserve(mp.size());
+    // The hit map points, ascending and de-duplicated, through one bit per map point (0.1 MB for
+    // the 0.8 M points of the Spot scenario: cheaper to clear and scan word by word than a byte
+    // per point or sorting the hits).
+    const std::size_t np = m.points().size();
+    std::vector<std::uint64_t> bits((np + 63) / 64, 0);
+    std::size_t distinct = 0;
     for (std::size_t i = 0; i < mp.size(); ++i) {
       s.hits += hit[i];
-      if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < m.points().size()) s.indices.push_back(std::uint32_t(mp[i]));
+      if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < np) {
+        std::uint64_t& w = bits[std::size_t(mp[i]) >> 6];
+        const std::uint64_t b = std::uint64_t(1) << (std::size_t(mp[i]) & 63);
+        distinct += (w & b) == 0;
+        w |= b;
+      }
     }
-    std::sort(s.indices.begin(), s.indices.end());
-    s.indices.erase(std::unique(s.indices.begin(), s.indices.end()), s.indices.end());
+    s.indices.reserve(distinct);
+    for (std::size_t w = 0; w < bits.size(); ++w)
+      for (std::uint64_t v = bits[w]; v != 0; v &= v - 1)
+        s.indices.push_back(std::uint32_t(64 * w + std::size_t(__builtin_ctzll(v))));
   }
   std::vector<std::size_t> idx(s.indices.begin(), s.indices.end());
   s.cloud = m.points().select(idx);
