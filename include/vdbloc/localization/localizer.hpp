@@ -113,7 +113,7 @@ struct LocalizerConfig {
   int raycast_beam_stride = 1;        ///< raycast submap: use every n-th beam of the sensor model
   /// raycast submap: use every n-th column. 3 (VLP-16: 600 of 1800 columns, 0.6 deg, still 3x finer
   /// than its 2 deg beam spacing): a third fewer rays per refresh than 2, with the same accuracy on
-  /// the Spot scenarios (docs/localization.md, "Step time on 2 CPU cores").
+  /// the Spot scenarios (docs/benchmarks.md ## localization, "Step time on 2 CPU cores").
   int raycast_column_stride = 3;
   double map_voxel_m = 0.1;           ///< radius / whole submaps: the map points are downsampled once to this (0 = none) [m]
 
