@@ -354,28 +354,60 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
   pnanovdb_leaf_handle_t leaf;
   bool in_leaf = false;
   ivec3 leaf_origin = ivec3(0);
+  uint leaf_words = 0u;  // masks: first word of the current leaf's value mask
+  const bool use_masks = pc.use_masks != 0u;
   Hdda h;
   bool first = true, need_probe = true;
   bool armed = t0 > t_first + 1e-4;
   float t_skip = t0;
-  [[dont_unroll]] while (true) {
+  // the guard only bounds a pathological ray (the C++ march's 2^20); a ray crosses far fewer cells
+  [[dont_unroll]] for (int guard = 0; guard < (1 << 20); ++guard) {
     if (need_probe) {
       // one descent: the leaf at ijk, or the level of the tile that holds it (NanoVDB getDim:
-      // lower tile 8, upper tile 128, root tile/background 4096)
-      uint level = 0u;
-      pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk, level);
-      in_leaf = level == 0u;
-      leaf = acc.leaf;
-      leaf_origin = leafOrigin(ijk);
-      const int dim = in_leaf ? (leafMin(leaf) >= 0.0 ? 8 : 1) : (level == 1u ? 8 : (level == 2u ? 128 : 4096));
+      // lower tile 8, upper tile 128, root tile/background 4096). With masks, a cell of the lower
+      // node the accessor holds whose mask bit is clear (no leaf, or a leaf with minimum >= 0: both
+      // dim 8) takes no descent at all, and a leaf's minimum is its bit in the lower node's mask.
+      int dim = 0;
+      bool fast = false;
+      if (use_masks && !first && !pnanovdb_address_is_null(acc.lower.address)) {
+        const ivec3 dk = ijk ^ acc.key;
+        if (((dk.x | dk.y | dk.z) & ~127) == 0 && !maskBit(lowerMaskWord(acc.lower), pnanovdb_lower_coord_to_offset(ijk))) {
+          fast = true;
+          dim = 8;
+          in_leaf = false;
+        }
+      }
+      if (!fast) {
+        uint level = 0u;
+        pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk, level);
+        in_leaf = level == 0u;
+        leaf = acc.leaf;
+        leaf_origin = leafOrigin(ijk);
+        if (in_leaf) {
+          bool neg_min;
+          if (use_masks) {
+            neg_min = maskBit(lowerMaskWord(acc.lower), pnanovdb_lower_coord_to_offset(ijk));
+            leaf_words = leafMaskWord(leaf);
+          } else {
+            neg_min = leafMin(leaf) < 0.0;
+          }
+          dim = neg_min ? 1 : 8;
+        } else {
+          dim = level == 1u ? 8 : (level == 2u ? 128 : 4096);
+        }
+      }
       if (first) hddaInit(h, o, d, inv, t0, t1, dim);
       else hddaUpdate(h, o, d, inv, dim);
       first = false;
     }
     if (h.dim == 1) {
       const ivec3 vx = h.voxel;
-      const float v = (in_leaf && leafOrigin(vx) == leaf_origin) ? leafValue(leaf, leafOffset(vx)) : accValue(vx);
-      if (v < 0.0) {
+      bool neg;
+      if (in_leaf && leafOrigin(vx) == leaf_origin)
+        neg = use_masks ? maskBit(leaf_words, leafOffset(vx)) : leafValue(leaf, leafOffset(vx)) < 0.0;
+      else
+        neg = accValue(vx) < 0.0;
+      if (neg) {
         if (armed && h.t0 >= t_skip) {
           float tw;
           const int r = refineMachine(o, d, vx, h.t0, t0, pc.refine != 0, t_m, n, tw);

@@ -13,6 +13,11 @@ layout(std430, set = 0, binding = 5) readonly buffer Poses { vec4 poses[]; };  /
 layout(std430, set = 0, binding = 6) writeonly buffer Out0 { vec4 out0[]; };  // range, hit, map_point (bits), 0
 layout(std430, set = 0, binding = 7) writeonly buffer Out1 { vec4 out1[]; };  // hit point, map frame
 layout(std430, set = 0, binding = 8) writeonly buffer Out2 { vec4 out2[]; };  // normal, map frame
+// March masks (kern::MarchMasks as 32-bit words, read when pc.use_masks != 0): 16 words per leaf
+// (bit n of word 16 l + n / 32: value n of leaf l < 0), then from word pc.lower_base 128 words per
+// lower node (bit n: child leaf n exists with minimum < 0). Node l = (byte offset - first node
+// offset) / node size, the position in the grid's contiguous leaf / lower array.
+layout(std430, set = 0, binding = 9) readonly buffer Masks { uint masks[]; };
 
 layout(push_constant) uniform PC {
   float inv_voxel;
@@ -29,6 +34,10 @@ layout(push_constant) uniform PC {
   float max_r;
   uint chunk_log2;
   uint igrid_offset;
+  uint first_leaf;   // byte offset of the float grid's first leaf (masks only)
+  uint first_lower;  // byte offset of its first lower node
+  uint lower_base;   // word index of the lower-node masks in masks[]
+  uint use_masks;    // 0: read leaf values / minima from the grid (same results)
 } pc;
 
 #define PNANOVDB_GLSL
@@ -81,5 +90,13 @@ float leafValue(pnanovdb_leaf_handle_t leaf, uint n) {
 float leafMin(pnanovdb_leaf_handle_t leaf) { return pnanovdb_read_float(buf, pnanovdb_leaf_get_min_address(GT, buf, leaf)); }
 ivec3 leafOrigin(ivec3 ijk) { return ijk & ivec3(~7); }
 uint leafOffset(ivec3 q) { return (uint(q.x & 7) << 6) | (uint(q.y & 7) << 3) | uint(q.z & 7); }
+// ---- march masks (kern::MarchMasks / maskBit)
+const uint kLeafBytes = PNANOVDB_GRID_TYPE_GET(GT, leaf_size);
+const uint kLowerBytes = PNANOVDB_GRID_TYPE_GET(GT, lower_size);
+bool maskBit(uint word0, uint n) { return ((masks[word0 + (n >> 5u)] >> (n & 31u)) & 1u) != 0u; }
+uint leafMaskWord(pnanovdb_leaf_handle_t leaf) { return 16u * ((leaf.address.byte_offset - pc.first_leaf) / kLeafBytes); }
+uint lowerMaskWord(pnanovdb_lower_handle_t lower) {
+  return pc.lower_base + 128u * ((lower.address.byte_offset - pc.first_lower) / kLowerBytes);
+}
 float accValue(ivec3 ijk) { return pnanovdb_read_float(buf, pnanovdb_readaccessor_get_value_address(GT, buf, acc, ijk)); }
 

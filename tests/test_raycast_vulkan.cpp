@@ -122,3 +122,33 @@ TEST(RaycastVulkan, GridSplitOverSeveralBuffersGivesIdenticalResults) {
   EXPECT_EQ(a.range_m, b.range_m);
   EXPECT_EQ(a.map_point, b.map_point);
 }
+
+// The march masks (kern::MarchMasks as one more storage buffer) only replace reads of leaf values,
+// leaf minima and lower-node children by bit tests of the same predicates: with and without them
+// (VDBLOC_VK_RAYCAST_MASKS=0) the shader visits the same voxels and computes the same floats.
+TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
+  VDBLOC_REQUIRE_VULKAN();
+  const SensorModel s = test::smallLidar();
+  auto check = [&](const LevelSetMap& m, const std::vector<Pose3>& poses, const char* what) {
+    VirtualScanner with(m, s, Backend::Vulkan);
+    const ScanResult a = with.castBatch(poses);
+    ::setenv("VDBLOC_VK_RAYCAST_MASKS", "0", 1);
+    ScanResult b;
+    try {
+      VirtualScanner without(m, s, Backend::Vulkan);
+      b = without.castBatch(poses);
+    } catch (...) {
+      ::unsetenv("VDBLOC_VK_RAYCAST_MASKS");
+      throw;
+    }
+    ::unsetenv("VDBLOC_VK_RAYCAST_MASKS");
+    ASSERT_GT(a.hitCount(), a.size() / 20) << what;
+    EXPECT_EQ(a.hit, b.hit) << what;
+    EXPECT_EQ(a.range_m, b.range_m) << what;
+    EXPECT_EQ(a.map_point, b.map_point) << what;
+    EXPECT_EQ(a.normal_map, b.normal_map) << what;
+  };
+  check(test::sphereTestMap(), {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)}, "sphere");
+  if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))
+    check(test::hdlTestMap(), {poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), poseFromXYZRPY(-6, 3, 0.5, 0.02, -0.01, 2.0)}, "hdl_map");
+}

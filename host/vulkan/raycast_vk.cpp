@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstdio>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -27,8 +28,9 @@ struct RaycastPush {  // matches the push-constant block of shaders/raycast.comp
   std::int32_t mode;
   float min_r, max_r;
   std::uint32_t chunk_log2, igrid_offset;
+  std::uint32_t first_leaf, first_lower, lower_base, use_masks;
 };
-static_assert(sizeof(RaycastPush) == 80, "push constant layout");
+static_assert(sizeof(RaycastPush) == 96, "push constant layout");
 
 constexpr int kMaxChunks = 4;
 
@@ -60,9 +62,33 @@ public:
     for (std::size_t c = chunks; c < std::size_t(kMaxChunks); ++c) chunks_[c] = ctx_.createBuffer(16);
     igrid_offset_ = std::uint32_t(gb);
     num_chunks_ = chunks;
+    uploadMasks(grid, range);
   }
 
   std::size_t numChunks() const { return num_chunks_; }
+
+  /// The march masks (kern::MarchMasks, host/raycast/virtual_scanner.cpp) as one more storage
+  /// buffer: leaf words, then lower-node words. Without them (VDBLOC_VK_RAYCAST_MASKS=0, a grid
+  /// without leaves, or masks larger than one binding) the shader reads the grid: same results.
+  void uploadMasks(const void* grid, std::size_t range) {
+    masks_ = ctx_.createBuffer(16);
+    const char* e = std::getenv("VDBLOC_VK_RAYCAST_MASKS");
+    if (e && std::string(e) == "0") return;
+    MarchMaskStore ms;
+    buildMarchMasks(grid, ms);
+    if (!ms.masks.leaf_neg) return;
+    const std::size_t lw = ms.leaf_neg.size() * 8, bytes = lw + ms.lower_neg.size() * 8;
+    if (bytes > range || bytes / 4 >= (std::size_t(1) << 32)) return;
+    masks_ = ctx_.createBuffer(bytes);
+    masks_.upload(ms.leaf_neg.data(), lw);
+    masks_.upload(ms.lower_neg.data(), bytes - lw, lw);
+    const char* base = static_cast<const char*>(grid);
+    first_leaf_ = std::uint32_t(static_cast<const char*>(ms.masks.first_leaf) - base);
+    first_lower_ = std::uint32_t(static_cast<const char*>(ms.masks.first_lower) - base);
+    lower_base_ = std::uint32_t(lw / 4);
+    use_masks_ = true;
+  }
+  bool usesMasks() const { return use_masks_; }
 
   void cast(const RayBatch& b, const RayOutputs& out) override {
     const auto t0 = std::chrono::steady_clock::now();
@@ -100,10 +126,14 @@ public:
       pc.max_r = b.max_range;
       pc.chunk_log2 = chunk_log2_;
       pc.igrid_offset = (out.map_point || want_flags_) ? igrid_offset_ : 0u;
+      pc.first_leaf = first_leaf_;
+      pc.first_lower = first_lower_;
+      pc.lower_base = lower_base_;
+      pc.use_masks = use_masks_ ? 1u : 0u;
       vk::Dispatch d;
       // the naive baseline is a separate shader (keeps the main one small for the JIT)
-      d.kernel = &ctx_.kernel(b.mode == kern::kCastNaive ? "raycast_naive" : "raycast", 9, sizeof(RaycastPush));
-      d.buffers = {&chunks_[0], &chunks_[1], &chunks_[2], &chunks_[3], &dirs_, &poses_, &out0_, &out1_, &out2_};
+      d.kernel = &ctx_.kernel(b.mode == kern::kCastNaive ? "raycast_naive" : "raycast", 10, sizeof(RaycastPush));
+      d.buffers = {&chunks_[0], &chunks_[1], &chunks_[2], &chunks_[3], &dirs_, &poses_, &out0_, &out1_, &out2_, &masks_};
       d.setPush(pc);
       const std::uint32_t groups = std::uint32_t((m + 63) / 64);
       d.groups_x = std::min(groups, ctx_.maxWorkgroupCountX());
@@ -176,7 +206,9 @@ private:
   vk::Context& ctx_;
   std::size_t n_points_;
   VkBuf chunks_[kMaxChunks];
-  VkBuf poses_, dirs_, out0_, out1_, out2_;
+  VkBuf poses_, dirs_, out0_, out1_, out2_, masks_;
+  std::uint32_t first_leaf_ = 0, first_lower_ = 0, lower_base_ = 0;
+  bool use_masks_ = false;
   std::vector<float> dirs_host_;
   std::uint32_t chunk_log2_ = 0, igrid_offset_ = 0;
   std::size_t num_chunks_ = 0;
