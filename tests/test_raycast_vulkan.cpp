@@ -152,3 +152,28 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
   if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))
     check(test::hdlTestMap(), {poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), poseFromXYZRPY(-6, 3, 0.5, 0.02, -0.01, 2.0)}, "hdl_map");
 }
+
+// The naive baseline shader (raycast_naive.comp: pnanovdb_hdda_zero_crossing, the twin of
+// nanovdb::ZeroCrossing) binds the same buffers as the refined one; it agrees with the CPU's naive
+// cast within the parity tolerances above (voxel-quantised ranges, same rounding caveats).
+TEST(RaycastVulkan, NaiveBaselineMatchesCpu) {
+  VDBLOC_REQUIRE_VULKAN();
+  RaycastSettings rs;
+  rs.naive_zero_crossing = true;
+  const SensorModel s = test::smallLidar();
+  VirtualScanner cpu(test::sphereTestMap(), s, Backend::Cpu, rs), vk(test::sphereTestMap(), s, Backend::Vulkan, rs);
+  const Pose3 T = poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1);
+  const ScanResult a = cpu.cast(T), b = vk.cast(T);
+  ASSERT_GT(a.hitCount(), a.size() / 20);
+  std::size_t flag_diff = 0, range_out = 0, both = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    if (a.hit[i] != b.hit[i]) {
+      ++flag_diff;
+    } else if (a.hit[i]) {
+      ++both;
+      range_out += std::abs(a.range_m[i] - b.range_m[i]) > kRangeTolM;
+    }
+  }
+  EXPECT_LE(double(flag_diff), kMaxFlagMismatchFraction * double(a.size()));
+  EXPECT_LE(double(range_out), kMaxRangeOutlierFraction * double(both));
+}
