@@ -11,7 +11,7 @@ layout(std430, set = 0, binding = 3) readonly buffer CellKeys { ivec4 cell_keys[
 layout(std430, set = 0, binding = 4) readonly buffer CellVals { int cell_vals[]; };
 layout(std430, set = 0, binding = 5) readonly buffer CellStart { int cell_start[]; };
 layout(std430, set = 0, binding = 6) readonly buffer CellVox { int cell_vox[]; };
-layout(std430, set = 0, binding = 7) writeonly buffer Out { float partial[]; };    // 32 per group
+layout(std430, set = 0, binding = 7) writeonly buffer Out { float partial[]; };    // 32 per group (sumPartials layout)
 layout(push_constant) uniform PC {
   vec4 r0; vec4 r1; vec4 r2;  // rows of [R | t]
   float d1; float d2; float inv_res; uint n;
@@ -21,7 +21,7 @@ layout(push_constant) uniform PC {
 #extension GL_GOOGLE_include_directive : require
 #include "reg_common.glsl"
 
-const uint NV = 29u;  // H upper triangle (21), b (6), e, inliers
+const uint NV = 31u;  // H upper triangle (21), b (6), e, inliers, r2, r2_euclid (rmse)
 shared float sh[NV][128];
 
 void main() {
@@ -36,7 +36,7 @@ void main() {
     const ivec3 c = ivec3(floor(q * pc.inv_res));
     const int cell = tableLookup(c, pc.mask);
     if (cell >= 0) {
-      float e = 0.0;
+      float e = 0.0, r2 = 0.0, r2e = 0.0;
       vec3 g3 = vec3(0.0);
       mat3 M3 = mat3(0.0);
       bool hit = false, contributed = false;
@@ -48,6 +48,8 @@ void main() {
         const vec3 S0 = icov[3 * v].xyz, S1 = icov[3 * v + 1].xyz, S2 = icov[3 * v + 2].xyz;
         const vec3 Six = vec3(dot(S0, x), dot(S1, x), dot(S2, x));
         const float m = dot(x, Six);
+        r2 += m;  // every term, before the cut (kern::ndtAccumulateVoxel)
+        r2e += dot(x, x);
         if (pc.d2 * m * 0.5 > 18.0) continue;  // same cut as the C++ (e^-18)
         const float ex = exp(-pc.d2 * m * 0.5);
         e += pc.d1 * ex;
@@ -59,6 +61,8 @@ void main() {
       }
       vals[27] = e;
       vals[28] = hit ? 1.0 : 0.0;
+      vals[29] = r2;
+      vals[30] = r2e;
       if (contributed) {
         const mat3 R = transpose(mat3(pc.r0.xyz, pc.r1.xyz, pc.r2.xyz));
         const vec3 u = transpose(R) * g3;

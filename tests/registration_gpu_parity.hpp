@@ -6,6 +6,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cstdio>
+
 #include "registration/reg_gpu.hpp"
 #include "registration_test_data.hpp"
 #include "vdbloc/core/transform.hpp"
@@ -26,6 +29,12 @@ constexpr float kCorrDistTol = 1e-4f;  // [m^2]
 // Final poses: same algorithm, float vs double derivatives -> sub-millimetre differences.
 constexpr double kPoseParityM = 2e-3;
 constexpr double kPoseParityDeg = 0.02;
+// rmse (sqrt of the summed squared Euclidean residuals over the inliers at the final pose): the
+// poses differ by < kPoseParityM against residuals of centimetres to decimetres, and the sums carry
+// the float rounding of kNdtParityRel; 1 % relative (and at most 1 mm) keeps clear of both while a
+// missing term (rmse 0, or a term set short) fails.
+constexpr double kRmseParityRel = 0.01;
+constexpr double kRmseParityAbsM = 1e-3;
 
 struct Scene {
   PointCloud target, source;
@@ -57,6 +66,9 @@ inline void expectNdtParity(Backend backend) {
       const auto gpu = g->ndtLinearize(li, T, true);
       EXPECT_EQ(cpu.inliers, gpu.inliers);
       EXPECT_NEAR(gpu.e, cpu.e, kNdtParityRel * std::abs(cpu.e));
+      ASSERT_GT(cpu.r2_euclid, 0.0);
+      EXPECT_NEAR(gpu.r2, cpu.r2, kNdtParityRel * std::abs(cpu.r2)) << "sum of Mahalanobis terms";
+      EXPECT_NEAR(gpu.r2_euclid, cpu.r2_euclid, kNdtParityRel * cpu.r2_euclid) << "sum of squared residuals (rmse)";
       EXPECT_LT((gpu.b - cpu.b).norm(), kNdtParityRel * cpu.b.norm() + 1e-6) << cpu.b.transpose() << "\n"
                                                                              << gpu.b.transpose();
       EXPECT_LT((gpu.H - cpu.H).norm(), kNdtParityRel * cpu.H.norm()) << cpu.H << "\n\n" << gpu.H;
@@ -112,6 +124,9 @@ inline void expectFinalPoseParity(Backend backend) {
     EXPECT_LT(et, kPoseParityM) << toString(m);
     EXPECT_LT(er, kPoseParityDeg) << toString(m);
     EXPECT_EQ(g.converged, cpu.converged) << toString(m) << " iterations cpu " << cpu.iterations << " gpu " << g.iterations;
+    ASSERT_GT(cpu.rmse, 0.0) << toString(m);
+    std::printf("%s rmse: cpu %.6f m, gpu %.6f m\n", toString(m), cpu.rmse, g.rmse);
+    EXPECT_NEAR(g.rmse, cpu.rmse, std::min(kRmseParityAbsM, kRmseParityRel * cpu.rmse)) << toString(m);
     EXPECT_LT(test::poseError(g.T_target_source, S.T_true).first, 0.02) << toString(m);
   }
 }
