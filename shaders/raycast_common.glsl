@@ -45,12 +45,16 @@ layout(push_constant) uniform PC {
 struct pnanovdb_buf_t { uint unused; };
 uint pnanovdb_buf_read_uint32(pnanovdb_buf_t buf, uint byte_offset) {
   const uint w = byte_offset >> 2u;
+#ifdef VDBLOC_ONE_GRID_BUFFER
+  return g0[w];  // the host binds this variant only when every grid byte is in binding 0
+#else
   const uint c = w >> pc.chunk_log2;
   const uint r = w & ((1u << pc.chunk_log2) - 1u);
   if (c == 0u) return g0[r];
   if (c == 1u) return g1[r];
   if (c == 2u) return g2[r];
   return g3[r];
+#endif
 }
 uvec2 pnanovdb_buf_read_uint64(pnanovdb_buf_t buf, uint byte_offset) {
   uvec2 ret;

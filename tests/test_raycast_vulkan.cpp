@@ -92,6 +92,7 @@ TEST(RaycastVulkan, GridSplitOverSeveralBuffersGivesIdenticalResults) {
   const LevelSetMap& m = test::sphereTestMap();
   const SensorModel s = test::smallLidar();
   const Pose3 T = poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1);
+  // one binding: the raycast_one shader variant (no per-read buffer selection); split: raycast
   VirtualScanner one(m, s, Backend::Vulkan);
   const ScanResult a = one.cast(T);
   // emulate a small maxStorageBufferRange: the grids (about 6.7 MB) go into 4 buffers of 2 MiB

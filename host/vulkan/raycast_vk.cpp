@@ -132,7 +132,9 @@ public:
       pc.use_masks = use_masks_ ? 1u : 0u;
       vk::Dispatch d;
       // the naive baseline is a separate shader (keeps the main one small for the JIT)
-      d.kernel = &ctx_.kernel(b.mode == kern::kCastNaive ? "raycast_naive" : "raycast", 10, sizeof(RaycastPush));
+      // grids in one binding: the variant without the per-read buffer selection (same results)
+      const std::string name = std::string(b.mode == kern::kCastNaive ? "raycast_naive" : "raycast") + (num_chunks_ == 1 ? "_one" : "");
+      d.kernel = &ctx_.kernel(name, 10, sizeof(RaycastPush));
       d.buffers = {&chunks_[0], &chunks_[1], &chunks_[2], &chunks_[3], &dirs_, &poses_, &out0_, &out1_, &out2_, &masks_};
       d.setPush(pc);
       const std::uint32_t groups = std::uint32_t((m + 63) / 64);
