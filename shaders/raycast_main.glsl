@@ -15,7 +15,15 @@
 // ---- level_set_math.hpp: loadCorners / interpCorners (sampleTrilinear = floor + both)
 // The 8 corner values of cell ijk (c = dx + 2 dy + 4 dz): one tree descent per distinct leaf-sized
 // region among the corners (a missing leaf means one tile value for the whole region).
-void loadCorners(ivec3 ijk, out float vals[8]) {
+// Corner values as two vec4 (c = 0..3, 4..7): written by selects, read by constant components, so
+// they stay in registers (a float[8] indexed by the loop counter lives in memory: scratch on a GPU,
+// per-lane gathers on lavapipe).
+struct Corners {
+  vec4 lo, hi;
+};
+void loadCorners(ivec3 ijk, out Corners vals) {
+  vals.lo = vec4(0.0);
+  vals.hi = vec4(0.0);
   bool have = false;
   float tile = 0.0;
   pnanovdb_leaf_handle_t leaf;
@@ -31,13 +39,15 @@ void loadCorners(ivec3 ijk, out float vals[8]) {
       tile = pnanovdb_read_float(buf, a);
       cur_origin = qo;
     }
-    vals[c] = have ? leafValue(leaf, leafOffset(q)) : tile;
+    const float v = have ? leafValue(leaf, leafOffset(q)) : tile;
+    vals.lo = mix(vals.lo, vec4(v), equal(ivec4(c), ivec4(0, 1, 2, 3)));
+    vals.hi = mix(vals.hi, vec4(v), equal(ivec4(c), ivec4(4, 5, 6, 7)));
   }
 }
-float interpCorners(float vals[8], vec3 l, bool want_grad, out vec3 grad) {
+float interpCorners(Corners vals, vec3 l, bool want_grad, out vec3 grad) {
   const float u = l.x, v = l.y, w = l.z;
-  const float v000 = vals[0], v100 = vals[1], v010 = vals[2], v110 = vals[3];
-  const float v001 = vals[4], v101 = vals[5], v011 = vals[6], v111 = vals[7];
+  const float v000 = vals.lo.x, v100 = vals.lo.y, v010 = vals.lo.z, v110 = vals.lo.w;
+  const float v001 = vals.hi.x, v101 = vals.hi.y, v011 = vals.hi.z, v111 = vals.hi.w;
   const float a00 = v000 + u * (v100 - v000);
   const float a10 = v010 + u * (v110 - v010);
   const float a01 = v001 + u * (v101 - v001);
@@ -61,30 +71,35 @@ struct Cell {
   float t_in, t_out;
   int ax_in, ax_out;
 };
+// Per-axis helpers are called with .x, .y, .z (constant components: the vectors stay in registers;
+// a loop over a runtime axis index puts them in memory, and spirv-opt leaves such loops rolled).
+void cellTimesAxis(inout Cell K, int a, int x, float o, float inv, int s, bool moving) {
+  if (!moving) return;
+  const float lo = (float(x + (s < 0 ? 1 : 0)) - o) * inv;
+  const float hi = (float(x + (s > 0 ? 1 : 0)) - o) * inv;
+  if (lo > K.t_in) {
+    K.t_in = lo;
+    K.ax_in = a;
+  }
+  if (hi < K.t_out) {
+    K.t_out = hi;
+    K.ax_out = a;
+  }
+}
 void cellTimes(inout Cell K, vec3 o, vec3 inv, ivec3 s, bvec3 moving) {
   K.t_in = -3.0e38;
   K.t_out = 3.0e38;
   K.ax_in = 0;
   K.ax_out = 0;
-  [[dont_unroll]] for (int a = 0; a < 3; ++a) {
-    if (!moving[a]) continue;
-    const float lo = (float(K.x[a] + (s[a] < 0 ? 1 : 0)) - o[a]) * inv[a];
-    const float hi = (float(K.x[a] + (s[a] > 0 ? 1 : 0)) - o[a]) * inv[a];
-    if (lo > K.t_in) {
-      K.t_in = lo;
-      K.ax_in = a;
-    }
-    if (hi < K.t_out) {
-      K.t_out = hi;
-      K.ax_out = a;
-    }
-  }
+  cellTimesAxis(K, 0, K.x.x, o.x, inv.x, s.x, moving.x);
+  cellTimesAxis(K, 1, K.x.y, o.y, inv.y, s.y, moving.y);
+  cellTimesAxis(K, 2, K.x.z, o.z, inv.z, s.z, moving.z);
 }
-float cellPhi(float kv[8], ivec3 x, vec3 o, vec3 d, float t, bool want_grad, out vec3 grad) {
+float cellPhi(Corners kv, ivec3 x, vec3 o, vec3 d, float t, bool want_grad, out vec3 grad) {
   const vec3 l = clamp(o + d * t - vec3(x), vec3(0.0), vec3(1.0));
   return interpCorners(kv, l, want_grad, grad);
 }
-float cellFalsi(float kv[8], ivec3 x, vec3 o, vec3 d, float ta, float fa, float tb, float fb, out vec3 grad) {
+float cellFalsi(Corners kv, ivec3 x, vec3 o, vec3 d, float ta, float fa, float tb, float fb, out vec3 grad) {
   int side = 0;
   grad = vec3(0.0);
   [[dont_unroll]] for (int it = 0; it < kFalsiIters; ++it) {
@@ -114,67 +129,80 @@ struct Hdda {
   ivec3 voxel, stp;
   vec3 delta, nxt;
 };
+void hddaInitAxis(float d, float inv, int voxel, float pos, float t0, int dim, out float nxt, out int stp, out float delta) {
+  if (d == 0.0) {
+    nxt = 3.402823466e+38;
+    stp = 0;
+    delta = 0.0;  // never read (the axis is never stepped)
+  } else if (inv > 0.0) {
+    stp = 1;
+    nxt = t0 + (float(voxel + dim) - pos) * inv;
+    delta = inv;
+  } else {
+    stp = -1;
+    nxt = t0 + (float(voxel) - pos) * inv;
+    delta = -inv;
+  }
+}
 void hddaInit(inout Hdda h, vec3 o, vec3 d, vec3 inv, float t0, float t1, int dim) {
   h.dim = dim;
   h.t0 = t0;
   h.t1 = t1;
   const vec3 pos = o + d * t0;
   h.voxel = ivec3(floor(pos)) & ivec3(~(dim - 1));
-  [[dont_unroll]] for (int a = 0; a < 3; ++a) {
-    if (d[a] == 0.0) {
-      h.nxt[a] = 3.402823466e+38;
-      h.stp[a] = 0;
-    } else if (inv[a] > 0.0) {
-      h.stp[a] = 1;
-      h.nxt[a] = h.t0 + (float(h.voxel[a] + dim) - pos[a]) * inv[a];
-      h.delta[a] = inv[a];
-    } else {
-      h.stp[a] = -1;
-      h.nxt[a] = h.t0 + (float(h.voxel[a]) - pos[a]) * inv[a];
-      h.delta[a] = -inv[a];
-    }
-  }
+  hddaInitAxis(d.x, inv.x, h.voxel.x, pos.x, h.t0, dim, h.nxt.x, h.stp.x, h.delta.x);
+  hddaInitAxis(d.y, inv.y, h.voxel.y, pos.y, h.t0, dim, h.nxt.y, h.stp.y, h.delta.y);
+  hddaInitAxis(d.z, inv.z, h.voxel.z, pos.z, h.t0, dim, h.nxt.z, h.stp.z, h.delta.z);
+}
+void hddaUpdateAxis(int stp, int voxel, float pos, float inv, float t0, int dim, inout float nxt) {
+  if (stp == 0) return;
+  nxt = t0 + (float(voxel) - pos) * inv;
+  if (stp > 0) nxt += float(dim) * inv;
 }
 void hddaUpdate(inout Hdda h, vec3 o, vec3 d, vec3 inv, int dim) {
   if (h.dim == dim) return;
   h.dim = dim;
   const vec3 pos = o + d * h.t0;
   h.voxel = ivec3(floor(pos)) & ivec3(~(dim - 1));
-  [[dont_unroll]] for (int a = 0; a < 3; ++a) {
-    if (h.stp[a] == 0) continue;
-    h.nxt[a] = h.t0 + (float(h.voxel[a]) - pos[a]) * inv[a];
-    if (h.stp[a] > 0) h.nxt[a] += float(dim) * inv[a];
-  }
+  hddaUpdateAxis(h.stp.x, h.voxel.x, pos.x, inv.x, h.t0, dim, h.nxt.x);
+  hddaUpdateAxis(h.stp.y, h.voxel.y, pos.y, inv.y, h.t0, dim, h.nxt.y);
+  hddaUpdateAxis(h.stp.z, h.voxel.z, pos.z, inv.z, h.t0, dim, h.nxt.z);
 }
 bool hddaStep(inout Hdda h) {
   int axis;
-  if (h.nxt[0] < h.nxt[1] && h.nxt[0] < h.nxt[2]) axis = 0;
-  else if (h.nxt[1] < h.nxt[2]) axis = 1;
+  if (h.nxt.x < h.nxt.y && h.nxt.x < h.nxt.z) axis = 0;
+  else if (h.nxt.y < h.nxt.z) axis = 1;
   else axis = 2;
-  h.t0 = h.nxt[axis];
-  h.nxt[axis] += float(h.dim) * h.delta[axis];
-  h.voxel[axis] += h.dim * h.stp[axis];
+  // h.nxt[axis] += dim * delta[axis]; h.voxel[axis] += dim * stp[axis], by selects (a runtime
+  // component index would put the vectors in memory)
+  const bvec3 sel = equal(ivec3(axis), ivec3(0, 1, 2));
+  h.t0 = axis == 0 ? h.nxt.x : (axis == 1 ? h.nxt.y : h.nxt.z);
+  h.nxt = mix(h.nxt, h.nxt + float(h.dim) * h.delta, sel);
+  h.voxel += ivec3(sel) * (h.dim * h.stp);
   return h.t0 <= h.t1;
 }
 
 // ---- raycast_math.hpp
-bool clipToBox(vec3 o, vec3 d, inout float t0, inout float t1) {
-  for (int a = 0; a < 3; ++a) {
-    const float l = float(pc.bbox_min[a]) - 1.0, h = float(pc.bbox_max[a]) + 2.0;
-    if (d[a] != 0.0) {
-      const float inv = 1.0 / d[a];
-      float ta = (l - o[a]) * inv, tb = (h - o[a]) * inv;
-      if (ta > tb) {
-        const float s = ta;
-        ta = tb;
-        tb = s;
-      }
-      t0 = ta > t0 ? ta : t0;
-      t1 = tb < t1 ? tb : t1;
-    } else if (o[a] < l || o[a] > h) {
-      return false;
+bool clipAxis(float o, float d, int lo, int hi, inout float t0, inout float t1) {
+  const float l = float(lo) - 1.0, h = float(hi) + 2.0;
+  if (d != 0.0) {
+    const float inv = 1.0 / d;
+    float ta = (l - o) * inv, tb = (h - o) * inv;
+    if (ta > tb) {
+      const float s = ta;
+      ta = tb;
+      tb = s;
     }
+    t0 = ta > t0 ? ta : t0;
+    t1 = tb < t1 ? tb : t1;
+    return true;
   }
+  return !(o < l || o > h);
+}
+bool clipToBox(vec3 o, vec3 d, inout float t0, inout float t1) {
+  if (!clipAxis(o.x, d.x, pc.bbox_min.x, pc.bbox_max.x, t0, t1)) return false;
+  if (!clipAxis(o.y, d.y, pc.bbox_min.y, pc.bbox_max.y, t0, t1)) return false;
+  if (!clipAxis(o.z, d.z, pc.bbox_min.z, pc.bbox_max.z, t0, t1)) return false;
   return t0 <= t1;
 }
 
@@ -189,14 +217,9 @@ int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine,
   t_m = 0.0;
   n = vec3(0.0);
   tw_out = 0.0;
-  bvec3 moving;
-  vec3 inv;
-  ivec3 s;
-  for (int a = 0; a < 3; ++a) {
-    moving[a] = d[a] != 0.0;
-    s[a] = d[a] < 0.0 ? -1 : 1;
-    inv[a] = moving[a] ? 1.0 / d[a] : 0.0;
-  }
+  const bvec3 moving = notEqual(d, vec3(0.0));
+  const ivec3 s = ivec3(mix(vec3(1.0), vec3(-1.0), lessThan(d, vec3(0.0))));
+  const vec3 inv = mix(vec3(0.0), vec3(1.0) / d, moving);  // 1/d on moving axes (the select drops 1/0)
   int phase = refine ? P_CELL_BACK : P_VOXEL;
   Cell K;
   K.x = cand;
@@ -229,7 +252,7 @@ int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine,
     }
     const vec3 p = o + d * ts;
     const ivec3 cell = cell_phase ? K.x : ivec3(floor(p));
-    float kv[8];
+    Corners kv;
     loadCorners(cell, kv);
     bool normal_now = false;
     if (cell_phase) {
@@ -241,7 +264,7 @@ int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine,
         fa = cellPhi(kv, K.x, o, d, ta, false, gs);
         if (fa < 0.0) {  // inside at the cell entry: the crossing is further back
           if (!(ta > t_lo) || !(ta > t_back) || ++ncell > kMaxCells) return 0;
-          K.x[K.ax_in] -= s[K.ax_in];
+          K.x -= ivec3(equal(ivec3(K.ax_in), ivec3(0, 1, 2))) * s;  // K.x[ax_in] -= s[ax_in]
         } else {
           check_exit = true;
         }
@@ -263,7 +286,7 @@ int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine,
           normal_now = true;
         } else {
           if (!(K.t_in < tc + kBracketAhead) || ++ncell > kMaxCells) return 0;
-          K.x[K.ax_out] += s[K.ax_out];
+          K.x += ivec3(equal(ivec3(K.ax_out), ivec3(0, 1, 2))) * s;  // K.x[ax_out] += s[ax_out]
           ta = tb;
           phase = P_CELL_FWD;
         }
