@@ -200,6 +200,21 @@ Context::Context() {
 
   VkFenceCreateInfo fci{VK_STRUCTURE_TYPE_FENCE_CREATE_INFO};
   check(vkCreateFence(device_, &fci, nullptr, &fence_), "vkCreateFence");
+
+  // device timers for run(): the queue family must have valid timestamp bits
+  std::uint32_t nq = 0;
+  vkGetPhysicalDeviceQueueFamilyProperties(phys_, &nq, nullptr);
+  std::vector<VkQueueFamilyProperties> qf(nq);
+  vkGetPhysicalDeviceQueueFamilyProperties(phys_, &nq, qf.data());
+  const std::uint32_t bits = queue_family_ < nq ? qf[queue_family_].timestampValidBits : 0u;
+  if (bits > 0 && props.limits.timestampPeriod > 0.f) {
+    VkQueryPoolCreateInfo qpi{VK_STRUCTURE_TYPE_QUERY_POOL_CREATE_INFO};
+    qpi.queryType = VK_QUERY_TYPE_TIMESTAMP;
+    qpi.queryCount = 2;
+    if (vkCreateQueryPool(device_, &qpi, nullptr, &timestamps_) != VK_SUCCESS) timestamps_ = VK_NULL_HANDLE;
+    timestamp_period_ns_ = props.limits.timestampPeriod;
+    timestamp_mask_ = bits >= 64 ? ~std::uint64_t(0) : ((std::uint64_t(1) << bits) - 1);
+  }
 }
 
 Context::~Context() {
@@ -214,6 +229,7 @@ Context::~Context() {
       vkDestroyShaderModule(device_, k.module, nullptr);
     }
     vkDestroyFence(device_, fence_, nullptr);
+    if (timestamps_) vkDestroyQueryPool(device_, timestamps_, nullptr);
     vkDestroyDescriptorPool(device_, desc_pool_, nullptr);
     vkDestroyCommandPool(device_, pool_, nullptr);
     vkDestroyDevice(device_, nullptr);
@@ -382,9 +398,9 @@ Kernel& Context::kernel(const std::string& name, std::uint32_t num_buffers, std:
   return ref;
 }
 
-void Context::run(const std::vector<Dispatch>& seq) {
+double Context::run(const std::vector<Dispatch>& seq) {
   std::lock_guard<std::recursive_mutex> lock(mutex_);
-  if (seq.empty()) return;
+  if (seq.empty()) return 0.0;
   std::vector<VkDescriptorSet> sets(seq.size(), VK_NULL_HANDLE);
   for (std::size_t s = 0; s < seq.size(); ++s) {
     const Dispatch& d = seq[s];
@@ -410,6 +426,10 @@ void Context::run(const std::vector<Dispatch>& seq) {
     vkUpdateDescriptorSets(device_, static_cast<std::uint32_t>(writes.size()), writes.data(), 0, nullptr);
   }
   VkCommandBuffer cb = beginOneShot();
+  if (timestamps_) {
+    vkCmdResetQueryPool(cb, timestamps_, 0, 2);
+    vkCmdWriteTimestamp(cb, VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, timestamps_, 0);
+  }
   for (std::size_t s = 0; s < seq.size(); ++s) {
     const Dispatch& d = seq[s];
     if (s > 0) {
@@ -426,6 +446,7 @@ void Context::run(const std::vector<Dispatch>& seq) {
                          static_cast<std::uint32_t>(d.push.size()), d.push.data());
     if (d.groups_x && d.groups_y && d.groups_z) vkCmdDispatch(cb, d.groups_x, d.groups_y, d.groups_z);
   }
+  if (timestamps_) vkCmdWriteTimestamp(cb, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, timestamps_, 1);
   VkMemoryBarrier mb{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
   mb.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT;
   mb.dstAccessMask = VK_ACCESS_HOST_READ_BIT | VK_ACCESS_TRANSFER_READ_BIT;
@@ -433,6 +454,13 @@ void Context::run(const std::vector<Dispatch>& seq) {
                        VK_PIPELINE_STAGE_HOST_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &mb, 0, nullptr, 0, nullptr);
   endSubmitAndFree(cb);
   vkFreeDescriptorSets(device_, desc_pool_, static_cast<std::uint32_t>(sets.size()), sets.data());
+  if (!timestamps_) return -1.0;
+  std::uint64_t ts[2] = {0, 0};
+  if (vkGetQueryPoolResults(device_, timestamps_, 0, 2, sizeof(ts), ts, sizeof(std::uint64_t),
+                            VK_QUERY_RESULT_64_BIT | VK_QUERY_RESULT_WAIT_BIT) != VK_SUCCESS)
+    return -1.0;
+  const std::uint64_t dt = ((ts[1] & timestamp_mask_) - (ts[0] & timestamp_mask_)) & timestamp_mask_;
+  return double(dt) * timestamp_period_ns_ * 1e-6;
 }
 
 // ------------------------------------------------------------------------------------------------

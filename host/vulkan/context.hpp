@@ -96,8 +96,10 @@ public:
   /// Pipeline for the embedded shader `name` (file shaders/<name>.comp), cached.
   Kernel& kernel(const std::string& name, std::uint32_t num_buffers, std::uint32_t push_bytes);
   /// Records the dispatches into one command buffer with compute->compute barriers between them,
-  /// submits, and waits. Thread-safe (serialised).
-  void run(const std::vector<Dispatch>& seq);
+  /// submits, and waits. Thread-safe (serialised). Returns the device time of the sequence from
+  /// timestamps written before the first and after the last dispatch [ms], or -1 where the queue
+  /// has no timestamps.
+  double run(const std::vector<Dispatch>& seq);
 
   ~Context();
   Context(const Context&) = delete;
@@ -127,6 +129,9 @@ private:
   VkCommandPool pool_ = VK_NULL_HANDLE;
   VkDescriptorPool desc_pool_ = VK_NULL_HANDLE;
   VkFence fence_ = VK_NULL_HANDLE;
+  VkQueryPool timestamps_ = VK_NULL_HANDLE;  ///< 2 timestamps per run(); null without support
+  double timestamp_period_ns_ = 0.0;
+  std::uint64_t timestamp_mask_ = 0;
   VkPhysicalDeviceMemoryProperties mem_props_{};
   std::string device_name_;
   bool cpu_device_ = false;

@@ -12,6 +12,9 @@
 #include <string>
 #include <vector>
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include "raycast/raycast_backends.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vulkan/context.hpp"
@@ -104,6 +107,7 @@ public:
     }
     const std::size_t slice = std::min<std::size_t>(std::size_t(1) << 20, ctx_.maxStorageBufferRange() / 16);
     std::vector<float> o0, o1, o2;
+    double device_ms = 0.0;  // device timestamps around the dispatches; < 0: not available
     for (std::size_t first = 0; first < n; first += slice) {
       const std::size_t m = std::min(slice, n - first);
       Buffer(out0_, m * 16);
@@ -140,7 +144,8 @@ public:
       const std::uint32_t groups = std::uint32_t((m + 63) / 64);
       d.groups_x = std::min(groups, ctx_.maxWorkgroupCountX());
       d.groups_y = (groups + d.groups_x - 1) / d.groups_x;
-      ctx_.run({d});
+      const double ms = ctx_.run({d});
+      device_ms = (ms < 0.0 || device_ms < 0.0) ? -1.0 : device_ms + ms;
       o0.resize(m * 4);
       out0_.download(o0.data(), m * 16);
       if (out.p_map || out.p_sensor) {
@@ -151,26 +156,31 @@ public:
         o2.resize(m * 4);
         out2_.download(o2.data(), m * 16);
       }
-      for (std::size_t j = 0; j < m; ++j) {
-        const std::size_t i = first + j;
-        const bool hit = o0[4 * j + 1] > 0.5f;
-        if (out.hit) out.hit[i] = hit ? 1 : 0;
-        if (out.range) out.range[i] = o0[4 * j];
-        if (out.map_point) std::memcpy(&out.map_point[i], &o0[4 * j + 2], 4);
-        if (out.p_map)
-          for (int a = 0; a < 4; ++a) out.p_map[4 * i + a] = o1[4 * j + a];
-        if (out.normal)
-          for (int a = 0; a < 4; ++a) out.normal[4 * i + a] = o2[4 * j + a];
-        if (out.p_sensor) {
-          const float* ds = b.dirs + 4 * (i % b.n_rays);
-          const float sl = std::sqrt(ds[0] * ds[0] + ds[1] * ds[1] + ds[2] * ds[2]);
-          const float ts = hit ? o0[4 * j] / sl : 0.f;
-          for (int a = 0; a < 3; ++a) out.p_sensor[4 * i + a] = hit ? ds[a] * ts : 0.f;
-          out.p_sensor[4 * i + 3] = hit ? 1.f : 0.f;
+      // unpack into the caller's layout, in parallel (linear in the rays; 1.8 M rays per 64-pose VLP-16 batch)
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 4096), [&](const tbb::blocked_range<std::size_t>& rg) {
+        for (std::size_t j = rg.begin(); j != rg.end(); ++j) {
+          const std::size_t i = first + j;
+          const bool hit = o0[4 * j + 1] > 0.5f;
+          if (out.hit) out.hit[i] = hit ? 1 : 0;
+          if (out.range) out.range[i] = o0[4 * j];
+          if (out.map_point) std::memcpy(&out.map_point[i], &o0[4 * j + 2], 4);
+          if (out.p_map)
+            for (int a = 0; a < 4; ++a) out.p_map[4 * i + a] = o1[4 * j + a];
+          if (out.normal)
+            for (int a = 0; a < 4; ++a) out.normal[4 * i + a] = o2[4 * j + a];
+          if (out.p_sensor) {
+            const float* ds = b.dirs + 4 * (i % b.n_rays);
+            const float sl = std::sqrt(ds[0] * ds[0] + ds[1] * ds[1] + ds[2] * ds[2]);
+            const float ts = hit ? o0[4 * j] / sl : 0.f;
+            for (int a = 0; a < 3; ++a) out.p_sensor[4 * i + a] = hit ? ds[a] * ts : 0.f;
+            out.p_sensor[4 * i + 3] = hit ? 1.f : 0.f;
+          }
         }
-      }
+      });
     }
-    last_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    // kernel time as the CUDA backend reports it (device timers); the wall time where the queue has none
+    last_ms_ = device_ms >= 0.0 ? device_ms
+                                : std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   }
 
   std::size_t submap(const RayBatch& b, std::uint32_t* indices, std::size_t* hits) override {
