@@ -225,13 +225,26 @@ struct Registrar {
         p = q + 1;
       }
     }
+    // VDBLOC_BENCH_RAYCAST_BATCHES=1,4,16,64: the batch sizes (poses per cast) of BM_Raycast (default 1,64)
+    std::vector<int> batches = {1, 64};
+    if (const char* e = std::getenv("VDBLOC_BENCH_RAYCAST_BATCHES")) {
+      batches.clear();
+      for (const char* p = e; *p;) {
+        char* end = nullptr;
+        const long v = std::strtol(p, &end, 10);
+        if (end == p) break;
+        if (v >= 1 && v <= 64) batches.push_back(int(v));
+        p = *end == ',' ? end + 1 : end;
+      }
+    }
+    if (batches.empty()) batches = {1, 64};
     const std::pair<const char*, Backend> backends[] = {{"cpu", Backend::Cpu}, {"cuda", Backend::Cuda}, {"vulkan", Backend::Vulkan}};
     for (const auto& m : maps) {
       benchmark::RegisterBenchmark(("BM_MapBuild/" + m).c_str(), BM_MapBuild, m)
           ->Iterations(1)->UseManualTime()->Unit(benchmark::kMillisecond);
       for (const auto& [bname, b] : backends)
         for (const char* sensor : {"vlp16", "os0-128"})
-          for (int batch : {1, 64})
+          for (int batch : batches)
             for (bool naive : {false, true}) {
               const std::string n = "BM_Raycast/" + m + "/" + sensor + "/poses:" + std::to_string(batch) + "/" + bname +
                                     (naive ? "/naive_zero_crossing" : "/refined");
