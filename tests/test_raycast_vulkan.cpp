@@ -2,7 +2,9 @@
 // map points and submaps; the grid split over several storage buffers; the too-large-map error.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdlib>
+#include <limits>
 
 #include "raycast_maps.hpp"
 #include "test_support.hpp"
@@ -177,4 +179,65 @@ TEST(RaycastVulkan, NaiveBaselineMatchesCpu) {
   }
   EXPECT_LE(double(flag_diff), kMaxFlagMismatchFraction * double(a.size()));
   EXPECT_LE(double(range_out), kMaxRangeOutlierFraction * double(both));
+}
+
+// Rays that stress the march's termination and its boundary arithmetic: bad directions and
+// origins (never hit), axis-aligned rays from voxel corners and node boundaries (every crossing on
+// a voxel plane), tiny and negative-zero direction components, origins far outside the grid and
+// inside the solid. The shader must finish (the run completing is part of the test), agree with the
+// CPU on the bad rays exactly and elsewhere within the parity tolerances; a hit has a finite range
+// inside the window and a unit normal.
+TEST(RaycastVulkan, DegenerateRaysTerminateAndMatchCpu) {
+  VDBLOC_REQUIRE_VULKAN();
+  const LevelSetMap& m = test::sphereTestMap();
+  const SensorModel s = test::smallLidar();
+  VirtualScanner cpu(m, s, Backend::Cpu), vk(m, s, Backend::Vulkan);
+  const float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
+  std::vector<Eigen::Vector4f> O = {{-4, 0, 0, 1}, {-4, 0, 0, 1}, {-4, 0, 0, 1}, {nan, 0, 0, 1}, {1e7f, 1e7f, 0, 1}};
+  std::vector<Eigen::Vector4f> D = {{0, 0, 0, 0}, {nan, 1, 0, 0}, {inf, 0, 0, 0}, {1, 0, 0, 0}, {-1, -1, 0, 0}};
+  const std::size_t n_bad = O.size();
+  const float vox = float(m.voxelSize());
+  const Eigen::Vector3f dirs[] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1},
+                                  {1, 1e-30f, -0.f}, {-0.f, 1, 1e-38f}, {1e-20f, 1e-20f, -1}, {1, 1, 1}, {-1, 0.5f, 1e-7f}};
+  // origins: voxel corners (k * voxel) on a line through the sphere centre region, half-voxel
+  // offsets, a lower-node boundary (128 voxels), far outside, and the sphere centre (inside the solid)
+  std::vector<Eigen::Vector3f> origins;
+  for (int k = -40; k <= 40; k += 8)
+    for (float off : {0.f, 0.5f})
+      origins.emplace_back((float(k) + off) * vox, (float(k / 2) + off) * vox, 0.3f + off * vox);
+  origins.emplace_back(128 * vox, 0.f, 0.f);
+  origins.emplace_back(-128 * vox, -128 * vox, 0.3f);
+  origins.emplace_back(-400.f, -0.1f, 0.3f);
+  origins.emplace_back(0.2f, -0.1f, 0.3f);
+  for (const auto& o : origins)
+    for (const auto& d : dirs) {
+      O.emplace_back(o.x(), o.y(), o.z(), 1.f);
+      D.emplace_back(d.x(), d.y(), d.z(), 0.f);
+    }
+  const ScanResult a = cpu.castRays(O, D, 0.f, 1000.f), b = vk.castRays(O, D, 0.f, 1000.f);
+  ASSERT_EQ(b.size(), O.size());
+  for (std::size_t i = 0; i < n_bad; ++i) {
+    EXPECT_EQ(a.hit[i], 0) << "ray " << i;
+    EXPECT_EQ(b.hit[i], 0) << "ray " << i;
+  }
+  std::size_t flag_diff = 0, both = 0, range_out = 0;
+  for (std::size_t i = n_bad; i < O.size(); ++i) {
+    if (b.hit[i]) {
+      EXPECT_TRUE(std::isfinite(b.range_m[i]) && b.range_m[i] >= 0.f && b.range_m[i] <= 1000.f) << "ray " << i;
+      EXPECT_NEAR(b.normal_map[i].head<3>().norm(), 1.f, 1e-4f) << "ray " << i;
+    }
+    if (a.hit[i] != b.hit[i]) {
+      ++flag_diff;
+    } else if (a.hit[i]) {
+      ++both;
+      range_out += std::abs(a.range_m[i] - b.range_m[i]) > kRangeTolM;
+    }
+  }
+  std::printf("degenerate rays: %zu, %zu flag diffs, %zu common hits, %zu range outliers\n", O.size() - n_bad, flag_diff,
+              both, range_out);
+  ASSERT_GT(both, (O.size() - n_bad) / 10);
+  // these rays sit on voxel planes by construction, where float rounding decides more often than for
+  // sensor rays: one flag or range outlier is allowed on top of the sensor-ray fractions
+  EXPECT_LE(double(flag_diff), kMaxFlagMismatchFraction * double(O.size()) + 1.0);
+  EXPECT_LE(double(range_out), kMaxRangeOutlierFraction * double(both) + 1.0);
 }
