@@ -195,15 +195,18 @@ public:
     RayBatch b1 = b;
     b1.mode = kern::kCastShell;
     cast(b1, o);
-    std::vector<std::uint8_t> flag(n_points_, 0);
+    // de-duplicated and ascending through one bit per map point, as the CPU path (cheaper to clear
+    // and scan than a byte per point)
+    std::vector<std::uint64_t> bits((n_points_ + 63) / 64, 0);
     std::size_t h = 0;
     for (std::size_t i = 0; i < b.n_rays; ++i) {
       h += hit[i];
-      if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < n_points_) flag[std::size_t(mp[i])] = 1;
+      if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < n_points_)
+        bits[std::size_t(mp[i]) >> 6] |= std::uint64_t(1) << (std::size_t(mp[i]) & 63);
     }
     std::size_t k = 0;
-    for (std::size_t i = 0; i < n_points_; ++i)
-      if (flag[i]) indices[k++] = std::uint32_t(i);
+    for (std::size_t w = 0; w < bits.size(); ++w)
+      for (std::uint64_t v = bits[w]; v != 0; v &= v - 1) indices[k++] = std::uint32_t(64 * w + std::size_t(__builtin_ctzll(v)));
     *hits = h;
     return k;
   }
