@@ -10,7 +10,7 @@ layout(std430, set = 0, binding = 2) readonly buffer G2 { uint g2[]; };
 layout(std430, set = 0, binding = 3) readonly buffer G3 { uint g3[]; };
 layout(std430, set = 0, binding = 4) readonly buffer Dirs { vec4 dirs[]; };
 layout(std430, set = 0, binding = 5) readonly buffer Poses { vec4 poses[]; };  // 3 rows of [R | t] per pose
-layout(std430, set = 0, binding = 6) writeonly buffer Out0 { vec4 out0[]; };  // range, hit, map_point (bits), 0
+layout(std430, set = 0, binding = 6) writeonly buffer Out0 { vec4 out0[]; };  // range, hit, map_point (bits), steps (refined) / 0
 layout(std430, set = 0, binding = 7) writeonly buffer Out1 { vec4 out1[]; };  // hit point, map frame
 layout(std430, set = 0, binding = 8) writeonly buffer Out2 { vec4 out2[]; };  // normal, map frame
 // March masks (kern::MarchMasks as 32-bit words, read when pc.use_masks != 0): 16 words per leaf

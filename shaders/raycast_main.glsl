@@ -12,6 +12,10 @@
 // constant (a runtime grid type makes lavapipe's JIT hang, see FINDINGS).
 #include "raycast_common.glsl"
 
+// loop iterations of this invocation's ray (march steps + refinement cells), reported in out0.w for
+// VDBLOC_VK_RAYCAST_STATS (diagnostics of slow rays; no effect on the results)
+uint g_steps = 0u;
+
 // ---- level_set_math.hpp: loadCorners / interpCorners (sampleTrilinear = floor + both)
 // The 8 corner values of cell ijk (c = dx + 2 dy + 4 dz): one tree descent per distinct leaf-sized
 // region among the corners (a missing leaf means one tile value for the whole region).
@@ -229,6 +233,7 @@ int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine,
   float tw = 0.0, t = 0.0, c = 0.0;
   vec3 g = vec3(0.0);
   [[dont_unroll]] for (int guard = 0; guard < 256; ++guard) {
+    ++g_steps;
     const bool cell_phase = phase == P_CELL_BACK || phase == P_CELL_FWD;
     float ts = 0.0;
     bool want_grad = false;
@@ -386,6 +391,7 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
   float t_skip = t0;
   // the guard only bounds a pathological ray (the C++ march's 2^20); a ray crosses far fewer cells
   [[dont_unroll]] for (int guard = 0; guard < (1 << 20); ++guard) {
+    ++g_steps;
     if (need_probe) {
       // one descent: the leaf at ijk, or the level of the tile that holds it (NanoVDB getDim:
       // lower tile 8, upper tile 128, root tile/background 4096). With masks, a cell of the lower
@@ -487,7 +493,7 @@ void main() {
     t = 0.0;
     n = vec3(0.0);
   }
-  out0[li] = vec4(t, hit ? 1.0 : 0.0, intBitsToFloat(mp), 0.0);
+  out0[li] = vec4(t, hit ? 1.0 : 0.0, intBitsToFloat(mp), float(g_steps));
   out1[li] = vec4(pm, hit ? 1.0 : 0.0);
   out2[li] = vec4(n, 0.0);
 }

@@ -107,6 +107,9 @@ public:
     }
     const std::size_t slice = std::min<std::size_t>(std::size_t(1) << 20, ctx_.maxStorageBufferRange() / 16);
     std::vector<float> o0, o1, o2;
+    steps_sum_ = 0.0;
+    steps_max_ = 0.0;
+    steps_argmax_ = 0;
     double device_ms = 0.0;  // device timestamps around the dispatches; < 0: not available
     for (std::size_t first = 0; first < n; first += slice) {
       const std::size_t m = std::min(slice, n - first);
@@ -157,6 +160,7 @@ public:
         out2_.download(o2.data(), m * 16);
       }
       // unpack into the caller's layout, in parallel (linear in the rays; 1.8 M rays per 64-pose VLP-16 batch)
+      if (stats_ && b.mode != kern::kCastNaive) collectStats(o0, first, m);
       tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 4096), [&](const tbb::blocked_range<std::size_t>& rg) {
         for (std::size_t j = rg.begin(); j != rg.end(); ++j) {
           const std::size_t i = first + j;
@@ -178,6 +182,7 @@ public:
         }
       });
     }
+    if (stats_) printStats(b, n, device_ms);
     // kernel time as the CUDA backend reports it (device timers); the wall time where the queue has none
     last_ms_ = device_ms >= 0.0 ? device_ms
                                 : std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -213,6 +218,23 @@ public:
 
   double lastKernelMs() const override { return last_ms_; }
 
+  /// VDBLOC_VK_RAYCAST_STATS=1: loop iterations per ray (out0.w), one stderr line per cast.
+  void collectStats(const std::vector<float>& o0, std::size_t first, std::size_t m) {
+    for (std::size_t j = 0; j < m; ++j) {
+      const double st = o0[4 * j + 3];
+      steps_sum_ += st;
+      if (st > steps_max_) {
+        steps_max_ = st;
+        steps_argmax_ = first + j;
+      }
+    }
+  }
+  void printStats(const RayBatch& b, std::size_t n, double device_ms) const {
+    std::fprintf(stderr, "vulkan raycast: %zu rays (%zu poses), device %.3f ms, loop steps per ray mean %.1f max %.0f (ray %zu of pose %zu)%s\n",
+                 n, b.n_poses, device_ms, n ? steps_sum_ / double(n) : 0.0, steps_max_, b.n_rays ? steps_argmax_ % b.n_rays : 0,
+                 b.n_rays ? steps_argmax_ / b.n_rays : 0, use_masks_ ? ", masks" : "");
+  }
+
 private:
   using VkBuf = vk::Buffer;
   void Buffer(VkBuf& b, std::size_t bytes) {  // grow-only
@@ -224,6 +246,9 @@ private:
   VkBuf poses_, dirs_, out0_, out1_, out2_, masks_;
   std::uint32_t first_leaf_ = 0, first_lower_ = 0, lower_base_ = 0;
   bool use_masks_ = false;
+  const bool stats_ = std::getenv("VDBLOC_VK_RAYCAST_STATS") != nullptr;
+  double steps_sum_ = 0.0, steps_max_ = 0.0;
+  std::size_t steps_argmax_ = 0;
   std::vector<float> dirs_host_;
   std::uint32_t chunk_log2_ = 0, igrid_offset_ = 0;
   std::size_t num_chunks_ = 0;
