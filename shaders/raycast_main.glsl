@@ -163,11 +163,20 @@ void hddaUpdateAxis(int stp, int voxel, float pos, float inv, float t0, int dim,
   nxt = t0 + (float(voxel) - pos) * inv;
   if (stp > 0) nxt += float(dim) * inv;
 }
+// Unlike nanovdb::HDDA::update, the voxel at the ray position is kept inside the cell the last step
+// entered (h.voxel, aligned to the old dim), as the C++ march keeps its entry voxel inside the cell:
+// on a face the ray crosses while moving down an axis, floor() of the position is the voxel being
+// left, and HDDA's update then put the march back into the previous cell at the same t0. Where two
+// faces meet (a ray through a voxel edge) probes there and back alternated dims forever: a ray from
+// pose (0.5, 1, 0) of the hdl_map needed 9,293 such updates on lavapipe before rounding let it out,
+// and with other rounding (FMA contraction on a GPU) it need not get out at all.
 void hddaUpdate(inout Hdda h, vec3 o, vec3 d, vec3 inv, int dim) {
   if (h.dim == dim) return;
+  const ivec3 cell = h.voxel;
+  const int old_dim = h.dim;
   h.dim = dim;
   const vec3 pos = o + d * h.t0;
-  h.voxel = ivec3(floor(pos)) & ivec3(~(dim - 1));
+  h.voxel = clamp(ivec3(floor(pos)), cell, cell + ivec3(old_dim - 1)) & ivec3(~(dim - 1));
   hddaUpdateAxis(h.stp.x, h.voxel.x, pos.x, inv.x, h.t0, dim, h.nxt.x);
   hddaUpdateAxis(h.stp.y, h.voxel.y, pos.y, inv.y, h.t0, dim, h.nxt.y);
   hddaUpdateAxis(h.stp.z, h.voxel.z, pos.z, inv.z, h.t0, dim, h.nxt.z);
