@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <limits>
 
+#include "raycast/raycast_backends.hpp"
 #include "raycast_maps.hpp"
 #include "test_support.hpp"
 #include "vdbloc/core/errors.hpp"
@@ -240,4 +241,57 @@ TEST(RaycastVulkan, DegenerateRaysTerminateAndMatchCpu) {
   // sensor rays: one flag or range outlier is allowed on top of the sensor-ray fractions
   EXPECT_LE(double(flag_diff), kMaxFlagMismatchFraction * double(O.size()) + 1.0);
   EXPECT_LE(double(range_out), kMaxRangeOutlierFraction * double(both) + 1.0);
+}
+
+// Regression: nanovdb::HDDA's update (the GLSL port's, before the fix) recomputed the voxel as
+// floor(position) on a level change, which on a face crossed downwards is the voxel being left; at
+// a voxel edge the march then bounced between two cells at one t0, alternating levels. This ray
+// (VLP-16 ray 27,225 from (0.5, 1, 0), yaw 0, hdl_map at 5 cm) took 9,332 loop iterations on
+// lavapipe, 9,293 of them level changes at one t0 (on a GPU with other rounding it need not end).
+TEST(RaycastVulkan, MarchDoesNotBounceBetweenCellsAtAnEdge) {
+  VDBLOC_REQUIRE_VULKAN();
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  LevelSetBuildSettings bs;
+  bs.voxel_m = 0.05;
+  const LevelSetMap m = LevelSetMap::build(readPointCloud((test::dataDir() / "hdl_map/map2.pcd").string()), bs);
+  const Eigen::Vector3f dir = SensorModel::preset("vlp16").direction(27225);
+  auto dev = detail::makeVulkanRaycast(m.gridData(), m.gridBytes(), m.indexGridData(), m.indexGridBytes(), m.points().size());
+  kern::Rigid3f T;
+  for (float& x : T.m) x = 0.f;
+  T.m[0] = T.m[5] = T.m[10] = 1.f;
+  T.m[3] = 0.5f;
+  T.m[7] = 1.0f;
+  const float d4[4] = {dir.x(), dir.y(), dir.z(), 0.f};
+  detail::RayBatch b;
+  b.poses = &T;
+  b.n_poses = 1;
+  b.dirs = d4;
+  b.n_rays = 1;
+  b.min_range = 0.f;
+  b.max_range = 100.f;
+  b.params.inv_voxel = float(1.0 / m.voxelSize());
+  b.params.w_m = float(m.halfThickness());
+  const auto bb = static_cast<const nanovdb::FloatGrid*>(m.gridData())->indexBBox();
+  for (int a = 0; a < 3; ++a) {
+    b.params.bbox_min[a] = bb.min()[a];
+    b.params.bbox_max[a] = bb.max()[a];
+  }
+  std::uint8_t hit = 0;
+  float range = 0.f, steps = 0.f;
+  detail::RayOutputs o;
+  o.hit = &hit;
+  o.range = &range;
+  o.steps = &steps;
+  dev->cast(b, o);
+  // the same ray on the CPU reference
+  VirtualScanner cpu(m, SensorModel::preset("vlp16"), Backend::Cpu);
+  const ScanResult r = cpu.castRays({Eigen::Vector4f(0.5f, 1.f, 0.f, 1.f)}, {Eigen::Vector4f(d4[0], d4[1], d4[2], 0.f)}, 0.f, 100.f);
+  std::printf("edge ray: %.0f loop iterations, hit %d range %.4f m (cpu: hit %d range %.4f m)\n", steps, int(hit), range,
+              int(r.hit[0]), r.range_m[0]);
+  EXPECT_GT(steps, 0.f);
+  // the ray crosses ~600 voxels of the map's box: a march visits each face once (and may change
+  // level there); 2,000 leaves room for its refinements, the bouncing march needed 9,332
+  EXPECT_LT(steps, 2000.f);
+  EXPECT_EQ(int(hit), int(r.hit[0]));
+  if (hit && r.hit[0]) EXPECT_NEAR(range, r.range_m[0], kRangeTolM);
 }

@@ -20,6 +20,7 @@ struct RayOutputs {
   float* p_map = nullptr;     ///< float4
   float* normal = nullptr;    ///< float4
   std::int32_t* map_point = nullptr;
+  float* steps = nullptr;  ///< diagnostics: loop iterations per ray (Vulkan refined cast only; others leave it)
 };
 
 /// One batched cast: every pose with every direction of the table.

@@ -168,6 +168,7 @@ public:
           if (out.hit) out.hit[i] = hit ? 1 : 0;
           if (out.range) out.range[i] = o0[4 * j];
           if (out.map_point) std::memcpy(&out.map_point[i], &o0[4 * j + 2], 4);
+          if (out.steps) out.steps[i] = o0[4 * j + 3];
           if (out.p_map)
             for (int a = 0; a < 4; ++a) out.p_map[4 * i + a] = o1[4 * j + a];
           if (out.normal)
