@@ -27,6 +27,9 @@ shared float sh[NV][128];
 void main() {
   const uint lid = gl_LocalInvocationID.x;
   const uint group = gl_WorkGroupID.x + gl_WorkGroupID.y * gl_NumWorkGroups.x;
+  // a 2D dispatch (more groups than maxWorkgroupCountX) rounds the group count up: the extra
+  // groups would write records past the buffer (uniform per workgroup, before any barrier)
+  if (group * 128u >= pc.n) return;
   const uint i = group * 128u + lid;
   float vals[NV];
   for (uint k = 0u; k < NV; ++k) vals[k] = 0.0;

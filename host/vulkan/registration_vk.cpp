@@ -108,6 +108,7 @@ public:
     if (level < 0 || static_cast<std::size_t>(level) >= levels_.size())
       throw InvalidInput("registration (vulkan): NDT level out of range");
     VkLevel& L = levels_[static_cast<std::size_t>(level)];
+    if (n_ == 0) return {};
     vk::Kernel& k = ctx_.kernel("ndt_score", 8, sizeof(NdtPush));
     NdtPush pc{};
     rigidRows(T, pc.m);
