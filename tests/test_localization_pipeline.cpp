@@ -227,8 +227,9 @@ TEST(LocalizationPipeline, FitDropCatchesAKidnapThePermissiveGatePasses) {
     EXPECT_EQ(on[std::size_t(k)].status, LocalizationStatus::Recovered) << k;
     EXPECT_LT(posErr(on[std::size_t(k)], truth[std::size_t(k)]), 0.1) << k;
   }
-  if (first_recovered + confirm + 1 < int(on.size()))
+  if (first_recovered + confirm + 1 < int(on.size())) {
     EXPECT_EQ(on[std::size_t(first_recovered + confirm + 1)].status, LocalizationStatus::Ok);
+  }
   for (std::size_t k = on.size() - 3; k < on.size(); ++k) EXPECT_LT(posErr(on[k], truth[k]), 0.1) << k;
 }
 

@@ -251,6 +251,7 @@ TEST(RaycastVulkan, DegenerateRaysTerminateAndMatchCpu) {
 TEST(RaycastVulkan, MarchDoesNotBounceBetweenCellsAtAnEdge) {
   VDBLOC_REQUIRE_VULKAN();
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+#if VDBLOC_WITH_VULKAN
   LevelSetBuildSettings bs;
   bs.voxel_m = 0.05;
   const LevelSetMap m = LevelSetMap::build(readPointCloud((test::dataDir() / "hdl_map/map2.pcd").string()), bs);
@@ -293,5 +294,10 @@ TEST(RaycastVulkan, MarchDoesNotBounceBetweenCellsAtAnEdge) {
   // level there); 2,000 leaves room for its refinements, the bouncing march needed 9,332
   EXPECT_LT(steps, 2000.f);
   EXPECT_EQ(int(hit), int(r.hit[0]));
-  if (hit && r.hit[0]) EXPECT_NEAR(range, r.range_m[0], kRangeTolM);
+  if (hit && r.hit[0]) {
+    EXPECT_NEAR(range, r.range_m[0], kRangeTolM);
+  }
+#else
+  GTEST_SKIP() << "built without Vulkan (the test drives the Vulkan device object directly)";
+#endif
 }
