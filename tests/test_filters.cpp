@@ -237,3 +237,20 @@ TEST(Filters, VoxelDownsampleAgreesWithPclOnRealScans) {
   }
   EXPECT_EQ(matched, out.size());
 }
+
+// A per-point attribute with the wrong length is bad input for every filter: a typed error naming
+// the attribute, never a read past the end of the short array.
+TEST(Filters, MismatchedAttributeSizesAreInvalidInput) {
+  PointCloud c;
+  for (int i = 0; i < 100; ++i) c.push_back(Eigen::Vector3f(1.f + 0.01f * float(i), 0.f, 0.f));
+  c.intensity.assign(10, 1.f);  // 10 entries for 100 points
+  try {
+    (void)rangeFilter(c, 0.0, 10.0);
+    FAIL() << "rangeFilter accepted a 10-entry intensity array for 100 points";
+  } catch (const InvalidInput& e) {
+    EXPECT_NE(std::string(e.what()).find("intensity"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(radiusCrop(c, Eigen::Vector3f::Zero(), 5.0), InvalidInput);
+  c.intensity.assign(100, 1.f);
+  EXPECT_EQ(rangeFilter(c, 0.0, 10.0).intensity.size(), 100u);
+}

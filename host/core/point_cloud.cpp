@@ -32,17 +32,25 @@ void PointCloud::clear() {
   ring.clear();
 }
 
-void PointCloud::validate() const {
-  const std::size_t n = size();
+namespace {
+/// Attribute sizes: each present attribute has exactly one entry per point.
+void checkAttributeSizes(const PointCloud& c) {
+  const std::size_t n = c.size();
   auto check = [n](std::size_t m, const char* what) {
     if (m != 0 && m != n)
       throw InvalidInput(std::string("point cloud: attribute '") + what + "' has " + std::to_string(m) +
                          " entries for " + std::to_string(n) + " points");
   };
-  check(normals.size(), "normal");
-  check(intensity.size(), "intensity");
-  check(time_offset.size(), "time_offset");
-  check(ring.size(), "ring");
+  check(c.normals.size(), "normal");
+  check(c.intensity.size(), "intensity");
+  check(c.time_offset.size(), "time_offset");
+  check(c.ring.size(), "ring");
+}
+}  // namespace
+
+void PointCloud::validate() const {
+  const std::size_t n = size();
+  checkAttributeSizes(*this);
   for (std::size_t i = 0; i < n; ++i) {
     if (points[i].w() != 1.0f)
       throw InvalidInput("point cloud: point " + std::to_string(i) + " has w != 1 (use push_back or set w = 1)");
@@ -58,6 +66,7 @@ std::size_t PointCloud::firstNonFinite() const noexcept {
 }
 
 PointCloud PointCloud::select(const std::vector<std::size_t>& idx) const {
+  checkAttributeSizes(*this);  // a short attribute array would be read past its end
   PointCloud out;
   out.stamp = stamp;
   out.frame_id = frame_id;
