@@ -213,7 +213,8 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
   csv.s().precision(9);
   csv.s() << "index,stamp,x,y,z,qx,qy,qz,qw,var_x,var_y,var_z,var_roll,var_pitch,var_yaw,fitness,rmse_m,inlier_ratio,"
              "map_inlier_ratio,map_rmse_m,inliers,iterations,status,gate_flags,relocalized,candidates,scan_points,submap_points,ms_predict,"
-             "ms_preprocess,ms_submap,ms_register,ms_gate,ms_recover,ms_total,err_pos_m,err_rot_deg\n";
+             "ms_preprocess,ms_submap,ms_register,ms_gate,ms_recover,ms_total,err_pos_m,err_rot_deg,"
+             "ms_submap_extract,ms_submap_target,ms_register_source,ms_register_optimize,ms_register_report\n";
   const char* stages[] = {"predict", "preprocess", "submap", "register", "gate", "recover", "total"};
   std::map<std::string, MsHistogram> hist;
   std::map<std::string, int> status_count{{"ok", 0}, {"rejected", 0}, {"recovered", 0}, {"lost", 0}};
@@ -315,11 +316,12 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
       auto m = [&](const char* s) { return res.milliseconds.count(s) ? res.milliseconds.at(s) : 0.0; };
       csv.s() << fmt::format(
           "{},{:.9f},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{:.4f},{:.4f},{:.5f},"
-          "{},{},{},{},{},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.6g},{:.6g}\n",
+          "{},{},{},{},{},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.6g},{:.6g},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f}\n",
           done, res.stamp, p.x(), p.y(), p.z(), q.x(), q.y(), q.z(), q.w(), c(0, 0), c(1, 1), c(2, 2), c(3, 3), c(4, 4), c(5, 5),
           res.fitness, res.rmse_m, res.inlier_ratio, res.map_inlier_ratio, res.map_rmse_m, res.inliers, res.iterations, toString(res.status),
           csvFlags(res.gate_flags), res.relocalized ? 1 : 0, res.candidates_scored, res.scan_points, res.submap_points,
-          m("predict"), m("preprocess"), m("submap"), m("register"), m("gate"), m("recover"), m("total"), ep, er);
+          m("predict"), m("preprocess"), m("submap"), m("register"), m("gate"), m("recover"), m("total"), ep, er,
+          m("submap_extract"), m("submap_target"), m("register_source"), m("register_optimize"), m("register_report"));
       for (const char* s : stages) hist[s].add(m(s));
       ++status_count[toString(res.status)];
       relocalizations += res.relocalized ? 1 : 0;
