@@ -819,17 +819,7 @@ public:
     gpts_knn_.alloc(n_);
     fallback_.alloc(n_ + 1);  // the count is the last element
     src_cov_.alloc(6 * n_);
-    kern::KnnGridView g{};
-    g.keys = gkeys_knn_.ptr;
-    g.start = gstart_knn_.ptr;
-    g.points = gpts_knn_.ptr;
-    g.mask = geo.capacity - 1;
-    for (int a = 0; a < 3; ++a) {
-      g.origin[a] = geo.origin[a];
-      g.dims[a] = geo.dims[a];
-    }
-    g.cell = geo.cell;
-    g.inv_cell = 1.f / geo.cell;
+    const kern::KnnGridView g = knnGridView(geo, gkeys_knn_.ptr, gstart_knn_.ptr, gpts_knn_.ptr);
     const int n = static_cast<int>(n_);
     const unsigned grid = static_cast<unsigned>((n_ + 255) / 256);
     int* nfallback = fallback_.ptr + n_;

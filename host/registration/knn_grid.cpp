@@ -32,21 +32,6 @@ KnnGridGeometry knnGridGeometry(const Eigen::Vector4f* pts, std::size_t n, int k
   return g;
 }
 
-kern::KnnGridView KnnGrid::view() const {
-  kern::KnnGridView v{};
-  v.keys = keys.data();
-  v.start = start.data();
-  v.points = points.data();
-  v.mask = geo.capacity - 1;
-  for (int a = 0; a < 3; ++a) {
-    v.origin[a] = geo.origin[a];
-    v.dims[a] = geo.dims[a];
-  }
-  v.cell = geo.cell;
-  v.inv_cell = 1.f / geo.cell;
-  return v;
-}
-
 KnnGrid buildKnnGrid(const std::vector<Eigen::Vector4f>& pts, const KnnGridGeometry& geo) {
   KnnGrid G;
   G.geo = geo;

@@ -30,13 +30,30 @@ inline KnnGridGeometry knnGridGeometry(const std::vector<Eigen::Vector4f>& pts, 
   return knnGridGeometry(pts.data(), pts.size(), k);
 }
 
+/// The search view of a grid with geometry geo over the given tables (host or device memory).
+inline kern::KnnGridView knnGridView(const KnnGridGeometry& geo, const unsigned long long* keys, const int* start,
+                                     const kern::GridPoint* points) {
+  kern::KnnGridView v{};
+  v.keys = keys;
+  v.start = start;
+  v.points = points;
+  v.mask = geo.capacity - 1;
+  for (int a = 0; a < 3; ++a) {
+    v.origin[a] = geo.origin[a];
+    v.dims[a] = geo.dims[a];
+  }
+  v.cell = geo.cell;
+  v.inv_cell = 1.f / geo.cell;
+  return v;
+}
+
 /// The grid built on the host (deterministic point order within a cell: input order).
 struct KnnGrid {
   KnnGridGeometry geo;
   std::vector<unsigned long long> keys;
   std::vector<int> start;
   std::vector<kern::GridPoint> points;
-  kern::KnnGridView view() const;
+  kern::KnnGridView view() const { return knnGridView(geo, keys.data(), start.data(), points.data()); }
 };
 KnnGrid buildKnnGrid(const std::vector<Eigen::Vector4f>& pts, const KnnGridGeometry& geo);
 
