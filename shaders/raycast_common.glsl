@@ -81,6 +81,26 @@ const float kMidpointBelowCos = 0.3;
 pnanovdb_buf_t buf;
 pnanovdb_readaccessor_t acc;
 
+// ---- the ray of this invocation: slot li in the output slice, origin o and direction d (map
+// frame) from its pose (3 rows of [R | t]) and sensor-frame direction; initialises acc. False past
+// the slice's end.
+bool invocationRay(out uint li, out vec3 o, out vec3 d) {
+  li = gl_GlobalInvocationID.x + gl_GlobalInvocationID.y * gl_NumWorkGroups.x * gl_WorkGroupSize.x;
+  if (li >= pc.n_total) return false;
+  const uint gi = li + pc.ray_offset;
+  const uint p = gi / pc.n_rays, k = gi - p * pc.n_rays;
+  pnanovdb_grid_handle_t grid;
+  grid.address.byte_offset = 0u;
+  pnanovdb_root_handle_t root = pnanovdb_tree_get_root(buf, pnanovdb_grid_get_tree(buf, grid));
+  pnanovdb_readaccessor_init(acc, root);
+  const vec4 r0 = poses[3u * p], r1 = poses[3u * p + 1u], r2 = poses[3u * p + 2u];
+  const vec3 ds = dirs[k].xyz;
+  o = vec3(r0.w, r1.w, r2.w);
+  d = vec3(r0.x * ds.x + r0.y * ds.y + r0.z * ds.z, r1.x * ds.x + r1.y * ds.y + r1.z * ds.z,
+           r2.x * ds.x + r2.y * ds.y + r2.z * ds.z);
+  return true;
+}
+
 // ---- leaf helpers (NanoVDB's probeLeaf / leaf->getValue(n) / leaf->minimum())
 bool probeLeaf(ivec3 ijk, out pnanovdb_leaf_handle_t leaf) {
   uint level = 0u;

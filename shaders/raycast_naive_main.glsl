@@ -5,19 +5,9 @@
 #include "raycast_common.glsl"
 
 void main() {
-  const uint li = gl_GlobalInvocationID.x + gl_GlobalInvocationID.y * gl_NumWorkGroups.x * gl_WorkGroupSize.x;
-  if (li >= pc.n_total) return;
-  const uint gi = li + pc.ray_offset;
-  const uint p = gi / pc.n_rays, k = gi - p * pc.n_rays;
-  pnanovdb_grid_handle_t grid;
-  grid.address.byte_offset = 0u;
-  pnanovdb_root_handle_t root = pnanovdb_tree_get_root(buf, pnanovdb_grid_get_tree(buf, grid));
-  pnanovdb_readaccessor_init(acc, root);
-  const vec4 r0 = poses[3u * p], r1 = poses[3u * p + 1u], r2 = poses[3u * p + 2u];
-  const vec3 ds = dirs[k].xyz;
-  const vec3 o = vec3(r0.w, r1.w, r2.w);
-  const vec3 d = vec3(r0.x * ds.x + r0.y * ds.y + r0.z * ds.z, r1.x * ds.x + r1.y * ds.y + r1.z * ds.z,
-                      r2.x * ds.x + r2.y * ds.y + r2.z * ds.z);
+  uint li;
+  vec3 o, d;
+  if (!invocationRay(li, o, d)) return;
   float t = 0.0;
   bool hit = false;
   const float len = length(d);
