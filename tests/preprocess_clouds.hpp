@@ -10,9 +10,20 @@
 #include <sstream>
 #include <string>
 
+#include "vdbloc/core/filters.hpp"
 #include "vdbloc/core/point_cloud.hpp"
+#include "vdbloc/core/preprocess.hpp"
 
 namespace vdbloc::test {
+
+/// The preprocessing's CPU reference: rangeFilter, then voxelDownsample (leaf > 0, non-empty).
+inline PointCloud referencePreprocess(const PointCloud& scan, double lo, double hi, double leaf) {
+  const PointCloud f = rangeFilter(scan, lo, hi);
+  return (leaf > 0 && !f.empty()) ? voxelDownsample(f, leaf) : f;
+}
+inline PointCloud referencePreprocess(const PointCloud& scan, const ScanPreprocessSettings& s) {
+  return referencePreprocess(scan, s.min_range_m, s.max_range_m, s.voxel_m);
+}
 
 /// An OS0-128-sized scan (128 beams over +-45 deg x 1024 columns = 131,072 points) of a box room
 /// 30 x 20 x 8 m around the sensor with 1 cm range noise, plus what the preprocessing must drop or

@@ -24,11 +24,6 @@ using namespace vdbloc;
 
 namespace {
 
-PointCloud reference(const PointCloud& scan, double lo, double hi, double leaf) {
-  const PointCloud f = rangeFilter(scan, lo, hi);
-  return (leaf > 0 && !f.empty()) ? voxelDownsample(f, leaf) : f;
-}
-
 /// kernels/preprocess.cu step by step on the CPU: keys (sentinel for dropped points), a stable
 /// sort of (key, index), run heads, kern::reduceVoxelRun per run.
 PointCloud emulateDevice(const PointCloud& scan, double lo, double hi, double leaf) {
@@ -146,10 +141,10 @@ TEST(PreprocessMath, KeyLayoutAndOrder) {
 TEST(PreprocessMath, DeviceAlgorithmMatchesReferenceBitwise) {
   for (bool attrs : {false, true}) {
     const PointCloud c = test::os0LikeScan(7, attrs);
-    const PointCloud ref = reference(c, 0.5, 80.0, 0.25);
+    const PointCloud ref = test::referencePreprocess(c, 0.5, 80.0, 0.25);
     ASSERT_GT(ref.size(), 10000u);
     EXPECT_EQ(test::bitwiseDifference(emulateDevice(c, 0.5, 80.0, 0.25), ref), "") << "attributes " << attrs;
-    const PointCloud ref2 = reference(c, 1.0, 15.0, 0.1);
+    const PointCloud ref2 = test::referencePreprocess(c, 1.0, 15.0, 0.1);
     EXPECT_EQ(test::bitwiseDifference(emulateDevice(c, 1.0, 15.0, 0.1), ref2), "") << "attributes " << attrs;
   }
 }
@@ -160,7 +155,7 @@ TEST(PreprocessMath, DeviceAlgorithmMatchesReferenceOnRealScans) {
   VDBLOC_REQUIRE_DATA("room_scans");
   for (const char* f : {"kitti_pair/source.ply", "balm_seq/scan_000.pcd", "room_scans/room_scan1.pcd"}) {
     const PointCloud c = readPointCloud((test::dataDir() / f).string());
-    const PointCloud ref = reference(c, 0.5, 80.0, 0.25);
+    const PointCloud ref = test::referencePreprocess(c, 0.5, 80.0, 0.25);
     ASSERT_GT(ref.size(), 1000u) << f;
     EXPECT_EQ(test::bitwiseDifference(emulateDevice(c, 0.5, 80.0, 0.25), ref), "") << f;
   }
@@ -172,7 +167,7 @@ TEST(ScanPreprocessor, CpuAndVulkanRunTheReference) {
     ScanPreprocessor pre(b);
     EXPECT_EQ(pre.backend(), Backend::Cpu);
     ScanPreprocessSettings s;  // 0.5 .. 80 m, 0.25 m
-    EXPECT_EQ(test::bitwiseDifference(pre.process(c, s), reference(c, 0.5, 80.0, 0.25)), "");
+    EXPECT_EQ(test::bitwiseDifference(pre.process(c, s), test::referencePreprocess(c, 0.5, 80.0, 0.25)), "");
     EXPECT_EQ(pre.lastBackend(), Backend::Cpu);
     s.voxel_m = 0;  // range filter only
     EXPECT_EQ(test::bitwiseDifference(pre.process(c, s), rangeFilter(c, 0.5, 80.0)), "");
@@ -180,7 +175,7 @@ TEST(ScanPreprocessor, CpuAndVulkanRunTheReference) {
   Backend ran = Backend::Auto;
   const PointCloud one = preprocessScan(c, 2.0, 30.0, 0.5, Backend::Cpu, &ran);
   EXPECT_EQ(ran, Backend::Cpu);
-  EXPECT_EQ(test::bitwiseDifference(one, reference(c, 2.0, 30.0, 0.5)), "");
+  EXPECT_EQ(test::bitwiseDifference(one, test::referencePreprocess(c, 2.0, 30.0, 0.5)), "");
   EXPECT_TRUE(preprocessScan(PointCloud{}, 0.5, 80.0, 0.25).empty());
 }
 
@@ -217,7 +212,7 @@ TEST(ScanPreprocessor, LocalizerStepMatchesTheReference) {
     PointCloud scan = scene.scan(sensor, gt, rng, 0.01, 1);
     scan.stamp = 0.1 * k;
     const auto r = loc.process(scan, gt);
-    EXPECT_EQ(r.scan_points, reference(scan, cfg.scan_min_range_m, cfg.scan_max_range_m, cfg.scan_voxel_m).size()) << "scan " << k;
+    EXPECT_EQ(r.scan_points, test::referencePreprocess(scan, cfg.scan_min_range_m, cfg.scan_max_range_m, cfg.scan_voxel_m).size()) << "scan " << k;
     EXPECT_EQ(r.status, LocalizationStatus::Ok) << "scan " << k;
     EXPECT_LT((r.T_world_lidar.translation() - gt.translation()).norm(), 0.05) << "scan " << k;
   }

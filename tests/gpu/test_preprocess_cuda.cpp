@@ -39,11 +39,6 @@ constexpr float kTimeTolS = 1e-8f;
 // Unit normals: one float ulp at 1 is 1.2e-7.
 constexpr float kNormalTol = 3e-7f;
 
-PointCloud reference(const PointCloud& scan, const ScanPreprocessSettings& s) {
-  const PointCloud f = rangeFilter(scan, s.min_range_m, s.max_range_m);
-  return (s.voxel_m > 0 && !f.empty()) ? voxelDownsample(f, s.voxel_m) : f;
-}
-
 /// Same size, order and attributes within the tolerances; reports how many points are bitwise equal.
 void expectParity(const PointCloud& gpu, const PointCloud& cpu, const char* what) {
   ASSERT_EQ(gpu.size(), cpu.size()) << what;
@@ -86,7 +81,7 @@ TEST(PreprocessCuda, SyntheticOs0ScanMatchesCpu) {
     ASSERT_EQ(c.size(), 131072u);
     const PointCloud gpu = pre.process(c, s);
     EXPECT_EQ(pre.lastBackend(), Backend::Cuda);
-    expectParity(gpu, reference(c, s), attrs ? "os0 synthetic, all attributes" : "os0 synthetic, xyz");
+    expectParity(gpu, test::referencePreprocess(c, s), attrs ? "os0 synthetic, all attributes" : "os0 synthetic, xyz");
   }
   // Other settings on the same object (buffers reused).
   ScanPreprocessSettings t;
@@ -94,7 +89,7 @@ TEST(PreprocessCuda, SyntheticOs0ScanMatchesCpu) {
   t.max_range_m = 12.0;
   t.voxel_m = 0.1;
   const PointCloud c = test::os0LikeScan(22, true);
-  expectParity(pre.process(c, t), reference(c, t), "os0 synthetic, 1..12 m, 0.1 m");
+  expectParity(pre.process(c, t), test::referencePreprocess(c, t), "os0 synthetic, 1..12 m, 0.1 m");
 }
 
 TEST(PreprocessCuda, RangeFilterOnlyIsExact) {
@@ -122,7 +117,7 @@ TEST(PreprocessCuda, RealScansMatchCpu) {
   for (const auto* c : {&kitti, &balm, &room, &kitti}) {
     const PointCloud gpu = pre.process(*c, s);
     EXPECT_EQ(pre.lastBackend(), Backend::Cuda);
-    expectParity(gpu, reference(*c, s), c == &kitti ? "kitti_pair/source.ply" : c == &balm ? "balm_seq/scan_000.pcd" : "room_scans/room_scan1.pcd");
+    expectParity(gpu, test::referencePreprocess(*c, s), c == &kitti ? "kitti_pair/source.ply" : c == &balm ? "balm_seq/scan_000.pcd" : "room_scans/room_scan1.pcd");
   }
 }
 
@@ -144,7 +139,7 @@ TEST(PreprocessCuda, EdgeCases) {
   PointCloud few;
   for (int i = 0; i < 1000; ++i) few.push_back({1.01f + 1e-4f * float(i % 7), -2.2f, 0.3f});
   few.push_back({-3.f, 4.f, 5.f});
-  expectParity(pre.process(few, s), reference(few, s), "two voxels");
+  expectParity(pre.process(few, s), test::referencePreprocess(few, s), "two voxels");
   // A kept point with w != 1 is an error (as voxelDownsample's validate); a dropped one is not.
   PointCloud w = few;
   w.points[5].w() = 0.f;
@@ -156,14 +151,14 @@ TEST(PreprocessCuda, EdgeCases) {
   ScanPreprocessSettings far = s;
   far.max_range_m = std::numeric_limits<double>::infinity();
   const PointCloud c = test::os0LikeScan(24, false);
-  EXPECT_EQ(test::bitwiseDifference(pre.process(c, far), reference(c, far)), "");
+  EXPECT_EQ(test::bitwiseDifference(pre.process(c, far), test::referencePreprocess(c, far)), "");
   EXPECT_EQ(pre.lastBackend(), Backend::Cpu);
   // Bad settings: the reference's errors.
   ScanPreprocessSettings bad = s;
   bad.min_range_m = -1;
   EXPECT_THROW(pre.process(c, bad), InvalidInput);
   // The object still works after the errors.
-  expectParity(pre.process(c, s), reference(c, s), "after errors");
+  expectParity(pre.process(c, s), test::referencePreprocess(c, s), "after errors");
   EXPECT_EQ(pre.lastBackend(), Backend::Cuda);
 }
 
@@ -173,7 +168,7 @@ TEST(PreprocessCuda, OneShotFunctionReportsCuda) {
   Backend ran = Backend::Cpu;
   const PointCloud gpu = preprocessScan(c, 0.5, 80.0, 0.25, Backend::Cuda, &ran);
   EXPECT_EQ(ran, Backend::Cuda);
-  expectParity(gpu, reference(c, ScanPreprocessSettings{}), "preprocessScan");
+  expectParity(gpu, test::referencePreprocess(c, ScanPreprocessSettings{}), "preprocessScan");
   Backend ran_auto = Backend::Cpu;
   preprocessScan(c, 0.5, 80.0, 0.25, Backend::Auto, &ran_auto);
   EXPECT_EQ(ran_auto, Backend::Cuda);
@@ -198,7 +193,7 @@ TEST(PreprocessCuda, LocalizerStepUsesTheDevicePath) {
     PointCloud scan = scene.scan(sensor, gt, rng, 0.01, 1);
     scan.stamp = 0.1 * k;
     const auto r = loc.process(scan, gt);
-    const std::size_t ref = reference(scan, ScanPreprocessSettings{cfg.scan_min_range_m, cfg.scan_max_range_m, cfg.scan_voxel_m}).size();
+    const std::size_t ref = test::referencePreprocess(scan, ScanPreprocessSettings{cfg.scan_min_range_m, cfg.scan_max_range_m, cfg.scan_voxel_m}).size();
     EXPECT_EQ(r.scan_points, ref) << "scan " << k;
     EXPECT_EQ(r.status, LocalizationStatus::Ok) << "scan " << k;
     EXPECT_LT((r.T_world_lidar.translation() - gt.translation()).norm(), 0.05) << "scan " << k;
