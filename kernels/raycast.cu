@@ -230,7 +230,8 @@ public:
 
   void launch(const RayBatch& b, const KernelOut& o) {
     const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
-    // the naive baseline runs as plain NanoVDB code would: one ray per thread, no masks
+    // the naive baseline runs as plain NanoVDB code would: one ray per thread (castSensorRay's
+    // naive mode reads the grid, never the masks)
     static const auto shell = castKernels<kern::kCastShell, false>(std::make_index_sequence<kNumShapes>());
     static const auto shell_p = castKernels<kern::kCastShell, true>(std::make_index_sequence<kNumShapes>());
     static const auto naive = castKernels<kern::kCastNaive, false>(std::make_index_sequence<kNumShapes>());
@@ -244,10 +245,9 @@ public:
       blocks = std::min<std::uint64_t>(blocks, std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_));
       check(cudaMemsetAsync(next_.p, 0, sizeof(unsigned long long)), "cudaMemset");
     }
-    const kern::MarchMasks mm = naive_mode ? kern::MarchMasks() : mm_;
     fn<<<unsigned(blocks), unsigned(threads)>>>(grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(),
                                                 b.params, poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
-                                                b.n_rays, n, b.min_range, b.max_range, mm, o,
+                                                b.n_rays, n, b.min_range, b.max_range, mm_, o,
                                                 next_.as<unsigned long long>());
     check(cudaGetLastError(), "castKernel launch");
   }
