@@ -50,8 +50,8 @@ TEST_P(KittiPairMethods, MatchesGroundTruthFromIdentity) {
   reg.setTarget(k.target);
   const RegistrationResult r = reg.align(k.source);
   const auto [et, er] = poseError(r.T_target_source, k.T_target_source);
-  std::printf("[kitti] %-9s err %.4f m %.3f deg, iters %d, conv %d, inliers %.3f, %.1f ms (+%.1f target)\n",
-              toString(s.method), et, er, r.iterations, int(r.converged), r.inlier_ratio, r.milliseconds.at("total"),
+  std::printf("[kitti] %-9s err %.4f m %.3f deg, iters %d, conv %d, inliers %.3f, rmse %.3f m, %.1f ms (+%.1f target)\n",
+              toString(s.method), et, er, r.iterations, int(r.converged), r.inlier_ratio, r.rmse, r.milliseconds.at("total"),
               reg.targetBuildMilliseconds());
   EXPECT_TRUE(r.converged);
   EXPECT_LT(et, kKittiTolM);
@@ -60,6 +60,13 @@ TEST_P(KittiPairMethods, MatchesGroundTruthFromIdentity) {
   EXPECT_FALSE(r.degeneracy.degenerate);
   EXPECT_TRUE(r.covariance.allFinite());
   EXPECT_GT(r.covariance.diagonal().minCoeff(), 0.0);
+  // rmse is a per-inlier distance: within the correspondence gate for the point methods; for NDT
+  // the distance to the mean of the containing voxel, so below the voxel's half-diagonal (a point
+  // counted once, not once per neighbour voxel)
+  EXPECT_GT(r.rmse, 0.0);
+  const double rmse_cap = s.method == RegistrationMethod::Ndt ? 0.5 * std::sqrt(3.0) * s.ndt_resolution_m
+                                                              : s.max_correspondence_distance_m;
+  EXPECT_LT(r.rmse, rmse_cap) << toString(s.method);
 }
 
 INSTANTIATE_TEST_SUITE_P(AllPointMethods, KittiPairMethods,

@@ -658,6 +658,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     long mres = fin.inliers;
     if (m == RegistrationMethod::Icp || m == RegistrationMethod::Gicp) mres = 3 * fin.inliers;
     long ndt_gn_inliers = 0;
+  double ndt_gn_r2_euclid = 0.0;
     // geometric (point-to-plane) information for the degeneracy report: independent of the
     // method's weighting (GICP/NDT regularisation would otherwise hide flat directions). On a GPU
     // backend that has them, the NDT Gauss-Newton system and this information come from the device.
@@ -668,6 +669,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
       geo_on_device = g && g->ndtReport(static_cast<int>(level - ndt.data()), T, gn, H_geo);
       if (!geo_on_device) gn = ndtGaussNewtonCpu(*level, src, T);
       ndt_gn_inliers = gn.inliers;
+      ndt_gn_r2_euclid = gn.r2_euclid;
       H_gn = gn.H;
       r2 = gn.r2;
       mres = 3 * gn.inliers;
@@ -708,6 +710,10 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
       // inliers: points whose containing voxel holds a Gaussian
       res.num_inliers = static_cast<std::size_t>(std::max<long>(0, ndt_gn_inliers));
       res.inlier_ratio = double(res.num_inliers) / double(n);
+      // rmse: each inlier's distance to the mean of the Gaussian of its containing voxel (one term
+      // per point). The optimizer's system sums over the 7/27-voxel neighbourhood, which would
+      // count every point several times and inflate the figure by the neighbour spacing.
+      res.rmse = ndt_gn_inliers > 0 ? std::sqrt(ndt_gn_r2_euclid / double(ndt_gn_inliers)) : 0.0;
     }
     res.milliseconds["report"] = msSince(t_rep);
     if (g && m != RegistrationMethod::Ndt) res.milliseconds["correspondences"] = corr_ms;

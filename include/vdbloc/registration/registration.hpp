@@ -143,7 +143,7 @@ struct RegistrationResult {
   std::size_t num_inliers = 0;  ///< source points with a valid correspondence / voxel / distance at the end
   double inlier_ratio = 0.0;    ///< num_inliers / num_source_points
   double fitness = 0.0;         ///< final cost (sum of robust costs; NDT: -score)
-  double rmse = 0.0;            ///< RMS residual over inliers [m] (GICP: Euclidean; NDT: point-to-mean)
+  double rmse = 0.0;            ///< RMS residual over inliers [m] (GICP: Euclidean; NDT: to the containing voxel's mean)
   Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();  ///< Hessian at the estimate (twist order)
   Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();  ///< gradient at the estimate
   /// Covariance of the twist: inverse of the Gauss-Newton Hessian times the residual variance
