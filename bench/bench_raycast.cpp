@@ -5,7 +5,8 @@
 //   crop); map build time and grid bytes per map point.
 // Data: $VDBLOC_DATA_DIR (else the configured ../shared/data); absent data -> the benchmark is
 // skipped with a message. Vulkan runs only on a non-CPU device unless VDBLOC_BENCH_VULKAN=1 (lavapipe
-// is far too slow for these ray counts). VDBLOC_BENCH_MAPS=hdl,balm picks the maps.
+// is far too slow for these ray counts). VDBLOC_BENCH_MAPS=sphere,hdl,balm picks the maps (sphere:
+// generated, the reference scene; needs no data).
 #include <benchmark/benchmark.h>
 
 #include <chrono>
@@ -16,9 +17,11 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <random>
 #include <string>
 #include <unordered_map>
 
+#include "../tests/raycast_shapes.hpp"
 #include "bench_data.hpp"
 #include "vdbloc/core/transform.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
@@ -75,6 +78,28 @@ BenchMap makeHdl() {
   return b;
 }
 
+/// The reference scene (a sphere level set, every ray a hit): the sensor inside a 5 m
+/// sphere of map points (3 cm apart) built at 5 cm, 64 poses within 1.5 m of its centre. No data
+/// needed; with hdl (long misses through a sparse band) it brackets the per-ray cost.
+BenchMap makeSphere() {
+  BenchMap b;
+  const PointCloud c = test::sphereCloud(Eigen::Vector3f::Zero(), 5.0f, 0.03f);
+  b.input_points = c.size();
+  LevelSetBuildSettings s;  // defaults: 5 cm
+  s.source = "sphere R 5 m (generated)";
+  const auto t0 = std::chrono::steady_clock::now();
+  b.map = LevelSetMap::build(c, s);
+  b.build_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  while (b.poses.size() < 64) {
+    const Eigen::Vector3d p(1.5 * u(rng), 1.5 * u(rng), 1.5 * u(rng));
+    if (p.norm() > 1.5) continue;
+    b.poses.push_back(poseFromXYZRPY(p.x(), p.y(), p.z(), 0.2 * u(rng), 0.2 * u(rng), M_PI * u(rng)));
+  }
+  return b;
+}
+
 BenchMap makeBalm() {
   BenchMap b;
   const fs::path dir = dataDir() / "balm_seq";
@@ -113,7 +138,7 @@ const BenchMap& benchMap(const std::string& name) {
   auto& slot = cache[name];
   if (!slot) {
     try {
-      slot = std::make_unique<BenchMap>(name == "hdl" ? makeHdl() : makeBalm());
+      slot = std::make_unique<BenchMap>(name == "hdl" ? makeHdl() : name == "sphere" ? makeSphere() : makeBalm());
     } catch (const std::exception& e) {
       slot = std::make_unique<BenchMap>();
       slot->error = e.what();
@@ -215,7 +240,7 @@ void BM_MapBuild(benchmark::State& st, std::string map_name) {
 
 struct Registrar {
   Registrar() {
-    std::vector<std::string> maps = {"hdl", "balm"};
+    std::vector<std::string> maps = {"sphere", "hdl", "balm"};
     if (const char* e = std::getenv("VDBLOC_BENCH_MAPS")) {
       maps.clear();
       std::string s = e;
