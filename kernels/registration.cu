@@ -41,6 +41,7 @@ constexpr int kKnnMax = 32;     // largest k of the device covariances
 constexpr int kFallbackBlock = 256;
 constexpr int kFallbackGrid = 264;  // 2 per H100 SM; blocks beyond the fallback count exit at once
 constexpr int kScanThreads = 1024;
+constexpr int kCovThreads = 128;  // knnCovKernel block
 
 struct Rigid {
   float m[12];
@@ -833,7 +834,11 @@ public:
     knnGridScatterKernel<<<grid, 256, 0, stream_>>>(src_.ptr, n, slot_of_.ptr, gstart_knn_.ptr, gcount_knn_.ptr,
                                                     gpts_knn_.ptr);
     check(cudaGetLastError(), "knnGridScatterKernel launch");
-    knnCovKernel<<<grid, 128, 0, stream_>>>(src_.ptr, n, g, k, eps, src_cov_.ptr, fallback_.ptr, nfallback);
+    // 128 threads per block (its local kNN arrays): its own grid, not the 256-thread one above
+    // (with that one only the first half of the points got a covariance)
+    const unsigned cov_grid = static_cast<unsigned>((n_ + kCovThreads - 1) / kCovThreads);
+    knnCovKernel<<<cov_grid, kCovThreads, 0, stream_>>>(src_.ptr, n, g, k, eps, src_cov_.ptr, fallback_.ptr,
+                                                       nfallback);
     check(cudaGetLastError(), "knnCovKernel launch");
     knnFallbackKernel<<<kFallbackGrid, kFallbackBlock, 0, stream_>>>(src_.ptr, n, k, eps, src_cov_.ptr, fallback_.ptr,
                                                                     nfallback);
