@@ -191,8 +191,8 @@ struct NdtArgs {
   int n;
   Rigid T;    // float: the voxel lookups (as the CPU: q in float)
   RigidD Td;  // the derivatives (double evaluations)
-  const float4* means;
-  const float4* icov;
+  const double* means;  // 3 per Gaussian (double, as the CPU: float copies cost 50 % more iterations)
+  const double* icov;   // 9 per Gaussian
   kern::VoxelTableView cells;
   const int* start;
   const int* vox;
@@ -205,7 +205,7 @@ struct NdtArgs {
 
 constexpr int kNdtValues = kSysValues;  // H (21), b (6), e, inliers, r2, r2_euclid (rmse)
 
-/// S = double: the CPU's arithmetic (ndtLinearizeCpu) on float copies of the Gaussians; S =
+/// S = double: the CPU's arithmetic (ndtLinearizeCpu) on the Gaussians in double; S =
 /// float: all-float per point (VDBLOC_CUDA_REG_PRECISION=float).
 template <typename S>
 __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
@@ -241,12 +241,12 @@ __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
       for (int k = begin; k < end; ++k) {
         const int g = a.direct1 ? single : a.vox[k];
         hit = true;
-        const float4 mu = a.means[g];
-        const float4 s0 = a.icov[3 * g], s1 = a.icov[3 * g + 1], s2 = a.icov[3 * g + 2];
+        const double* mu = a.means + 3 * g;
+        const double* si = a.icov + 9 * g;
         M3 Si;
-        Si << s0.x, s0.y, s0.z, s1.x, s1.y, s1.z, s2.x, s2.y, s2.z;
-        contributed |= kern::ndtAccumulateVoxel<S>(tp.q, V3(mu.x, mu.y, mu.z), Si, S(a.d1), S(a.d2), e, g3, Mx, r2,
-                                                    r2e);
+        Si << S(si[0]), S(si[1]), S(si[2]), S(si[3]), S(si[4]), S(si[5]), S(si[6]), S(si[7]), S(si[8]);
+        contributed |= kern::ndtAccumulateVoxel<S>(tp.q, V3(S(mu[0]), S(mu[1]), S(mu[2])), Si, S(a.d1), S(a.d2), e,
+                                                    g3, Mx, r2, r2e);
       }
       v[27] = e;
       v[28] = hit ? S(1) : S(0);
@@ -268,8 +268,8 @@ struct NdtReportArgs {
   const float4* src;
   int n;
   RigidD T;
-  const float4* means;
-  const float4* icov;
+  const double* means;  // as NdtArgs
+  const double* icov;
   const float4* normals;
   kern::VoxelTableView table;
   float inv_res;
@@ -289,11 +289,11 @@ __global__ void __launch_bounds__(kBlock) ndtReportKernel(NdtReportArgs a) {
     kern::voxelCoord(float(tp.q.x()), float(tp.q.y()), float(tp.q.z()), a.inv_res, vi, vj, vk);
     const int g = kern::voxelLookup(a.table, vi, vj, vk);
     if (g >= 0) {
-      const float4 mu = a.means[g];
-      const float4 s0 = a.icov[3 * g], s1 = a.icov[3 * g + 1], s2 = a.icov[3 * g + 2];
+      const double* mu = a.means + 3 * g;
+      const double* si = a.icov + 9 * g;
       Eigen::Matrix3d S;
-      S << s0.x, s0.y, s0.z, s1.x, s1.y, s1.z, s2.x, s2.y, s2.z;
-      const Eigen::Vector3d x = tp.q - Eigen::Vector3d(mu.x, mu.y, mu.z);
+      S << si[0], si[1], si[2], si[3], si[4], si[5], si[6], si[7], si[8];
+      const Eigen::Vector3d x = tp.q - Eigen::Vector3d(mu[0], mu[1], mu[2]);
       const Eigen::Matrix<double, 3, 6> J = kern::pointJacobian<double>(tp.R, tp.p);
       const Eigen::Matrix<double, 6, 6> H = J.transpose() * S * J;
       const Eigen::Matrix<double, 6, 1> b = J.transpose() * S * x;
@@ -658,7 +658,8 @@ struct PinnedBuf {
 };
 
 struct CudaLevel {
-  DevBuf<float4> means, icov, normals;
+  DevBuf<double> means, icov;  // 3 / 9 doubles per Gaussian
+  DevBuf<float4> normals;
   DevBuf<int> keys, vals, start, vox;  // neighbourhood lists (cell table -> Gaussians)
   DevBuf<int> tkeys, tvals;            // Gaussian table (containing voxel -> Gaussian)
   unsigned mask = 0, tmask = 0;
@@ -739,8 +740,14 @@ public:
     if (d.ndt) {
       for (const NdtLevel& L : *d.ndt) {
         CudaLevel c;
-        c.means.upload(L.means, stream_);
-        c.icov.upload(L.icov_rows, stream_);
+        std::vector<double> md(3 * L.mean_d.size()), id(9 * L.icov.size());
+        for (std::size_t g = 0; g < L.mean_d.size(); ++g)
+          for (int r = 0; r < 3; ++r) md[3 * g + r] = L.mean_d[g](r);
+        for (std::size_t g = 0; g < L.icov.size(); ++g)
+          for (int r = 0; r < 3; ++r)
+            for (int q = 0; q < 3; ++q) id[9 * g + 3 * r + q] = L.icov[g](r, q);
+        c.means.upload(md, stream_);
+        c.icov.upload(id, stream_);
         std::vector<Eigen::Vector4f> nn(L.normal.size());
         for (std::size_t i = 0; i < nn.size(); ++i) nn[i] << L.normal[i].cast<float>(), 0.f;
         c.normals.upload(nn, stream_);

@@ -159,7 +159,7 @@ TEST(RegistrationCuda, SourceCovariancesMatchCpuOnKitti) {
 }
 
 // Report stage on the device vs the CPU passes at the same pose. Both in double per point; the
-// device reads float copies of the Gaussians / normals (relative 6e-8) and sums in another order.
+// device reads the Gaussians in double, float copies of the normals (relative 6e-8), and sums in another order.
 constexpr double kReportParityRel = 1e-5;
 
 TEST(RegistrationCuda, NdtReportMatchesCpu) {
