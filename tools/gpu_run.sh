@@ -2,7 +2,8 @@
 # Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz`: every CUDA test, the Vulkan tests
 # on the NVIDIA Vulkan driver, and the GPU benchmarks with their CPU baselines, in one call.
 # Results land in $OUT (logs + JSON). Usage there:
-#   bash tools/gpu_run.sh [SECONDS:REGEX ...]   (benchmark groups, run in this order, each under
+#   [VDBLOC_GPU_TESTS_TIMEOUT=S] [VDBLOC_VULKAN_TESTS_TIMEOUT=S] bash tools/gpu_run.sh [SECONDS:REGEX ...]
+#                                               (benchmark groups, run in this order, each under
 #                                                its own time limit; default: everything, 300 s)
 # Record with: python3 tools/bench_table.py OUT/bench_N.json
 set -uo pipefail
@@ -17,10 +18,10 @@ mkdir -p "$OUT"
   vdbloc backends
 } 2>&1 | tee "$OUT/machine.txt"
 echo "== CUDA tests (label cuda)"
-timeout 180 vdbloc_gpu_tests --gtest_output=json:"$OUT/gpu_tests.json" 2>&1 | tee "$OUT/gpu_tests.log" | tail -30
+timeout "${VDBLOC_GPU_TESTS_TIMEOUT:-180}" vdbloc_gpu_tests --gtest_output=json:"$OUT/gpu_tests.json" 2>&1 | tee "$OUT/gpu_tests.log" | tail -30
 echo "rc=${PIPESTATUS[0]}"
 echo "== Vulkan-on-GPU tests"
-timeout 150 vdbloc_tests --gtest_filter='*Vulkan*' --gtest_output=json:"$OUT/vulkan_tests.json" 2>&1 | tee "$OUT/vulkan_tests.log" | grep -E '^\[ +(OK|FAILED|PASSED|SKIPPED) '
+timeout "${VDBLOC_VULKAN_TESTS_TIMEOUT:-150}" vdbloc_tests --gtest_filter='*Vulkan*' --gtest_output=json:"$OUT/vulkan_tests.json" 2>&1 | tee "$OUT/vulkan_tests.log" | grep -E '^\[ +(OK|FAILED|PASSED|SKIPPED) '
 echo "rc=${PIPESTATUS[0]}"
 [ $# -eq 0 ] && set -- "300:."
 n=0
