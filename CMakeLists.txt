@@ -73,7 +73,7 @@ if(VDBLOC_WITH_CUDA)
                              ${CMAKE_CURRENT_BINARY_DIR}/generated/include
                              ${CMAKE_CURRENT_SOURCE_DIR}/host /usr/include /usr/include/eigen3)
   target_compile_options(vdbloc_cuda PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:--expt-relaxed-constexpr
-    -diag-suppress=20012,20011,20013,20014,20015 -Xcompiler=-fPIC,-Wall>)
+    -diag-suppress=20012,20011,20013,20014,20015 -Xcompiler=-fPIC,-Wall,-Wno-unknown-pragmas>)  # Eigen's nvcc pragmas in the host pass
   set_target_properties(vdbloc_cuda PROPERTIES POSITION_INDEPENDENT_CODE ON CUDA_SEPARABLE_COMPILATION OFF)
   target_link_libraries(vdbloc_cuda PRIVATE CUDA::cudart_static)
   # LINK_ONLY: the host objects get no CUDA include flags, so they are identical to a CPU-only build's
