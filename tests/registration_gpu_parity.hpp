@@ -18,7 +18,8 @@ namespace vdbloc::test::reg_parity {
 
 // The shaders (and the CUDA kernels with VDBLOC_CUDA_REG_PRECISION=float) work in float32 (FMA
 // contraction) and reduce 128 points per workgroup in float; the CPU works in double (CUDA by
-// default too, on float copies of the target data: well inside these bounds). Per-point relative rounding ~1e-6 and sums of ~1e4 terms give
+// default too, with the NDT Gaussians in double and float copies of the points: well inside these
+// bounds). Per-point relative rounding ~1e-6 and sums of ~1e4 terms give
 // ~1e-4 relative; the e^-18 cut-off can flip for terms at the margin (each < 2e-8 of a peak).
 // Hence 1e-3 relative.
 constexpr double kNdtParityRel = 1e-3;
