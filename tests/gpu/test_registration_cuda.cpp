@@ -9,6 +9,19 @@ using namespace vdbloc::test::reg_parity;
 #define VDBLOC_REQUIRE_CUDA() \
   if (!cudaStatus().available) GTEST_SKIP() << "CUDA unavailable: " << cudaStatus().reason
 
+namespace {
+/// The scene's target as one NDT level (1 m, DIRECT27) on the device, the scene's source set.
+struct NdtDevice {
+  std::vector<reg::NdtLevel> levels;
+  std::shared_ptr<reg::GpuTarget> g;
+  explicit NdtDevice(const Scene& S) {
+    levels.push_back(reg::buildNdtLevel(S.target.points, 1.0, 6, 0.01, 0.55, 2));
+    g = reg::makeGpuTarget(Backend::Cuda, reg::GpuTargetData{&S.target.points, &levels, 1.0});
+    g->setSource(S.source.points);
+  }
+};
+}  // namespace
+
 TEST(RegistrationCuda, NdtScoreGradientHessianMatchCpu) {
   VDBLOC_REQUIRE_CUDA();
   expectNdtParity(Backend::Cuda);
@@ -100,10 +113,8 @@ TEST(RegistrationCuda, FusedCorrespondencesStayOnDeviceAndMatchCpu) {
 TEST(RegistrationCuda, DeviceReductionIsDeterministic) {
   VDBLOC_REQUIRE_CUDA();
   const Scene& S = scene();
-  std::vector<reg::NdtLevel> levels;
-  levels.push_back(reg::buildNdtLevel(S.target.points, 1.0, 6, 0.01, 0.55, 2));
-  auto g = reg::makeGpuTarget(Backend::Cuda, reg::GpuTargetData{&S.target.points, &levels, 1.0});
-  g->setSource(S.source.points);
+  const NdtDevice dev(S);
+  const auto& g = dev.g;
   const auto a = g->ndtLinearize(0, S.T_true, true);
   for (int r = 0; r < 20; ++r) {
     const auto b = g->ndtLinearize(0, S.T_true, true);
@@ -165,10 +176,9 @@ constexpr double kReportParityRel = 1e-5;
 TEST(RegistrationCuda, NdtReportMatchesCpu) {
   VDBLOC_REQUIRE_CUDA();
   const Scene& S = scene();
-  std::vector<reg::NdtLevel> levels;
-  levels.push_back(reg::buildNdtLevel(S.target.points, 1.0, 6, 0.01, 0.55, 2));
-  auto g = reg::makeGpuTarget(Backend::Cuda, reg::GpuTargetData{&S.target.points, &levels, 1.0});
-  g->setSource(S.source.points);
+  const NdtDevice dev(S);
+  const std::vector<reg::NdtLevel>& levels = dev.levels;
+  const auto& g = dev.g;
   for (const Pose3& T : {S.T_true, poseFromXYZRPY(0.1, 0.0, 0.0, 0.0, 0.0, 0.02)}) {
     kern::LinearSystem<double> gn;
     Eigen::Matrix<double, 6, 6> geo;
@@ -259,11 +269,10 @@ TEST(RegistrationCuda, ResultReportMatchesCpu) {
 TEST(RegistrationCuda, NdtDirect1MatchesCpu) {
   VDBLOC_REQUIRE_CUDA();
   const Scene& S = scene();
-  std::vector<reg::NdtLevel> levels;
-  levels.push_back(reg::buildNdtLevel(S.target.points, 1.0, 6, 0.01, 0.55, 2));
-  auto g = reg::makeGpuTarget(Backend::Cuda, reg::GpuTargetData{&S.target.points, &levels, 1.0});
+  const NdtDevice dev(S);
+  const std::vector<reg::NdtLevel>& levels = dev.levels;
+  const auto& g = dev.g;
   ASSERT_TRUE(g->hasNdtDirect1());
-  g->setSource(S.source.points);
   for (const Pose3& T : {Pose3::Identity(), S.T_true, poseFromXYZRPY(0.1, 0.0, 0.0, 0.0, 0.0, 0.02)}) {
     const auto cpu = reg::ndtLinearizeCpu(levels[0], S.source.points, T, static_cast<int>(NdtNeighbors::Direct1), true);
     const auto gpu = g->ndtLinearizeDirect1(0, T, true);
