@@ -12,6 +12,7 @@
 
 #include "localization_scene.hpp"
 #include "preprocess_clouds.hpp"
+#include "preprocess_localizer_check.hpp"
 #include "test_support.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/core/filters.hpp"
@@ -199,23 +200,7 @@ TEST(ScanPreprocessor, CudaWithoutDeviceIsUnavailable) {
 // The localizer's step 2 on the CPU is the reference (tests/gpu/test_preprocess_cuda.cpp checks
 // the same with backend cuda on an OS0-128).
 TEST(ScanPreprocessor, LocalizerStepMatchesTheReference) {
-  test::RoomScene scene;
-  const SensorModel sensor = SensorModel::preset("vlp16");
-  auto map = std::make_shared<LocalizationMap>(LocalizationMap::fromPoints(scene.mapCloud(0.1), true, 0.1));
-  LocalizerConfig cfg;
-  Localizer loc(map, sensor, cfg);
-  std::mt19937 rng(4);
-  const int n = 4;
-  loc.setInitialPose(test::roomPath(0.0));
-  for (int k = 0; k < n; ++k) {
-    const Pose3 gt = test::roomPath(0.1 * k / (n - 1));
-    PointCloud scan = scene.scan(sensor, gt, rng, 0.01, 1);
-    scan.stamp = 0.1 * k;
-    const auto r = loc.process(scan, gt);
-    EXPECT_EQ(r.scan_points, test::referencePreprocess(scan, cfg.scan_min_range_m, cfg.scan_max_range_m, cfg.scan_voxel_m).size()) << "scan " << k;
-    EXPECT_EQ(r.status, LocalizationStatus::Ok) << "scan " << k;
-    EXPECT_LT((r.T_world_lidar.translation() - gt.translation()).norm(), 0.05) << "scan " << k;
-  }
+  test::expectLocalizerStepMatchesReference("vlp16", Backend::Cpu, 4);
 }
 
 TEST(ScanPreprocessor, LocalizerWithCudaWithoutDeviceIsUnavailable) {

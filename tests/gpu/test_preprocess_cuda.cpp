@@ -15,6 +15,7 @@
 
 #include "localization_scene.hpp"
 #include "preprocess_clouds.hpp"
+#include "preprocess_localizer_check.hpp"
 #include "test_support.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/core/filters.hpp"
@@ -178,24 +179,5 @@ TEST(PreprocessCuda, OneShotFunctionReportsCuda) {
 // per-scan point count after preprocessing equals the CPU reference's, and tracking holds.
 TEST(PreprocessCuda, LocalizerStepUsesTheDevicePath) {
   VDBLOC_REQUIRE_CUDA();
-  test::RoomScene scene;
-  const SensorModel sensor = SensorModel::preset("os0-128");
-  auto map = std::make_shared<LocalizationMap>(LocalizationMap::fromPoints(scene.mapCloud(0.1), true, 0.1));
-  LocalizerConfig cfg;
-  cfg.backend = Backend::Cuda;
-  cfg.registration.backend = Backend::Cuda;
-  Localizer loc(map, sensor, cfg);
-  std::mt19937 rng(4);
-  const int n = 6;
-  loc.setInitialPose(test::roomPath(0.0));
-  for (int k = 0; k < n; ++k) {
-    const Pose3 gt = test::roomPath(0.1 * k / (n - 1));
-    PointCloud scan = scene.scan(sensor, gt, rng, 0.01, 1);
-    scan.stamp = 0.1 * k;
-    const auto r = loc.process(scan, gt);
-    const std::size_t ref = test::referencePreprocess(scan, ScanPreprocessSettings{cfg.scan_min_range_m, cfg.scan_max_range_m, cfg.scan_voxel_m}).size();
-    EXPECT_EQ(r.scan_points, ref) << "scan " << k;
-    EXPECT_EQ(r.status, LocalizationStatus::Ok) << "scan " << k;
-    EXPECT_LT((r.T_world_lidar.translation() - gt.translation()).norm(), 0.05) << "scan " << k;
-  }
+  test::expectLocalizerStepMatchesReference("os0-128", Backend::Cuda, 6);
 }
