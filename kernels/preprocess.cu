@@ -28,6 +28,7 @@
 #include <vector>
 
 #include "cuda/preprocess_cuda.hpp"
+#include "cuda_buffers.cuh"
 #include "vdbloc/core/errors.hpp"
 
 namespace vdbloc::cuda {
@@ -38,48 +39,9 @@ void check(cudaError_t e, const char* what) {
   if (e != cudaSuccess) throw std::runtime_error(std::string("cuda (preprocess): ") + what + ": " + cudaGetErrorString(e));
 }
 
-/// Device allocation, grow-only.
 template <typename T>
-struct DevBuf {
-  T* ptr = nullptr;
-  std::size_t cap = 0;
-  DevBuf() = default;
-  DevBuf(const DevBuf&) = delete;
-  DevBuf& operator=(const DevBuf&) = delete;
-  ~DevBuf() {
-    if (ptr) cudaFree(ptr);
-  }
-  void reserve(std::size_t n) {
-    if (ptr && n <= cap) return;
-    if (ptr) cudaFree(ptr);
-    ptr = nullptr;
-    cap = 0;
-    const std::size_t want = std::max<std::size_t>(n + n / 4, 1);  // headroom: scans vary in size
-    check(cudaMalloc(&ptr, want * sizeof(T)), "cudaMalloc");
-    cap = want;
-  }
-};
-
-/// Pinned host allocation, grow-only.
-struct PinBuf {
-  unsigned char* ptr = nullptr;
-  std::size_t cap = 0;
-  PinBuf() = default;
-  PinBuf(const PinBuf&) = delete;
-  PinBuf& operator=(const PinBuf&) = delete;
-  ~PinBuf() {
-    if (ptr) cudaFreeHost(ptr);
-  }
-  void reserve(std::size_t bytes) {
-    if (ptr && bytes <= cap) return;
-    if (ptr) cudaFreeHost(ptr);
-    ptr = nullptr;
-    cap = 0;
-    const std::size_t want = std::max<std::size_t>(bytes + bytes / 4, 256);
-    check(cudaMallocHost(&ptr, want), "cudaMallocHost");
-    cap = want;
-  }
-};
+using DevBuf = cudabuf::DeviceBuffer<T, check>;  // reserve(): 25 % headroom, scans vary in size
+using PinBuf = cudabuf::PinnedBuffer<unsigned char, check>;
 
 /// Scalars the host reads back after the run search (one download).
 struct Status {

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "cuda_buffers.cuh"
 #include "raycast/raycast_backends.hpp"
 
 namespace vdbloc::detail {
@@ -27,24 +28,7 @@ void check(cudaError_t e, const char* what) {
   }
 }
 
-/// Grow-only device buffer.
-struct DevBuf {
-  void* p = nullptr;
-  std::size_t bytes = 0;
-  void reserve(std::size_t n) {
-    if (n <= bytes) return;
-    if (p) cudaFree(p);
-    p = nullptr;
-    bytes = 0;
-    check(cudaMalloc(&p, n), "cudaMalloc");
-    bytes = n;
-  }
-  template <typename T>
-  T* as() const { return static_cast<T*>(p); }
-  ~DevBuf() {
-    if (p) cudaFree(p);
-  }
-};
+using DevBuf = cudabuf::DeviceBuffer<unsigned char, check>;  // bytes
 
 struct KernelOut {
   std::uint8_t* hit;
@@ -177,19 +161,19 @@ public:
     int n = 0;
     check(cudaGetDeviceCount(&n), "cudaGetDeviceCount");
     if (n == 0) throw std::runtime_error("cuda raycast: no CUDA device");
-    grid_.reserve(gb);
-    igrid_.reserve(ib);
-    check(cudaMemcpy(grid_.p, grid, gb, cudaMemcpyHostToDevice), "upload grid");
-    check(cudaMemcpy(igrid_.p, igrid, ib, cudaMemcpyHostToDevice), "upload index grid");
+    grid_.alloc(gb);
+    igrid_.alloc(ib);
+    check(cudaMemcpy(grid_.ptr, grid, gb, cudaMemcpyHostToDevice), "upload grid");
+    check(cudaMemcpy(igrid_.ptr, igrid, ib, cudaMemcpyHostToDevice), "upload index grid");
     if (tuning_.masks) {
       // the march masks (host/raycast/virtual_scanner.cpp), with node pointers rebased to the device grid
       MarchMaskStore ms;
       buildMarchMasks(grid, ms);
       if (ms.masks.leaf_neg) {
-        leaf_neg_.reserve(ms.leaf_neg.size() * 8);
-        lower_neg_.reserve(ms.lower_neg.size() * 8);
-        check(cudaMemcpy(leaf_neg_.p, ms.leaf_neg.data(), ms.leaf_neg.size() * 8, cudaMemcpyHostToDevice), "upload masks");
-        check(cudaMemcpy(lower_neg_.p, ms.lower_neg.data(), ms.lower_neg.size() * 8, cudaMemcpyHostToDevice), "upload masks");
+        leaf_neg_.alloc(ms.leaf_neg.size() * 8);
+        lower_neg_.alloc(ms.lower_neg.size() * 8);
+        check(cudaMemcpy(leaf_neg_.ptr, ms.leaf_neg.data(), ms.leaf_neg.size() * 8, cudaMemcpyHostToDevice), "upload masks");
+        check(cudaMemcpy(lower_neg_.ptr, ms.lower_neg.data(), ms.lower_neg.size() * 8, cudaMemcpyHostToDevice), "upload masks");
         const char* hb = static_cast<const char*>(grid);
         char* db = grid_.as<char>();
         mm_.leaf_neg = leaf_neg_.as<const std::uint64_t>();
@@ -198,14 +182,14 @@ public:
         mm_.first_lower = db + (static_cast<const char*>(ms.masks.first_lower) - hb);
       }
     }
-    flags_.reserve(n_points_ > 0 ? n_points_ : 1);
-    check(cudaMemset(flags_.p, 0, flags_.bytes), "cudaMemset");
-    counter_.reserve(sizeof(unsigned long long) * 2);
-    next_.reserve(sizeof(unsigned long long));
+    flags_.alloc(n_points_ > 0 ? n_points_ : 1);
+    check(cudaMemset(flags_.ptr, 0, flags_.count), "cudaMemset");
+    counter_.alloc(sizeof(unsigned long long) * 2);
+    next_.alloc(sizeof(unsigned long long));
     int dev = 0;
     check(cudaGetDevice(&dev), "cudaGetDevice");
     check(cudaDeviceGetAttribute(&sms_, cudaDevAttrMultiProcessorCount, dev), "cudaDeviceGetAttribute");
-    iota_.reserve((n_points_ > 0 ? n_points_ : 1) * sizeof(std::uint32_t));
+    iota_.alloc((n_points_ > 0 ? n_points_ : 1) * sizeof(std::uint32_t));
     if (n_points_ > 0) iotaKernel<<<unsigned((n_points_ + 255) / 256), 256>>>(iota_.as<std::uint32_t>(), n_points_);
     check(cudaGetLastError(), "iotaKernel launch");
     check(cudaEventCreate(&ev0_), "cudaEventCreate");
@@ -218,12 +202,12 @@ public:
 
   void upload(const RayBatch& b) {
     const std::size_t pb = b.n_poses * sizeof(kern::Rigid3f), db = b.n_rays * sizeof(float4);
-    poses_.reserve(pb);
-    check(cudaMemcpy(poses_.p, b.poses, pb, cudaMemcpyHostToDevice), "upload poses");
+    poses_.alloc(pb);
+    check(cudaMemcpy(poses_.ptr, b.poses, pb, cudaMemcpyHostToDevice), "upload poses");
     // the direction table rarely changes: upload only when it differs from the resident copy
     if (dirs_host_.size() != b.n_rays * 4 || std::memcmp(dirs_host_.data(), b.dirs, db) != 0) {
-      dirs_.reserve(db);
-      check(cudaMemcpy(dirs_.p, b.dirs, db, cudaMemcpyHostToDevice), "upload directions");
+      dirs_.alloc(db);
+      check(cudaMemcpy(dirs_.ptr, b.dirs, db, cudaMemcpyHostToDevice), "upload directions");
       dirs_host_.assign(b.dirs, b.dirs + b.n_rays * 4);
     }
   }
@@ -243,7 +227,7 @@ public:
       int per_sm = 0;
       check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, fn, threads, 0), "occupancy");
       blocks = std::min<std::uint64_t>(blocks, std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_));
-      check(cudaMemsetAsync(next_.p, 0, sizeof(unsigned long long)), "cudaMemset");
+      check(cudaMemsetAsync(next_.ptr, 0, sizeof(unsigned long long)), "cudaMemset");
     }
     fn<<<unsigned(blocks), unsigned(threads)>>>(grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(),
                                                 b.params, poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
@@ -264,7 +248,7 @@ public:
     };
     const std::size_t s_hit = slot(out.hit, 1), s_range = slot(out.range, 4), s_ps = slot(out.p_sensor, 16),
                       s_pm = slot(out.p_map, 16), s_n = slot(out.normal, 16), s_mp = slot(out.map_point, 4);
-    results_.reserve(off > 0 ? off : 256);
+    results_.alloc(off > 0 ? off : 256);
     char* base = results_.as<char>();
     auto at = [&](std::size_t s) -> void* { return s == SIZE_MAX ? nullptr : base + s; };
     KernelOut o{static_cast<std::uint8_t*>(at(s_hit)), static_cast<float*>(at(s_range)), static_cast<float4*>(at(s_ps)),
@@ -302,24 +286,24 @@ public:
     b1.mode = kern::kCastShell;
     launch(b1, o);
     // compact the flagged map points (ascending indices), then clear the flags for the next call
-    selected_.reserve(n_points_ * sizeof(std::uint32_t));
+    selected_.alloc(n_points_ * sizeof(std::uint32_t));
     std::size_t temp = 0;
     const std::uint32_t* iota = iota_.as<const std::uint32_t>();
     auto* num_sel = reinterpret_cast<int*>(count + 1);
     check(cub::DeviceSelect::Flagged(nullptr, temp, iota, flags_.as<std::uint8_t>(), selected_.as<std::uint32_t>(),
                                      num_sel, int(n_points_)),
           "cub temp size");
-    temp_.reserve(temp > 0 ? temp : 16);
-    check(cub::DeviceSelect::Flagged(temp_.p, temp, iota, flags_.as<std::uint8_t>(), selected_.as<std::uint32_t>(),
+    temp_.alloc(temp > 0 ? temp : 16);
+    check(cub::DeviceSelect::Flagged(temp_.ptr, temp, iota, flags_.as<std::uint8_t>(), selected_.as<std::uint32_t>(),
                                      num_sel, int(n_points_)),
           "cub select");
-    check(cudaMemsetAsync(flags_.p, 0, n_points_), "cudaMemset flags");
+    check(cudaMemsetAsync(flags_.ptr, 0, n_points_), "cudaMemset flags");
     check(cudaEventRecord(ev1_), "cudaEventRecord");
     unsigned long long hc[2] = {0, 0};
     check(cudaMemcpy(hc, count, sizeof hc, cudaMemcpyDeviceToHost), "download counts");
     int k = 0;
     std::memcpy(&k, &hc[1], sizeof k);
-    if (k > 0) check(cudaMemcpy(indices, selected_.p, std::size_t(k) * 4, cudaMemcpyDeviceToHost), "download indices");
+    if (k > 0) check(cudaMemcpy(indices, selected_.ptr, std::size_t(k) * 4, cudaMemcpyDeviceToHost), "download indices");
     float ms = 0.f;
     cudaEventElapsedTime(&ms, ev0_, ev1_);
     last_kernel_ms_ = ms;

@@ -18,6 +18,7 @@
 #include <cstring>
 #include <string>
 
+#include "cuda_buffers.cuh"
 #include "registration/knn_grid.hpp"
 #include "registration/reg_gpu.hpp"
 #include "vdbloc/core/errors.hpp"
@@ -602,60 +603,10 @@ std::vector<float> packCovs(const std::vector<Eigen::Matrix3d>& c) {
   return o;
 }
 
-/// A device allocation freed on destruction.
 template <typename T>
-struct DevBuf {
-  T* ptr = nullptr;
-  std::size_t count = 0;
-  DevBuf() = default;
-  DevBuf(const DevBuf&) = delete;
-  DevBuf& operator=(const DevBuf&) = delete;
-  DevBuf(DevBuf&& o) noexcept : ptr(o.ptr), count(o.count) { o.ptr = nullptr; }
-  DevBuf& operator=(DevBuf&& o) noexcept {
-    std::swap(ptr, o.ptr);
-    std::swap(count, o.count);
-    return *this;
-  }
-  ~DevBuf() {
-    if (ptr) cudaFree(ptr);
-  }
-  void alloc(std::size_t n) {
-    if (n <= count && ptr) return;
-    if (ptr) cudaFree(ptr);
-    ptr = nullptr;
-    check(cudaMalloc(&ptr, std::max<std::size_t>(1, n) * sizeof(T)), "cudaMalloc");
-    count = n;
-  }
-  /// Stream-ordered upload (pageable source: staged by the driver before this returns).
-  template <typename U>
-  void upload(const std::vector<U>& v, cudaStream_t s) {
-    static_assert(sizeof(U) % sizeof(T) == 0 || sizeof(T) % sizeof(U) == 0, "element size");
-    const std::size_t bytes = v.size() * sizeof(U);
-    alloc((bytes + sizeof(T) - 1) / sizeof(T));
-    if (bytes) check(cudaMemcpyAsync(ptr, v.data(), bytes, cudaMemcpyHostToDevice, s), "cudaMemcpyAsync H2D");
-  }
-};
-
-/// Pinned host memory freed on destruction.
+using DevBuf = cudabuf::DeviceBuffer<T, check>;
 template <typename T>
-struct PinnedBuf {
-  T* ptr = nullptr;
-  std::size_t count = 0;
-  PinnedBuf() = default;
-  PinnedBuf(const PinnedBuf&) = delete;
-  PinnedBuf& operator=(const PinnedBuf&) = delete;
-  ~PinnedBuf() {
-    if (ptr) cudaFreeHost(ptr);
-  }
-  void alloc(std::size_t n, unsigned flags = cudaHostAllocDefault) {
-    if (n <= count && ptr) return;
-    if (ptr) cudaFreeHost(ptr);
-    ptr = nullptr;
-    check(cudaHostAlloc(reinterpret_cast<void**>(&ptr), std::max<std::size_t>(1, n) * sizeof(T), flags),
-          "cudaHostAlloc");
-    count = n;
-  }
-};
+using PinnedBuf = cudabuf::PinnedBuffer<T, check>;
 
 struct CudaLevel {
   DevBuf<double> means, icov;  // 3 / 9 doubles per Gaussian
