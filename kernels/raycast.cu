@@ -55,6 +55,18 @@ struct LaunchShape {
 };
 constexpr LaunchShape kShapes[] = {{128, 0}, {128, 4}, {128, 6}, {256, 2}, {256, 3}, {64, 8}};
 
+/// Writes the outputs of ray i (a miss writes the zeros of a default RayOut).
+__device__ __forceinline__ void storeRay(const KernelOut& o, std::uint64_t i, const kern::RayOut& r) {
+  if (o.hit) o.hit[i] = std::uint8_t(r.hit);
+  if (o.range) o.range[i] = r.range;
+  const float w = r.hit ? 1.f : 0.f;
+  if (o.p_sensor) o.p_sensor[i] = make_float4(r.p_sensor[0], r.p_sensor[1], r.p_sensor[2], w);
+  if (o.p_map) o.p_map[i] = make_float4(r.p_map[0], r.p_map[1], r.p_map[2], w);
+  if (o.normal) o.normal[i] = make_float4(r.n_map[0], r.n_map[1], r.n_map[2], 0.f);
+  if (o.map_point) o.map_point[i] = r.map_point;
+  if (o.flags && r.hit && r.map_point >= 0) o.flags[r.map_point] = 1;  // benign race: all write 1
+}
+
 /// One ray (flat index i over poses x rays); returns 1 on a hit.
 template <int Mode>
 __device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid,
@@ -70,14 +82,7 @@ __device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nan
   const bool want_mp = o.map_point != nullptr || o.flags != nullptr;
   kern::castSensorRay(*grid, acc, want_mp ? &iacc : nullptr, P, Mode, poses[p], ds, min_r, max_r, r,
                       mm.leaf_neg ? &mm : nullptr);
-  if (o.hit) o.hit[i] = std::uint8_t(r.hit);
-  if (o.range) o.range[i] = r.range;
-  const float w = r.hit ? 1.f : 0.f;
-  if (o.p_sensor) o.p_sensor[i] = make_float4(r.p_sensor[0], r.p_sensor[1], r.p_sensor[2], w);
-  if (o.p_map) o.p_map[i] = make_float4(r.p_map[0], r.p_map[1], r.p_map[2], w);
-  if (o.normal) o.normal[i] = make_float4(r.n_map[0], r.n_map[1], r.n_map[2], 0.f);
-  if (o.map_point) o.map_point[i] = r.map_point;
-  if (o.flags && r.hit && r.map_point >= 0) o.flags[r.map_point] = 1;  // benign race: all write 1
+  storeRay(o, i, r);
   return r.hit != 0 ? 1 : 0;
 }
 
@@ -112,6 +117,156 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
   if (o.hits && hits) atomicAdd(o.hits, hits);
 }
 
+// ---- wavefront cast: the march and the refinement as separate passes over queues of rays ----
+// In the fused kernel the lanes of a warp that refine (~3 cell loads, regula falsi, the exit
+// search of grazing rays) hold up the lanes that march, and the kernel carries the registers of
+// both. Here a march pass takes every ray to its next candidate voxel and parks it
+// (kern::ParkedRay); a refinement pass resolves the parked candidates: a surface ends the ray, a
+// brush of the shell parks it for the next march pass. The rounds alternate until no ray is left;
+// when few rays remain (the long tail of grazing rays) one fused pass finishes them. Results are
+// those of the fused cast (the same per-ray functions in the same order: tests/test_raycast_cpu.cpp
+// runs these passes on the CPU and holds them to the fused cast bit for bit).
+constexpr int kWaveThreads = 128;
+
+struct WaveArgs {
+  const nanovdb::FloatGrid* grid;
+  const nanovdb::Int32Grid* igrid;
+  kern::CastParams P;
+  const kern::Rigid3f* poses;
+  const float4* dirs;
+  std::uint64_t n_rays;
+  float min_r, max_r;
+  kern::MarchMasks mm;
+  KernelOut o;
+};
+
+/// The ray of flat index i, set up for the march (false: it cannot hit).
+__device__ __forceinline__ bool setupWaveRay(const WaveArgs& A, std::uint64_t i, float* ds, nanovdb::Vec3f& o,
+                                             nanovdb::Vec3f& d, kern::RaySetup& S, kern::MarchState& st) {
+  const std::uint64_t p = i / A.n_rays, k = i - p * A.n_rays;
+  const float4 dk = A.dirs[k];
+  ds[0] = dk.x;
+  ds[1] = dk.y;
+  ds[2] = dk.z;
+  kern::sensorRay(A.poses[p], ds, o, d);
+  return kern::setupRay(A.P, o, d, A.max_r, S, st);
+}
+
+/// Appends e to queue q (counter *n) for the lanes with push set: one atomic per warp.
+__device__ __forceinline__ void pushWave(bool push, const kern::ParkedRay& e, kern::ParkedRay* q, unsigned* n) {
+  const unsigned m = __ballot_sync(0xffffffffu, push);
+  if (!m) return;
+  const unsigned lane = threadIdx.x & 31u;
+  const int leader = __ffs(m) - 1;
+  unsigned base = 0;
+  if (int(lane) == leader) base = atomicAdd(n, unsigned(__popc(m)));
+  base = __shfl_sync(0xffffffffu, base, leader);
+  if (push) q[base + __popc(m & ((1u << lane) - 1u))] = e;
+}
+
+__device__ __forceinline__ void countHits(const KernelOut& o, bool hit) {
+  if (!o.hits) return;
+  const unsigned m = __ballot_sync(0xffffffffu, hit);
+  if ((threadIdx.x & 31) == 0 && m) atomicAdd(o.hits, (unsigned long long)__popc(m));
+}
+
+/// March pass: Fresh = every ray from its origin (count of them), else the parked rays of in
+/// (they step past their resolved candidate). A candidate parks the ray in out; a miss is stored.
+template <bool Fresh>
+__global__ void __launch_bounds__(kWaveThreads) waveMarchKernel(WaveArgs A, std::uint64_t count,
+                                                                const kern::ParkedRay* in, kern::ParkedRay* out,
+                                                                unsigned* n_out) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+  bool park = false;
+  kern::ParkedRay e;
+  if (j < count) {
+    const std::uint64_t i = Fresh ? j : std::uint64_t(in[j].ray);
+    float ds[3];
+    nanovdb::Vec3f o, d;
+    kern::RaySetup S;
+    kern::MarchState st;
+    if (setupWaveRay(A, i, ds, o, d, S, st)) {
+      if (!Fresh) kern::unparkRay(in[j], true, st);
+      auto acc = A.grid->getAccessor();
+      park = kern::marchRay(acc, S, st, A.mm.leaf_neg ? &A.mm : nullptr);
+      if (park) e = kern::parkRay(std::uint32_t(i), st);
+    }
+    if (!park) storeRay(A.o, i, kern::RayOut());
+  }
+  pushWave(park, e, out, n_out);
+}
+
+/// Refinement pass over the parked candidates of in: a surface is stored (a hit inside the range
+/// window, else a miss), a brush goes back to the march queue out.
+__global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, const kern::ParkedRay* in,
+                                                                 std::uint64_t count, kern::ParkedRay* out,
+                                                                 unsigned* n_out) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+  bool again = false, hit = false;
+  kern::ParkedRay e;
+  if (j < count) {
+    e = in[j];
+    float ds[3];
+    nanovdb::Vec3f o, d;
+    kern::RaySetup S;
+    kern::MarchState st;
+    setupWaveRay(A, e.ray, ds, o, d, S, st);  // true: the ray was parked
+    kern::unparkRay(e, false, st);
+    auto acc = A.grid->getAccessor();
+    float t = 0.f;
+    nanovdb::Vec3f n(0.f);
+    if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
+      kern::RayOut r;
+      hit = t >= A.min_r && t <= A.max_r;
+      if (hit) {
+        auto iacc = A.igrid->getAccessor();
+        const bool want_mp = A.o.map_point != nullptr || A.o.flags != nullptr;
+        kern::sensorHit(want_mp ? &iacc : nullptr, A.P, ds, o, d, t, n, r);
+      }
+      storeRay(A.o, e.ray, r);
+    } else {
+      again = true;
+      e = kern::parkRay(e.ray, st);
+    }
+  }
+  pushWave(again, e, out, n_out);
+  countHits(A.o, hit);
+}
+
+/// The tail: the parked rays of in (back from a brush) cast to the end in one pass.
+__global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, const kern::ParkedRay* in,
+                                                                 std::uint64_t count) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+  bool hit = false;
+  if (j < count) {
+    const kern::ParkedRay e = in[j];
+    float ds[3];
+    nanovdb::Vec3f o, d;
+    kern::RaySetup S;
+    kern::MarchState st;
+    setupWaveRay(A, e.ray, ds, o, d, S, st);
+    kern::unparkRay(e, true, st);
+    auto acc = A.grid->getAccessor();
+    const kern::MarchMasks* mm = A.mm.leaf_neg ? &A.mm : nullptr;
+    kern::RayOut r;
+    float t = 0.f;
+    nanovdb::Vec3f n(0.f);
+    while (kern::marchRay(acc, S, st, mm)) {
+      if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
+        hit = t >= A.min_r && t <= A.max_r;
+        break;
+      }
+    }
+    if (hit) {
+      auto iacc = A.igrid->getAccessor();
+      const bool want_mp = A.o.map_point != nullptr || A.o.flags != nullptr;
+      kern::sensorHit(want_mp ? &iacc : nullptr, A.P, ds, o, d, t, n, r);
+    }
+    storeRay(A.o, e.ray, r);
+  }
+  countHits(A.o, hit);
+}
+
 using CastKernelFn = void (*)(const nanovdb::FloatGrid*, const nanovdb::Int32Grid*, kern::CastParams,
                               const kern::Rigid3f*, const float4*, std::uint64_t, std::uint64_t, float, float,
                               kern::MarchMasks, KernelOut, unsigned long long*);
@@ -126,12 +281,16 @@ struct Tuning {
   std::size_t shape = 0;
   bool masks = true;
   bool persist = true;
+  bool wave = true;        ///< refined casts as wavefront passes (else the fused kernel)
+  long long tail = -1;     ///< wavefront: finish in one fused pass at most this many rays (-1: n / 64, >= 2048)
+  bool stats = false;      ///< print the rays of each wavefront round to stderr
 };
 Tuning readTuning() {
   Tuning t;
   const char* e = std::getenv("VDBLOC_CUDA_RAYCAST");
   if (!e) return t;
-  int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, masks = t.masks, persist = t.persist;
+  int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, masks = t.masks, persist = t.persist,
+      wave = t.wave, tail = -1, stats = 0;
   const std::string s(e);
   auto num = [&](const char* key, int& v) {
     const auto at = s.find(key);
@@ -141,8 +300,14 @@ Tuning readTuning() {
   num("minblocks=", minb);
   num("masks=", masks);
   num("persist=", persist);
+  num("wave=", wave);
+  num("tail=", tail);
+  num("stats=", stats);
   t.masks = masks != 0;
   t.persist = persist != 0;
+  t.wave = wave != 0;
+  t.tail = tail;
+  t.stats = stats != 0;
   bool found = false;
   for (std::size_t k = 0; k < kNumShapes; ++k)
     if (kShapes[k].threads == threads && kShapes[k].min_blocks == minb) t.shape = k, found = true;
@@ -186,6 +351,7 @@ public:
     check(cudaMemset(flags_.ptr, 0, flags_.count), "cudaMemset");
     counter_.alloc(sizeof(unsigned long long) * 2);
     next_.alloc(sizeof(unsigned long long));
+    wave_count_.alloc(2 * sizeof(unsigned));
     int dev = 0;
     check(cudaGetDevice(&dev), "cudaGetDevice");
     check(cudaDeviceGetAttribute(&sms_, cudaDevAttrMultiProcessorCount, dev), "cudaDeviceGetAttribute");
@@ -212,8 +378,54 @@ public:
     }
   }
 
+  /// Refined casts as wavefront rounds (see waveMarchKernel): the host reads each queue's length
+  /// (one 4-byte copy per pass) to size the next launch.
+  void launchWavefront(const RayBatch& b, const KernelOut& o) {
+    const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
+    for (auto& q : queue_) q.alloc(std::size_t(n) * sizeof(kern::ParkedRay));
+    auto* to_refine = queue_[0].as<kern::ParkedRay>();
+    auto* to_march = queue_[1].as<kern::ParkedRay>();
+    auto* cnt = wave_count_.as<unsigned>();  // [0]: rays parked for refinement, [1]: for the march
+    const WaveArgs A{grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(), b.params,
+                     poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(), b.n_rays, b.min_range, b.max_range,
+                     mm_, o};
+    auto blocks = [](std::uint64_t k) { return unsigned((k + kWaveThreads - 1) / kWaveThreads); };
+    auto read = [&](int k) {
+      unsigned v = 0;
+      check(cudaMemcpy(&v, cnt + k, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue length");
+      return std::uint64_t(v);
+    };
+    const std::uint64_t tail = tuning_.tail >= 0 ? std::uint64_t(tuning_.tail) : std::max<std::uint64_t>(2048, n / 64);
+    std::string log;
+    check(cudaMemsetAsync(cnt, 0, 2 * sizeof(unsigned)), "cudaMemset");
+    waveMarchKernel<true><<<blocks(n), kWaveThreads>>>(A, n, nullptr, to_refine, cnt);
+    check(cudaGetLastError(), "waveMarchKernel launch");
+    for (int round = 0;; ++round) {
+      const std::uint64_t nr = read(0);
+      if (tuning_.stats) log += " refine " + std::to_string(nr);
+      if (nr == 0) break;
+      check(cudaMemsetAsync(cnt + 1, 0, sizeof(unsigned)), "cudaMemset");
+      waveRefineKernel<<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1);
+      check(cudaGetLastError(), "waveRefineKernel launch");
+      const std::uint64_t nm = read(1);
+      if (tuning_.stats) log += " march " + std::to_string(nm);
+      if (nm == 0) break;
+      if (nm <= tail || round >= 63) {
+        if (tuning_.stats) log += " (finish)";
+        waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
+        check(cudaGetLastError(), "waveFinishKernel launch");
+        break;
+      }
+      check(cudaMemsetAsync(cnt, 0, sizeof(unsigned)), "cudaMemset");
+      waveMarchKernel<false><<<blocks(nm), kWaveThreads>>>(A, nm, to_march, to_refine, cnt);
+      check(cudaGetLastError(), "waveMarchKernel launch");
+    }
+    if (tuning_.stats) std::fprintf(stderr, "vdbloc cuda wavefront: %llu rays:%s\n", (unsigned long long)n, log.c_str());
+  }
+
   void launch(const RayBatch& b, const KernelOut& o) {
     const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
+    if (b.mode != kern::kCastNaive && tuning_.wave && n < (std::uint64_t(1) << 32)) return launchWavefront(b, o);
     // the naive baseline runs as plain NanoVDB code would: one ray per thread (castSensorRay's
     // naive mode reads the grid, never the masks)
     static const auto shell = castKernels<kern::kCastShell, false>(std::make_index_sequence<kNumShapes>());
@@ -320,6 +532,7 @@ private:
   DevBuf leaf_neg_, lower_neg_, next_;
   int sms_ = 1;
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
+  DevBuf queue_[2], wave_count_;
   std::vector<float> dirs_host_;
   cudaEvent_t ev0_ = nullptr, ev1_ = nullptr;
   double last_kernel_ms_ = 0.0;

@@ -359,6 +359,103 @@ void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const
 }
 }  // namespace
 
+// The CUDA wavefront cast runs the march and the refinement as separate passes over queues of
+// parked rays (kern::ParkedRay: only the voxel, its time and the skip time survive between the
+// passes; setupRay recomputes the rest). The same passes on the CPU must end every ray exactly as
+// the fused cast does, and the resume path must be exercised (rays that brush the shell go back
+// to the march).
+namespace {
+void expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, const Pose3& T, bool masks) {
+  const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
+  detail::MarchMaskStore store;
+  if (masks) detail::buildMarchMasks(m.gridData(), store);
+  const kern::MarchMasks* mm = masks ? &store.masks : nullptr;
+  kern::CastParams p;
+  p.inv_voxel = float(1.0 / m.voxelSize());
+  p.w_m = float(m.halfThickness());
+  const auto bb = grid->indexBBox();
+  for (int a = 0; a < 3; ++a) {
+    p.bbox_min[a] = bb.min()[a];
+    p.bbox_max[a] = bb.max()[a];
+  }
+  const kern::Rigid3f R = toRigid3f(T);
+  auto acc = grid->getAccessor();
+  using AccT = decltype(acc);
+  const auto& dirs = s.directions();
+  const std::size_t n = dirs.size();
+  std::vector<kern::RayOut> fused(n), wave(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const float dir[3] = {dirs[i].x(), dirs[i].y(), dirs[i].z()};
+    kern::castSensorRay(*grid, acc, static_cast<const AccT*>(nullptr), p, kern::kCastShell, R, dir, s.min_range_m,
+                        s.max_range_m, fused[i], mm);
+  }
+  struct Ray {
+    float dir[3];
+    nanovdb::Vec3f o, d;
+    kern::RaySetup S;
+    kern::MarchState st;
+  };
+  auto setup = [&](std::uint32_t i, Ray& r) {
+    for (int a = 0; a < 3; ++a) r.dir[a] = dirs[i][a];
+    kern::sensorRay(R, r.dir, r.o, r.d);
+    return kern::setupRay(p, r.o, r.d, s.max_range_m, r.S, r.st);
+  };
+  std::vector<kern::ParkedRay> to_refine, to_march;
+  for (std::uint32_t i = 0; i < n; ++i) {
+    Ray r;
+    if (setup(i, r) && kern::marchRay(acc, r.S, r.st, mm)) to_refine.push_back(kern::parkRay(i, r.st));
+  }
+  std::size_t rounds = 0, resumed = 0;
+  while (!to_refine.empty()) {
+    to_march.clear();
+    for (const kern::ParkedRay& e : to_refine) {
+      Ray r;
+      ASSERT_TRUE(setup(e.ray, r));
+      kern::unparkRay(e, false, r.st);
+      float t = 0.f;
+      nanovdb::Vec3f nrm(0.f);
+      if (kern::resolveCandidate(acc, p, r.S, r.st, t, nrm)) {
+        if (t >= s.min_range_m && t <= s.max_range_m)
+          kern::sensorHit(static_cast<const AccT*>(nullptr), p, r.dir, r.o, r.d, t, nrm, wave[e.ray]);
+      } else {
+        to_march.push_back(kern::parkRay(e.ray, r.st));
+      }
+    }
+    resumed += to_march.size();
+    to_refine.clear();
+    for (const kern::ParkedRay& e : to_march) {
+      Ray r;
+      ASSERT_TRUE(setup(e.ray, r));
+      kern::unparkRay(e, true, r.st);
+      if (kern::marchRay(acc, r.S, r.st, mm)) to_refine.push_back(kern::parkRay(e.ray, r.st));
+    }
+    ASSERT_LT(++rounds, 10000u);
+  }
+  std::size_t hits = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    ASSERT_EQ(fused[i].hit, wave[i].hit) << "ray " << i;
+    ASSERT_EQ(fused[i].range, wave[i].range) << "ray " << i;
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_EQ(fused[i].n_map[k], wave[i].n_map[k]) << "ray " << i;
+      ASSERT_EQ(fused[i].p_map[k], wave[i].p_map[k]) << "ray " << i;
+    }
+    hits += std::size_t(fused[i].hit);
+  }
+  EXPECT_GT(hits, n / 10);
+  EXPECT_GT(resumed, 0u) << "no ray went back to the march: the resume path was not tested";
+}
+}  // namespace
+
+TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheSphere) {
+  // from outside: the silhouette rays brush the shell
+  expectWavefrontMatchesFused(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1), false);
+}
+
+TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheRealMap) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  expectWavefrontMatchesFused(test::hdlTestMap(), SensorModel::preset("os0-128"), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), true);
+}
+
 TEST(RaycastCpu, MarchMasksMatchGridReadsOnTheSphere) {
   expectMasksMatchGridReads(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1));
 }

@@ -87,6 +87,7 @@ struct IndexRay {
   float inv[3];  ///< 1/d; 0 on an axis the ray does not move along (flagged by moving)
   int s[3];      ///< step direction, +1 or -1
   bool moving[3];
+  VDBLOC_HOSTDEV IndexRay() {}
   VDBLOC_HOSTDEV IndexRay(const nanovdb::Vec3f& o_, const nanovdb::Vec3f& d_) : o(o_), d(d_) {
     for (int a = 0; a < 3; ++a) {
       moving[a] = d[a] != 0.0f;
@@ -385,43 +386,73 @@ struct MarchCursor {
   }
 };
 
-/// Casts one ray. o_w: origin [m]; d_w: direction (normalised here; zero/NaN never hits);
-/// [tmin_m, tmax_m]: range window. On a hit returns true with t_m = range along the unit ray [m]
-/// and n = unit normal (map frame) facing the ray origin.
-///
-/// The march is a hierarchical DDA in index space with exact integer stepping: empty or
-/// non-negative nodes (lower 128^3, leaf 8^3, upper/background 4096^3) are crossed in one step,
-/// leaves that may hold the shell voxel by voxel, reading values from the leaf. Every boundary time
-/// is (boundary - o) / d, so fine and coarse levels agree exactly where they meet. A candidate is
-/// the first voxel with phi < 0 after a non-negative one (or a coarse step): the same voxels as
-/// nanovdb::HDDA with NanoVDB's getDim sizes visits (the GLSL twin's march).
-template <typename AccT>
-VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o_w,
-                                          nanovdb::Vec3f d_w, float tmin_m, float tmax_m, float& t_m,
-                                          nanovdb::Vec3f& n, const MarchMasks* mm = nullptr) {
+/// A ray set up for the march: index space, unit direction, clipped to the active box.
+struct RaySetup {
+  IndexRay R;
+  float inv[3];  ///< 1/d per axis, 1e30 on an axis the ray does not move along (never exits)
+  float t0, t1;  ///< index-time window of the march; t0 also bounds the refinement's backward walk
+};
+
+/// Where the march of one ray stands. It is all the march needs to go on, so a ray can stop at a
+/// candidate, be refined elsewhere (the CUDA wavefront kernels: march and refinement as separate
+/// passes over queues of rays) and resume with the same voxels and the same result.
+struct MarchState {
+  int c[3];       ///< the voxel the ray is in at time t
+  float t;        ///< entry time of that voxel
+  float t_skip;   ///< candidates before this time were examined already
+  int armed;      ///< a non-negative voxel (or a coarse step) was passed: a negative voxel is a candidate
+  int resume;     ///< 1: voxel c was examined already (a candidate that was no surface): step on first
+};
+
+/// Sets up the ray o_w + t d_w (d_w normalised here; zero/NaN/inf directions and NaN origins never
+/// hit) marching from the origin to tmax_m (a surface closer than the minimum range blocks the ray,
+/// as on a real sensor). Returns false if the ray cannot hit the active box.
+VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::Vec3f& o_w, nanovdb::Vec3f d_w,
+                                           float tmax_m, RaySetup& S, MarchState& st) {
   const float len = d_w.length();
   if (!(len > 1e-6f) || !(len < 1e30f)) return false;  // zero, NaN or inf direction
   d_w = d_w * (1.0f / len);
   if (!(o_w[0] == o_w[0]) || !(o_w[1] == o_w[1]) || !(o_w[2] == o_w[2])) return false;
   const nanovdb::Vec3f o = o_w * P.inv_voxel;  // index space; |d| = 1 so index t = metres * inv_voxel
   const nanovdb::Vec3f& d = d_w;
-  // March from the origin (a surface closer than tmin_m blocks the ray, as on a real sensor).
   float t0 = 0.0f, t1 = tmax_m * P.inv_voxel;
   if (!(t1 >= 0.0f)) return false;
   const float t_first = t0;
   if (!clipToBox(o, d, P.bbox_min, P.bbox_max, t0, t1)) return false;
-
-  const IndexRay R(o, d);
-  // per axis: step sign and 1/d (an axis the ray does not move along never exits: huge times)
-  float inv[3];
-  int s[3];
-  for (int a = 0; a < 3; ++a) {
-    s[a] = R.s[a];
-    inv[a] = R.moving[a] ? R.inv[a] : 1e30f;
-  }
-  RayCell K;
+  S.R = IndexRay(o, d);
+  for (int a = 0; a < 3; ++a) S.inv[a] = S.R.moving[a] ? S.R.inv[a] : 1e30f;
+  S.t0 = t0;
+  S.t1 = t1;
   // positions as o + d * t (nanovdb::Ray::operator() calls fmaf: a libm call without -mfma)
-  int c[3] = {floorToInt(o[0] + d[0] * t0), floorToInt(o[1] + d[1] * t0), floorToInt(o[2] + d[2] * t0)};
+  st.c[0] = floorToInt(o[0] + d[0] * t0);
+  st.c[1] = floorToInt(o[1] + d[1] * t0);
+  st.c[2] = floorToInt(o[2] + d[2] * t0);
+  st.t = t0;
+  st.t_skip = t0;
+  st.armed = t0 > t_first + 1e-4f ? 1 : 0;  // entered the box from outside: nothing behind us
+  st.resume = 0;
+  return true;
+}
+
+/// Marches the ray from state st to its next candidate: the first voxel with phi < 0 after a
+/// non-negative one (or a coarse step) at a time >= st.t_skip. Returns true with st at that voxel
+/// (st.c, st.t), false when the ray leaves its window.
+///
+/// The march is a hierarchical DDA in index space with exact integer stepping: empty or
+/// non-negative nodes (lower 128^3, leaf 8^3, upper/background 4096^3) are crossed in one step,
+/// leaves that may hold the shell voxel by voxel, reading values from the leaf (or bits of the
+/// masks). Every boundary time is (boundary - o) / d, so fine and coarse levels agree exactly where
+/// they meet. The candidates are the voxels nanovdb::HDDA with NanoVDB's getDim sizes visits (the
+/// GLSL twin's march).
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& acc, const RaySetup& S, MarchState& st,
+                                           const MarchMasks* mm = nullptr) {
+  const nanovdb::Vec3f& o = S.R.o;
+  const nanovdb::Vec3f& d = S.R.d;
+  const float* inv = S.inv;
+  const int* s = S.R.s;
+  const float t1 = S.t1;
+  int c[3] = {st.c[0], st.c[1], st.c[2]};
   // Two DDAs share the boundary times: leaf-sized cells C (8^3 voxels: empty lower-node slots and
   // leaves with no negative value are one step each, no float-to-int per step) and voxels inside
   // leaves that may hold the shell. tc[a] = time the ray leaves cell C across axis a.
@@ -434,9 +465,10 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
   bool voxel_known = true;  // c is the voxel the ray is in (else: entered C across axis entry_axis)
   int entry_axis = 0;
   MarchCursor<AccT> cur(&acc.root(), mm);
-  bool armed = t0 > t_first + 1e-4f;  // entered the box from outside: nothing behind us
-  float t_skip = t0;                  // candidates before this were examined already
-  float t = t0;                       // entry time of the cell / voxel
+  bool armed = st.armed != 0;
+  bool skip_first = st.resume != 0;  // voxel c was examined before the ray stopped there
+  const float t_skip = st.t_skip;
+  float t = st.t;  // entry time of the cell / voxel
   for (int guard = 0; guard < (1 << 20); ++guard) {
     int dim;
     const auto* leaf = cur.find(nanovdb::Coord(C[0] * 8, C[1] * 8, C[2] * 8), dim);
@@ -458,25 +490,22 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
       float tm1 = crossAt(o, inv, 1, y + (s[1] > 0 ? 1 : 0));
       float tm2 = crossAt(o, inv, 2, z + (s[2] > 0 ? 1 : 0));
       while (true) {
-        const uint32_t off = (uint32_t(x & 7) << 6) | (uint32_t(y & 7) << 3) | uint32_t(z & 7);
-        if (lm ? maskBit(lm, off) : leaf->getValue(off) < 0.0f) {
-          if (armed && t >= t_skip) {
-            nanovdb::Vec3f g(0.0f);
-            if (!P.refine) {
-              if (surfaceHit(acc, P, R, t, g, t_m, n, false)) return t_m >= tmin_m && t_m <= tmax_m;
-            } else {
-              float tw;
-              if (refineCrossing(acc, R, x, y, z, t, t0, K, tw, g)) {
-                // the first surface ends the ray: one closer than tmin_m blocks it, as on a real sensor
-                if (surfaceHit(acc, P, R, tw, g, t_m, n, true)) return t_m >= tmin_m && t_m <= tmax_m;
-                t_skip = tw + kBracketAhead + 1.0f;  // a grazing brush of the shell: look further on
-              } else {
-                t_skip = t + kBracketAhead;  // the interpolated field was searched up to here
-              }
-            }
-          }
+        if (skip_first) {
+          skip_first = false;
         } else {
-          armed = true;
+          const uint32_t off = (uint32_t(x & 7) << 6) | (uint32_t(y & 7) << 3) | uint32_t(z & 7);
+          if (lm ? maskBit(lm, off) : leaf->getValue(off) < 0.0f) {
+            if (armed && t >= t_skip) {
+              st.c[0] = x;
+              st.c[1] = y;
+              st.c[2] = z;
+              st.t = t;
+              st.armed = 1;
+              return true;
+            }
+          } else {
+            armed = true;
+          }
         }
         // step to the next voxel (HDDA's tie order); leaving the leaf steps the cell DDA too
         int a;
@@ -514,6 +543,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
       voxel_known = true;
       continue;
     }
+    skip_first = false;
     armed = true;
     if (dim == 8) {  // leaf-sized cells of the current lower node: the cell DDA, one mask test per step
       const auto* lo = cur.lo;
@@ -566,6 +596,76 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
   return false;
 }
 
+/// Resolves the candidate the march stopped at (st): sub-voxel refinement of the shell crossing,
+/// then the step back to the surface (surfaceHit). Returns true for a surface at t_m with normal n
+/// (the ray ends there, whatever the range window: a surface closer than the minimum range blocks
+/// it); false for a brush of the shell or no crossing in the interpolated field, with st set to go
+/// on marching past what was searched.
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveCandidate(const AccT& acc, const CastParams& P, const RaySetup& S,
+                                                   MarchState& st, float& t_m, nanovdb::Vec3f& n) {
+  nanovdb::Vec3f g(0.0f);
+  if (!P.refine) return surfaceHit(acc, P, S.R, st.t, g, t_m, n, false);
+  RayCell K;
+  float tw;
+  if (refineCrossing(acc, S.R, st.c[0], st.c[1], st.c[2], st.t, S.t0, K, tw, g)) {
+    if (surfaceHit(acc, P, S.R, tw, g, t_m, n, true)) return true;
+    st.t_skip = tw + kBracketAhead + 1.0f;  // a grazing brush of the shell: look further on
+  } else {
+    st.t_skip = st.t + kBracketAhead;  // the interpolated field was searched up to here
+  }
+  st.resume = 1;
+  return false;
+}
+
+/// Casts one ray. o_w: origin [m]; d_w: direction (normalised here; zero/NaN never hits);
+/// [tmin_m, tmax_m]: range window. On a hit returns true with t_m = range along the unit ray [m]
+/// and n = unit normal (map frame) facing the ray origin. March and refinement alternate until a
+/// surface or the end of the window (the CUDA wavefront runs the same two steps as separate passes).
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o_w,
+                                          nanovdb::Vec3f d_w, float tmin_m, float tmax_m, float& t_m,
+                                          nanovdb::Vec3f& n, const MarchMasks* mm = nullptr) {
+  RaySetup S;
+  MarchState st;
+  if (!setupRay(P, o_w, d_w, tmax_m, S, st)) return false;
+  while (marchRay(acc, S, st, mm))
+    if (resolveCandidate(acc, P, S, st, t_m, n)) return t_m >= tmin_m && t_m <= tmax_m;
+  return false;
+}
+
+/// A ray parked between the passes of a wavefront cast (CUDA: a march pass and a refinement pass
+/// over queues of rays): the march state beyond what setupRay recomputes from the ray. A parked
+/// ray is armed (it stopped at a candidate).
+struct ParkedRay {
+  uint32_t ray;  ///< flat index over poses x rays
+  int c[3];
+  float t, t_skip;
+};
+
+VDBLOC_HOSTDEV VDBLOC_INLINE ParkedRay parkRay(uint32_t ray, const MarchState& st) {
+  ParkedRay e;
+  e.ray = ray;
+  e.c[0] = st.c[0];
+  e.c[1] = st.c[1];
+  e.c[2] = st.c[2];
+  e.t = st.t;
+  e.t_skip = st.t_skip;
+  return e;
+}
+
+/// The march state of a parked ray (st from setupRay of the same ray). examined: the ray's voxel
+/// was a candidate already resolved as no surface (it goes back to the march, which steps on).
+VDBLOC_HOSTDEV VDBLOC_INLINE void unparkRay(const ParkedRay& e, bool examined, MarchState& st) {
+  st.c[0] = e.c[0];
+  st.c[1] = e.c[1];
+  st.c[2] = e.c[2];
+  st.t = e.t;
+  st.t_skip = e.t_skip;
+  st.armed = 1;
+  st.resume = examined ? 1 : 0;
+}
+
 /// The naive baseline: plain nanovdb::ZeroCrossing (voxel-quantised, no normal) on the same grid.
 template <typename GridT, typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool castRayNaive(const GridT& grid, AccT& acc, const nanovdb::Vec3f& o_w,
@@ -591,27 +691,20 @@ struct RayOut {
   float n_map[3] = {0.f, 0.f, 0.f};
 };
 
-/// One ray of a sensor at pose T (sensor -> map): direction dir_s (sensor frame, xyz), range window.
-/// iacc may be null (no map-point lookup).
-template <typename GridT, typename AccT, typename IAccT>
-VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, const IAccT* iacc, const CastParams& P,
-                                                int mode, const Rigid3f& T, const float* dir_s, float min_r,
-                                                float max_r, RayOut& out, const MarchMasks* mm = nullptr) {
-  out = RayOut();
-  const nanovdb::Vec3f o(T.m[3], T.m[7], T.m[11]);
-  const nanovdb::Vec3f d(T.m[0] * dir_s[0] + T.m[1] * dir_s[1] + T.m[2] * dir_s[2],
-                         T.m[4] * dir_s[0] + T.m[5] * dir_s[1] + T.m[6] * dir_s[2],
-                         T.m[8] * dir_s[0] + T.m[9] * dir_s[1] + T.m[10] * dir_s[2]);
-  float t = 0.f;
-  nanovdb::Vec3f n(0.f);
-  bool hit;
-  if (mode == kCastNaive) {
-    const float len = d.length();
-    hit = len > 1e-6f && len < 1e30f && castRayNaive(grid, acc, o, d * (1.0f / len), t) && t >= min_r && t <= max_r;
-  } else {
-    hit = castRay(acc, P, o, d, min_r, max_r, t, n, mm);
-  }
-  if (!hit) return;
+/// The map-frame origin o and (unnormalised) direction d of sensor ray dir_s at pose T.
+VDBLOC_HOSTDEV VDBLOC_INLINE void sensorRay(const Rigid3f& T, const float* dir_s, nanovdb::Vec3f& o, nanovdb::Vec3f& d) {
+  o = nanovdb::Vec3f(T.m[3], T.m[7], T.m[11]);
+  d = nanovdb::Vec3f(T.m[0] * dir_s[0] + T.m[1] * dir_s[1] + T.m[2] * dir_s[2],
+                     T.m[4] * dir_s[0] + T.m[5] * dir_s[1] + T.m[6] * dir_s[2],
+                     T.m[8] * dir_s[0] + T.m[9] * dir_s[1] + T.m[10] * dir_s[2]);
+}
+
+/// The outputs of a hit of sensor ray dir_s (map-frame ray o + s d, from sensorRay) at range t [m]
+/// with normal n. iacc may be null (no map-point lookup).
+template <typename IAccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE void sensorHit(const IAccT* iacc, const CastParams& P, const float* dir_s,
+                                            const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t,
+                                            const nanovdb::Vec3f& n, RayOut& out) {
   const float sl = nanovdb::Vec3f(dir_s[0], dir_s[1], dir_s[2]).length();  // sensor-frame direction length
   const float ts = t / sl;
   out.hit = 1;
@@ -626,6 +719,27 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, co
     const nanovdb::Vec3f q(out.p_map[0] * P.inv_voxel + 0.5f, out.p_map[1] * P.inv_voxel + 0.5f, out.p_map[2] * P.inv_voxel + 0.5f);
     out.map_point = iacc->getValue(nanovdb::Coord(floorToInt(q[0]), floorToInt(q[1]), floorToInt(q[2])));
   }
+}
+
+/// One ray of a sensor at pose T (sensor -> map): direction dir_s (sensor frame, xyz), range window.
+/// iacc may be null (no map-point lookup).
+template <typename GridT, typename AccT, typename IAccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, const IAccT* iacc, const CastParams& P,
+                                                int mode, const Rigid3f& T, const float* dir_s, float min_r,
+                                                float max_r, RayOut& out, const MarchMasks* mm = nullptr) {
+  out = RayOut();
+  nanovdb::Vec3f o, d;
+  sensorRay(T, dir_s, o, d);
+  float t = 0.f;
+  nanovdb::Vec3f n(0.f);
+  bool hit;
+  if (mode == kCastNaive) {
+    const float len = d.length();
+    hit = len > 1e-6f && len < 1e30f && castRayNaive(grid, acc, o, d * (1.0f / len), t) && t >= min_r && t <= max_r;
+  } else {
+    hit = castRay(acc, P, o, d, min_r, max_r, t, n, mm);
+  }
+  if (hit) sensorHit(iacc, P, dir_s, o, d, t, n, out);
 }
 
 }  // namespace vdbloc::kern
