@@ -2,6 +2,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdlib>
+#include <string>
 
 #ifndef VDBLOC_BINARY_DIR
 #define VDBLOC_BINARY_DIR ""  // test_support.hpp's cliPath() is not used by the GPU tests
@@ -73,4 +75,50 @@ TEST(RaycastCuda, ResidentGridAcrossCallsAndBigBatch) {
   EXPECT_EQ(a.range_m, b.range_m);
   EXPECT_GT(a.hitCount(), 64u * 1000u);
   EXPECT_GT(a.kernel_ms, 0.0);
+}
+
+// The wavefront cast (march and refinement as separate passes, the default) and the fused kernel
+// (VDBLOC_CUDA_RAYCAST=wave=0) run the same per-ray functions in the same order: the same hits.
+// Both are compiled by nvcc, but inlined into different kernels, so a contraction into FMAs may
+// differ between them; the tolerance is for that and far below the CPU parity's.
+TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
+  if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
+  std::vector<const LevelSetMap*> maps = {&test::sphereTestMap()};
+  if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd")) maps.push_back(&test::hdlTestMap());
+  const char* old = std::getenv("VDBLOC_CUDA_RAYCAST");
+  const std::string saved = old ? old : "";
+  for (const LevelSetMap* m : maps) {
+    for (bool refine : {true, false}) {
+      RaycastSettings rs;
+      rs.refine = refine;
+      ::setenv("VDBLOC_CUDA_RAYCAST", "wave=1,tail=0", 1);  // tail=0: every round as passes
+      VirtualScanner wave(*m, SensorModel::preset("os0-128"), Backend::Cuda, rs);
+      ::setenv("VDBLOC_CUDA_RAYCAST", "wave=0", 1);
+      VirtualScanner fused(*m, SensorModel::preset("os0-128"), Backend::Cuda, rs);
+      if (old) ::setenv("VDBLOC_CUDA_RAYCAST", saved.c_str(), 1);
+      else ::unsetenv("VDBLOC_CUDA_RAYCAST");
+      const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4)};
+      const ScanResult a = wave.castBatch(poses), b = fused.castBatch(poses);
+      ASSERT_EQ(a.size(), b.size());
+      std::size_t flag = 0, out = 0, mp = 0, hits = 0;
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        if (a.hit[i] != b.hit[i]) {
+          ++flag;
+          continue;
+        }
+        if (!a.hit[i]) continue;
+        ++hits;
+        out += std::abs(a.range_m[i] - b.range_m[i]) > 1e-5f || (a.normal_map[i] - b.normal_map[i]).norm() > 1e-4f;
+        mp += a.map_point[i] != b.map_point[i];
+      }
+      std::printf("%s refine=%d: %zu rays, %zu hits, %zu flag diffs, %zu range/normal diffs, %zu map-point diffs\n",
+                  m->info().source.c_str(), int(refine), a.size(), hits, flag, out, mp);
+      EXPECT_GT(hits, a.size() / 10);
+      EXPECT_LE(double(flag), 1e-4 * double(a.size()));
+      EXPECT_LE(double(out + mp), 1e-4 * double(hits));
+      const Submap sa = wave.extractSubmap(poses[1]), sb = fused.extractSubmap(poses[1]);
+      EXPECT_NEAR(double(sa.hits), double(sb.hits), 1e-4 * double(sa.rays));
+      EXPECT_NEAR(double(sa.indices.size()), double(sb.indices.size()), 1e-3 * double(sb.indices.size()) + 1);
+    }
+  }
 }
