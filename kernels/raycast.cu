@@ -172,8 +172,8 @@ __device__ __forceinline__ void countHits(const KernelOut& o, bool hit) {
 
 /// March pass: Fresh = every ray from its origin (count of them), else the parked rays of in
 /// (they step past their resolved candidate). A candidate parks the ray in out; a miss is stored.
-template <bool Fresh>
-__global__ void __launch_bounds__(kWaveThreads) waveMarchKernel(WaveArgs A, std::uint64_t count,
+template <bool Fresh, int MinBlocks>
+__global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveMarchKernel(WaveArgs A, std::uint64_t count,
                                                                 const kern::ParkedRay* in, kern::ParkedRay* out,
                                                                 unsigned* n_out) {
   const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
@@ -284,6 +284,7 @@ struct Tuning {
   bool wave = true;        ///< refined casts as wavefront passes (else the fused kernel)
   long long tail = -1;     ///< wavefront: finish in one fused pass at most this many rays (-1: n / 64, >= 2048)
   bool stats = false;      ///< print the rays of each wavefront round to stderr
+  int march_blocks = 0;    ///< wavefront march pass: 8 = registers capped for 8 blocks of 128 per SM
 };
 Tuning readTuning() {
   Tuning t;
@@ -303,6 +304,7 @@ Tuning readTuning() {
   num("wave=", wave);
   num("tail=", tail);
   num("stats=", stats);
+  num("march_blocks=", t.march_blocks);
   t.masks = masks != 0;
   t.persist = persist != 0;
   t.wave = wave != 0;
@@ -398,7 +400,10 @@ public:
     const std::uint64_t tail = tuning_.tail >= 0 ? std::uint64_t(tuning_.tail) : std::max<std::uint64_t>(2048, n / 64);
     std::string log;
     check(cudaMemsetAsync(cnt, 0, 2 * sizeof(unsigned)), "cudaMemset");
-    waveMarchKernel<true><<<blocks(n), kWaveThreads>>>(A, n, nullptr, to_refine, cnt);
+    // march passes: registers unbounded (80-86 on sm_90: 6 blocks per SM) or capped for 8 blocks (march_blocks=8)
+    const auto march_fresh = tuning_.march_blocks == 8 ? waveMarchKernel<true, 8> : waveMarchKernel<true, 1>;
+    const auto march_again = tuning_.march_blocks == 8 ? waveMarchKernel<false, 8> : waveMarchKernel<false, 1>;
+    march_fresh<<<blocks(n), kWaveThreads>>>(A, n, nullptr, to_refine, cnt);
     check(cudaGetLastError(), "waveMarchKernel launch");
     for (int round = 0;; ++round) {
       const std::uint64_t nr = read(0);
@@ -417,7 +422,7 @@ public:
         break;
       }
       check(cudaMemsetAsync(cnt, 0, sizeof(unsigned)), "cudaMemset");
-      waveMarchKernel<false><<<blocks(nm), kWaveThreads>>>(A, nm, to_march, to_refine, cnt);
+      march_again<<<blocks(nm), kWaveThreads>>>(A, nm, to_march, to_refine, cnt);
       check(cudaGetLastError(), "waveMarchKernel launch");
     }
     if (tuning_.stats) std::fprintf(stderr, "vdbloc cuda wavefront: %llu rays:%s\n", (unsigned long long)n, log.c_str());
