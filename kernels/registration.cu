@@ -42,6 +42,7 @@ constexpr int kKnnMax = 32;     // largest k of the device covariances
 constexpr int kFallbackBlock = 256;
 constexpr int kFallbackGrid = 264;  // 2 per H100 SM; blocks beyond the fallback count exit at once
 constexpr int kScanThreads = 1024;
+constexpr int kMaxNdtSplit = 4;  // threads per point of ndtKernel (VDBLOC_CUDA_NDT_SPLIT)
 constexpr int kCovThreads = 128;  // knnCovKernel block
 
 struct Rigid {
@@ -207,12 +208,17 @@ struct NdtArgs {
 constexpr int kNdtValues = kSysValues;  // H (21), b (6), e, inliers, r2, r2_euclid (rmse)
 
 /// S = double: the CPU's arithmetic (ndtLinearizeCpu) on the Gaussians in double; S =
-/// float: all-float per point (VDBLOC_CUDA_REG_PRECISION=float).
-template <typename S>
+/// float: all-float per point (VDBLOC_CUDA_REG_PRECISION=float). Split threads per point
+/// (VDBLOC_CUDA_NDT_SPLIT=2|4, default 1): thread k of a point takes the point's Gaussians k,
+/// k + Split, ... and adds its own partial system (the per-point system is linear in the gathered
+/// g3 and M3), so the chain of dependent Gaussian loads per thread is Split times shorter; the sums
+/// are the same up to the order of the additions.
+template <typename S, int Split>
 __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
   using V3 = Eigen::Matrix<S, 3, 1>;
   using M3 = Eigen::Matrix<S, 3, 3>;
-  const int i = blockIdx.x * kBlock + threadIdx.x;
+  const int gt = blockIdx.x * kBlock + threadIdx.x;
+  const int i = gt / Split, sub = gt - (gt / Split) * Split;
   S v[kNdtValues];
 #pragma unroll
   for (int k = 0; k < kNdtValues; ++k) v[k] = S(0);
@@ -233,13 +239,16 @@ __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
         end = a.start[cell + 1];
       }
     }
+    const bool scored = end > begin;  // the point counts once (thread 0 of its group)
+    begin += sub;
+    if (sub == 0 && scored) v[28] = S(1);
     if (end > begin) {
       const ThreadPoint<S, RigidD> tp(a.src, i, a.Td);
       V3 g3 = V3::Zero();
       M3 Mx = M3::Zero();
       S e = S(0), r2 = S(0), r2e = S(0);
       bool hit = false, contributed = false;
-      for (int k = begin; k < end; ++k) {
+      for (int k = begin; k < end; k += Split) {
         const int g = a.direct1 ? single : a.vox[k];
         hit = true;
         const double* mu = a.means + 3 * g;
@@ -249,8 +258,8 @@ __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
         contributed |= kern::ndtAccumulateVoxel<S>(tp.q, V3(S(mu[0]), S(mu[1]), S(mu[2])), Si, S(a.d1), S(a.d2), e,
                                                     g3, Mx, r2, r2e);
       }
+      (void)hit;
       v[27] = e;
-      v[28] = hit ? S(1) : S(0);
       v[29] = r2;
       v[30] = r2e;
       if (contributed) {
@@ -683,6 +692,11 @@ public:
     host_reduce_ = rr && std::string(rr) == "host";
     const char* pr = std::getenv("VDBLOC_CUDA_REG_PRECISION");
     double_ = !(pr && std::string(pr) == "float");
+    // VDBLOC_CUDA_NDT_SPLIT=2|4: threads per point in the NDT evaluation (ndtKernel; default 1)
+    if (const char* sp = std::getenv("VDBLOC_CUDA_NDT_SPLIT")) {
+      const int k = std::atoi(sp);
+      ndt_split_ = (k == 2 || k == 4) ? k : 1;
+    }
     if (mapped_)
       check(cudaHostGetDevicePointer(reinterpret_cast<void**>(&out_mapped_), host_out_.ptr, 0),
             "cudaHostGetDevicePointer");
@@ -748,7 +762,7 @@ public:
     blocks_ = (n_ + kBlock - 1) / kBlock;
     src_.alloc(n_);
     corr_.alloc(n_);
-    partial_.alloc(std::max<std::size_t>(1, blocks_) * kMaxRecord);
+    partial_.alloc(std::max<std::size_t>(1, (n_ * kMaxNdtSplit + kBlock - 1) / kBlock) * kMaxRecord);
     src_cov_ready_ = false;
     corr_valid_ = false;
     if (n_ == 0) return;
@@ -831,6 +845,7 @@ public:
     if (n_ == 0) return {};
     IcpArgs a{src_.ptr,     src_cov_.ptr, static_cast<int>(n_), toRigid(T), toRigidD(T), targetGrid(max_dist),
               tgt_normal_.ptr, tgt_cov_.ptr, scale, mode, robust, corr_.ptr, reduce()};
+    grid_ = blocks_;
     if (double_)
       icpKernel<double><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     else
@@ -852,6 +867,7 @@ public:
     H_geo.setZero();
     if (n_ == 0) return true;
     GeoArgs a{src_.ptr, static_cast<int>(n_), toRigidD(T), corr_.ptr, tgt_normal_.ptr, reduce()};
+    grid_ = blocks_;
     icpGeoKernel<<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "icpGeoKernel launch");
     H_geo = unpackUpper(fetch(kGeoValues));
@@ -887,10 +903,17 @@ public:
               kern::VoxelTableView{L.keys.ptr, L.vals.ptr, L.mask}, L.start.ptr, L.vox.ptr,
               kern::VoxelTableView{L.tkeys.ptr, L.tvals.ptr, L.tmask}, L.d1, L.d2, L.inv_res,
               hessian ? 1 : 0, direct1 ? 1 : 0, reduce()};
-    if (double_)
-      ndtKernel<double><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
-    else
-      ndtKernel<float><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
+    grid_ = (n_ * static_cast<std::size_t>(ndt_split_) + kBlock - 1) / kBlock;
+    const unsigned g = static_cast<unsigned>(grid_);
+    if (double_) {
+      if (ndt_split_ == 4) ndtKernel<double, 4><<<g, kBlock, 0, stream_>>>(a);
+      else if (ndt_split_ == 2) ndtKernel<double, 2><<<g, kBlock, 0, stream_>>>(a);
+      else ndtKernel<double, 1><<<g, kBlock, 0, stream_>>>(a);
+    } else {
+      if (ndt_split_ == 4) ndtKernel<float, 4><<<g, kBlock, 0, stream_>>>(a);
+      else if (ndt_split_ == 2) ndtKernel<float, 2><<<g, kBlock, 0, stream_>>>(a);
+      else ndtKernel<float, 1><<<g, kBlock, 0, stream_>>>(a);
+    }
     check(cudaGetLastError(), "ndtKernel launch");
     return unpackSystem(fetch(kNdtValues), kNdtValues);
   }
@@ -902,6 +925,7 @@ public:
     if (n_ == 0) return true;
     NdtReportArgs a{src_.ptr, static_cast<int>(n_), toRigidD(T), L.means.ptr, L.icov.ptr, L.normals.ptr,
                     kern::VoxelTableView{L.tkeys.ptr, L.tvals.ptr, L.tmask}, L.inv_res, reduce()};
+    grid_ = blocks_;
     ndtReportKernel<<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "ndtReportKernel launch");
     const double* r = fetch(kNdtReportValues);
@@ -920,13 +944,13 @@ private:
   /// Waits for the reduced record (nv doubles) in pinned memory (copied there unless mapped).
   const double* fetch(int nv) {
     if (host_reduce_) {  // diagnostics: the block records summed here in block order
-      host_partial_.resize(blocks_ * static_cast<std::size_t>(nv));
+      host_partial_.resize(grid_ * static_cast<std::size_t>(nv));
       check(cudaMemcpyAsync(host_partial_.data(), partial_.ptr, host_partial_.size() * sizeof(double),
                             cudaMemcpyDeviceToHost, stream_),
             "cudaMemcpyAsync D2H");
       check(cudaStreamSynchronize(stream_), "evaluation");
       host_sum_.assign(static_cast<std::size_t>(nv), 0.0);
-      for (std::size_t b = 0; b < blocks_; ++b)
+      for (std::size_t b = 0; b < grid_; ++b)
         for (int k = 0; k < nv; ++k) host_sum_[static_cast<std::size_t>(k)] += host_partial_[b * nv + k];
       return host_sum_.data();
     }
@@ -977,6 +1001,8 @@ private:
   DevBuf<unsigned> counter_;
   PinnedBuf<double> host_out_;
   bool mapped_ = false, double_ = true, host_reduce_ = false;
+  int ndt_split_ = 1;
+  std::size_t grid_ = 0;  // blocks of the last reducing launch (the host-reduce diagnostics sum them)
   std::vector<double> host_partial_, host_sum_;
   double* out_mapped_ = nullptr;  // device address of host_out_ when mapped_
   PinnedBuf<float4> staging_;
