@@ -281,7 +281,7 @@ struct Tuning {
   std::size_t shape = 0;
   bool masks = true;
   bool persist = true;
-  bool wave = true;        ///< refined casts as wavefront passes (else the fused kernel)
+  bool wave = false;       ///< refined casts as wavefront passes (else the fused kernel); off until measured on a GPU
   long long tail = -1;     ///< wavefront: finish in one fused pass at most this many rays (-1: n / 64, >= 2048)
   bool stats = false;      ///< print the rays of each wavefront round to stderr
   int march_blocks = 0;    ///< wavefront march pass: 8 = registers capped for 8 blocks of 128 per SM
