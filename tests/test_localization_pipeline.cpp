@@ -103,6 +103,37 @@ TEST(LocalizationPipeline, RadiusSubmapConstantVelocity) {
   EXPECT_LT(ate(res, f.gt), kAteTarget_m);
 }
 
+// Turning in place past submap_refresh_deg re-extracts a raycast submap (what the sensor sees
+// changed) but not a radius crop (it depends only on the position).
+TEST(LocalizationPipeline, TurningInPlaceRefreshesRaycastButNotRadiusSubmaps) {
+  const auto& f = fx();
+  std::mt19937 rng(7);
+  std::vector<Pose3> turn;
+  std::vector<PointCloud> scans;
+  for (int k = 0; k < 4; ++k) {
+    Pose3 T = f.gt[0];
+    T.linear() = Eigen::AngleAxisd(20.0 * kDeg * k, Eigen::Vector3d::UnitZ()).toRotationMatrix() * T.linear();
+    turn.push_back(T);
+    scans.push_back(f.scene.scan(f.sensor, T, rng));
+    scans.back().stamp = 0.1 * k;
+  }
+  for (SubmapMode mode : {SubmapMode::Raycast, SubmapMode::Radius}) {
+    LocalizerConfig c;
+    c.submap = mode;
+    Localizer loc(f.map, f.sensor, c);
+    loc.setInitialPose(turn[0]);
+    int refreshes = 0;
+    for (int k = 0; k < 4; ++k) {
+      const LocalizationResult r = loc.process(scans[std::size_t(k)], turn[std::size_t(k)]);
+      EXPECT_EQ(r.status, LocalizationStatus::Ok);
+      EXPECT_LT(posErr(r, turn[std::size_t(k)]), kAteTarget_m);
+      refreshes += r.milliseconds.count("submap_extract") ? 1 : 0;
+    }
+    if (mode == SubmapMode::Raycast) EXPECT_EQ(refreshes, 4) << "raycast: every 20 deg turn re-extracts";
+    else EXPECT_EQ(refreshes, 1) << "radius: only the first scan extracts";
+  }
+}
+
 TEST(LocalizationPipeline, PerturbedInitialPoseConverges) {
   const auto& f = fx();
   Localizer loc(f.map, f.sensor);

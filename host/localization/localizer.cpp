@@ -155,6 +155,8 @@ struct Localizer::Impl {
     if (cfg.submap == SubmapMode::Whole || cfg.registration.method == RegistrationMethod::Direct) return false;
     if (!has_submap) return true;
     const Pose3 d = T_submap.inverse() * T;
+    // a radius crop depends only on the position: turning in place does not change it
+    if (cfg.submap == SubmapMode::Radius) return d.translation().norm() > cfg.submap_refresh_m;
     return d.translation().norm() > cfg.submap_refresh_m || rotationAngle(d) > cfg.submap_refresh_deg * kDeg;
   }
 

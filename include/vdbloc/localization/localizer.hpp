@@ -109,7 +109,8 @@ struct LocalizerConfig {
   double submap_radius_m = 40.0;      ///< radius crop (and raycast max range cap) [m]
   double submap_voxel_m = 0.0;        ///< downsampling of the extracted submap (0 = none) [m]
   double submap_refresh_m = 1.0;      ///< re-extract the submap when the prediction moved this far ... [m]
-  double submap_refresh_deg = 15.0;   ///< ... or turned this much since the last extraction [deg]
+  double submap_refresh_deg = 15.0;   ///< ... or turned this much since the last extraction [deg] (not radius:
+                                      ///< a radius crop does not depend on the heading)
   int raycast_beam_stride = 1;        ///< raycast submap: use every n-th beam of the sensor model
   /// raycast submap: use every n-th column. 3 (VLP-16: 600 of 1800 columns, 0.6 deg, still 3x finer
   /// than its 2 deg beam spacing): a third fewer rays per refresh than 2, with the same accuracy on
