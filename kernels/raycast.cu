@@ -247,11 +247,11 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
     setupWaveRay(A, e.ray, ds, o, d, S, st);
     kern::unparkRay(e, true, st);
     auto acc = A.grid->getAccessor();
-    const kern::MarchMasks* mm = A.mm.leaf_neg ? &A.mm : nullptr;
+    kern::MarchCursor<decltype(acc)> cur(&acc.root(), A.mm.leaf_neg ? &A.mm : nullptr);
     kern::RayOut r;
     float t = 0.f;
     nanovdb::Vec3f n(0.f);
-    while (kern::marchRay(acc, S, st, mm)) {
+    while (kern::marchRay(acc, S, st, cur)) {
       if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
         hit = t >= A.min_r && t <= A.max_r;
         break;

@@ -444,9 +444,12 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::V
 /// masks). Every boundary time is (boundary - o) / d, so fine and coarse levels agree exactly where
 /// they meet. The candidates are the voxels nanovdb::HDDA with NanoVDB's getDim sizes visits (the
 /// GLSL twin's march).
+/// cur: the tree cursor (a cache of the nodes the ray is in; any state gives the same result), kept
+/// by a caller that marches one ray in several calls.
 template <typename AccT>
-VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& acc, const RaySetup& S, MarchState& st,
-                                           const MarchMasks* mm = nullptr) {
+VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, const RaySetup& S, MarchState& st,
+                                           MarchCursor<AccT>& cur) {
+  const MarchMasks* mm = cur.mm;
   const nanovdb::Vec3f& o = S.R.o;
   const nanovdb::Vec3f& d = S.R.d;
   const float* inv = S.inv;
@@ -464,7 +467,6 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& acc, const RaySetup& S, M
   }
   bool voxel_known = true;  // c is the voxel the ray is in (else: entered C across axis entry_axis)
   int entry_axis = 0;
-  MarchCursor<AccT> cur(&acc.root(), mm);
   bool armed = st.armed != 0;
   bool skip_first = st.resume != 0;  // voxel c was examined before the ray stopped there
   const float t_skip = st.t_skip;
@@ -596,6 +598,14 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& acc, const RaySetup& S, M
   return false;
 }
 
+/// marchRay with a cursor of its own (one call per ray segment, as the CUDA passes do).
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& acc, const RaySetup& S, MarchState& st,
+                                           const MarchMasks* mm = nullptr) {
+  MarchCursor<AccT> cur(&acc.root(), mm);
+  return marchRay(acc, S, st, cur);
+}
+
 /// Resolves the candidate the march stopped at (st): sub-voxel refinement of the shell crossing,
 /// then the step back to the surface (surfaceHit). Returns true for a surface at t_m with normal n
 /// (the ray ends there, whatever the range window: a surface closer than the minimum range blocks
@@ -629,7 +639,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
   RaySetup S;
   MarchState st;
   if (!setupRay(P, o_w, d_w, tmax_m, S, st)) return false;
-  while (marchRay(acc, S, st, mm))
+  MarchCursor<AccT> cur(&acc.root(), mm);
+  while (marchRay(acc, S, st, cur))
     if (resolveCandidate(acc, P, S, st, t_m, n)) return t_m >= tmin_m && t_m <= tmax_m;
   return false;
 }
