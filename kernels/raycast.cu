@@ -67,6 +67,13 @@ __device__ __forceinline__ void storeRay(const KernelOut& o, std::uint64_t i, co
   if (o.flags && r.hit && r.map_point >= 0) o.flags[r.map_point] = 1;  // benign race: all write 1
 }
 
+/// Adds the hits of the warp's lanes to the submap hit counter (when counting): one atomic per warp.
+__device__ __forceinline__ void countHits(const KernelOut& o, bool hit) {
+  if (!o.hits) return;
+  const unsigned m = __ballot_sync(0xffffffffu, hit);
+  if ((threadIdx.x & 31) == 0 && m) atomicAdd(o.hits, (unsigned long long)__popc(m));
+}
+
 /// One ray (flat index i over poses x rays); returns 1 on a hit.
 template <int Mode>
 __device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid,
@@ -96,10 +103,7 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
   if (!Persistent) {
     const std::uint64_t i = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
     if (i < n_total) hits = castOne<Mode>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
-    if (o.hits) {
-      const unsigned mask = __ballot_sync(0xffffffffu, hits != 0);
-      if ((threadIdx.x & 31) == 0 && mask) atomicAdd(o.hits, (unsigned long long)__popc(mask));
-    }
+    countHits(o, hits != 0);
     return;
   }
   // persistent: the lanes that are free together take consecutive rays with one atomic
@@ -164,10 +168,16 @@ __device__ __forceinline__ void pushWave(bool push, const kern::ParkedRay& e, ke
   if (push) q[base + __popc(m & ((1u << lane) - 1u))] = e;
 }
 
-__device__ __forceinline__ void countHits(const KernelOut& o, bool hit) {
-  if (!o.hits) return;
-  const unsigned m = __ballot_sync(0xffffffffu, hit);
-  if ((threadIdx.x & 31) == 0 && m) atomicAdd(o.hits, (unsigned long long)__popc(m));
+/// Stores ray i's end: a surface at t with normal n (hit: inside the range window), else a miss.
+__device__ __forceinline__ void storeEnd(const WaveArgs& A, std::uint64_t i, const float* ds, const nanovdb::Vec3f& o,
+                                         const nanovdb::Vec3f& d, bool hit, float t, const nanovdb::Vec3f& n) {
+  kern::RayOut r;
+  if (hit) {
+    auto iacc = A.igrid->getAccessor();
+    const bool want_mp = A.o.map_point != nullptr || A.o.flags != nullptr;
+    kern::sensorHit(want_mp ? &iacc : nullptr, A.P, ds, o, d, t, n, r);
+  }
+  storeRay(A.o, i, r);
 }
 
 /// March pass: Fresh = every ray from its origin (count of them), else the parked rays of in
@@ -216,14 +226,8 @@ __global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, con
     float t = 0.f;
     nanovdb::Vec3f n(0.f);
     if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
-      kern::RayOut r;
       hit = t >= A.min_r && t <= A.max_r;
-      if (hit) {
-        auto iacc = A.igrid->getAccessor();
-        const bool want_mp = A.o.map_point != nullptr || A.o.flags != nullptr;
-        kern::sensorHit(want_mp ? &iacc : nullptr, A.P, ds, o, d, t, n, r);
-      }
-      storeRay(A.o, e.ray, r);
+      storeEnd(A, e.ray, ds, o, d, hit, t, n);
     } else {
       again = true;
       e = kern::parkRay(e.ray, st);
@@ -248,7 +252,6 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
     kern::unparkRay(e, true, st);
     auto acc = A.grid->getAccessor();
     kern::MarchCursor<decltype(acc)> cur(&acc.root(), A.mm.leaf_neg ? &A.mm : nullptr);
-    kern::RayOut r;
     float t = 0.f;
     nanovdb::Vec3f n(0.f);
     while (kern::marchRay(acc, S, st, cur)) {
@@ -257,12 +260,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
         break;
       }
     }
-    if (hit) {
-      auto iacc = A.igrid->getAccessor();
-      const bool want_mp = A.o.map_point != nullptr || A.o.flags != nullptr;
-      kern::sensorHit(want_mp ? &iacc : nullptr, A.P, ds, o, d, t, n, r);
-    }
-    storeRay(A.o, e.ray, r);
+    storeEnd(A, e.ray, ds, o, d, hit, t, n);
   }
   countHits(A.o, hit);
 }

@@ -247,10 +247,9 @@ __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
       V3 g3 = V3::Zero();
       M3 Mx = M3::Zero();
       S e = S(0), r2 = S(0), r2e = S(0);
-      bool hit = false, contributed = false;
+      bool contributed = false;
       for (int k = begin; k < end; k += Split) {
         const int g = a.direct1 ? single : a.vox[k];
-        hit = true;
         const double* mu = a.means + 3 * g;
         const double* si = a.icov + 9 * g;
         M3 Si;
@@ -258,7 +257,6 @@ __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
         contributed |= kern::ndtAccumulateVoxel<S>(tp.q, V3(S(mu[0]), S(mu[1]), S(mu[2])), Si, S(a.d1), S(a.d2), e,
                                                     g3, Mx, r2, r2e);
       }
-      (void)hit;
       v[27] = e;
       v[29] = r2;
       v[30] = r2e;
@@ -845,13 +843,12 @@ public:
     if (n_ == 0) return {};
     IcpArgs a{src_.ptr,     src_cov_.ptr, static_cast<int>(n_), toRigid(T), toRigidD(T), targetGrid(max_dist),
               tgt_normal_.ptr, tgt_cov_.ptr, scale, mode, robust, corr_.ptr, reduce()};
-    grid_ = blocks_;
     if (double_)
       icpKernel<double><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     else
       icpKernel<float><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "icpKernel launch");
-    return unpackSystem(fetch(kSysValues), kSysValues);
+    return unpackSystem(fetch(kSysValues, blocks_), kSysValues);
   }
 
   void lastCorrespondences(std::vector<int>& corr) override {
@@ -867,10 +864,9 @@ public:
     H_geo.setZero();
     if (n_ == 0) return true;
     GeoArgs a{src_.ptr, static_cast<int>(n_), toRigidD(T), corr_.ptr, tgt_normal_.ptr, reduce()};
-    grid_ = blocks_;
     icpGeoKernel<<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "icpGeoKernel launch");
-    H_geo = unpackUpper(fetch(kGeoValues));
+    H_geo = unpackUpper(fetch(kGeoValues, blocks_));
     return true;
   }
 
@@ -903,19 +899,11 @@ public:
               kern::VoxelTableView{L.keys.ptr, L.vals.ptr, L.mask}, L.start.ptr, L.vox.ptr,
               kern::VoxelTableView{L.tkeys.ptr, L.tvals.ptr, L.tmask}, L.d1, L.d2, L.inv_res,
               hessian ? 1 : 0, direct1 ? 1 : 0, reduce()};
-    grid_ = (n_ * static_cast<std::size_t>(ndt_split_) + kBlock - 1) / kBlock;
-    const unsigned g = static_cast<unsigned>(grid_);
-    if (double_) {
-      if (ndt_split_ == 4) ndtKernel<double, 4><<<g, kBlock, 0, stream_>>>(a);
-      else if (ndt_split_ == 2) ndtKernel<double, 2><<<g, kBlock, 0, stream_>>>(a);
-      else ndtKernel<double, 1><<<g, kBlock, 0, stream_>>>(a);
-    } else {
-      if (ndt_split_ == 4) ndtKernel<float, 4><<<g, kBlock, 0, stream_>>>(a);
-      else if (ndt_split_ == 2) ndtKernel<float, 2><<<g, kBlock, 0, stream_>>>(a);
-      else ndtKernel<float, 1><<<g, kBlock, 0, stream_>>>(a);
-    }
+    const std::size_t grid = (n_ * static_cast<std::size_t>(ndt_split_) + kBlock - 1) / kBlock;
+    if (double_) launchNdt<double>(static_cast<unsigned>(grid), a);
+    else launchNdt<float>(static_cast<unsigned>(grid), a);
     check(cudaGetLastError(), "ndtKernel launch");
-    return unpackSystem(fetch(kNdtValues), kNdtValues);
+    return unpackSystem(fetch(kNdtValues, grid), kNdtValues);
   }
 
   bool ndtReport(int level, const Pose3& T, kern::LinearSystem<double>& gn, Eigen::Matrix<double, 6, 6>& H_geo) override {
@@ -925,10 +913,9 @@ public:
     if (n_ == 0) return true;
     NdtReportArgs a{src_.ptr, static_cast<int>(n_), toRigidD(T), L.means.ptr, L.icov.ptr, L.normals.ptr,
                     kern::VoxelTableView{L.tkeys.ptr, L.tvals.ptr, L.tmask}, L.inv_res, reduce()};
-    grid_ = blocks_;
     ndtReportKernel<<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "ndtReportKernel launch");
-    const double* r = fetch(kNdtReportValues);
+    const double* r = fetch(kNdtReportValues, blocks_);
     gn = unpackSystem(r, kSysValues);
     H_geo = unpackUpper(r + kSysValues);
     return true;
@@ -941,16 +928,24 @@ private:
     return levels_[static_cast<std::size_t>(level)];
   }
   Reduce reduce() { return Reduce{partial_.ptr, counter_.ptr, mapped_ ? out_mapped_ : out_.ptr}; }
-  /// Waits for the reduced record (nv doubles) in pinned memory (copied there unless mapped).
-  const double* fetch(int nv) {
+  /// The NDT evaluation kernel with ndt_split_ threads per point.
+  template <typename S>
+  void launchNdt(unsigned grid, const NdtArgs& a) {
+    if (ndt_split_ == 4) ndtKernel<S, 4><<<grid, kBlock, 0, stream_>>>(a);
+    else if (ndt_split_ == 2) ndtKernel<S, 2><<<grid, kBlock, 0, stream_>>>(a);
+    else ndtKernel<S, 1><<<grid, kBlock, 0, stream_>>>(a);
+  }
+  /// Waits for the reduced record (nv doubles) in pinned memory (copied there unless mapped);
+  /// blocks: the grid of the reducing launch (the host-reduce diagnostics sum its block records).
+  const double* fetch(int nv, std::size_t blocks) {
     if (host_reduce_) {  // diagnostics: the block records summed here in block order
-      host_partial_.resize(grid_ * static_cast<std::size_t>(nv));
+      host_partial_.resize(blocks * static_cast<std::size_t>(nv));
       check(cudaMemcpyAsync(host_partial_.data(), partial_.ptr, host_partial_.size() * sizeof(double),
                             cudaMemcpyDeviceToHost, stream_),
             "cudaMemcpyAsync D2H");
       check(cudaStreamSynchronize(stream_), "evaluation");
       host_sum_.assign(static_cast<std::size_t>(nv), 0.0);
-      for (std::size_t b = 0; b < grid_; ++b)
+      for (std::size_t b = 0; b < blocks; ++b)
         for (int k = 0; k < nv; ++k) host_sum_[static_cast<std::size_t>(k)] += host_partial_[b * nv + k];
       return host_sum_.data();
     }
@@ -1002,7 +997,6 @@ private:
   PinnedBuf<double> host_out_;
   bool mapped_ = false, double_ = true, host_reduce_ = false;
   int ndt_split_ = 1;
-  std::size_t grid_ = 0;  // blocks of the last reducing launch (the host-reduce diagnostics sum them)
   std::vector<double> host_partial_, host_sum_;
   double* out_mapped_ = nullptr;  // device address of host_out_ when mapped_
   PinnedBuf<float4> staging_;

@@ -658,7 +658,7 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     long mres = fin.inliers;
     if (m == RegistrationMethod::Icp || m == RegistrationMethod::Gicp) mres = 3 * fin.inliers;
     long ndt_gn_inliers = 0;
-  double ndt_gn_r2_euclid = 0.0;
+    double ndt_gn_r2_euclid = 0.0;
     // geometric (point-to-plane) information for the degeneracy report: independent of the
     // method's weighting (GICP/NDT regularisation would otherwise hide flat directions). On a GPU
     // backend that has them, the NDT Gauss-Newton system and this information come from the device.
