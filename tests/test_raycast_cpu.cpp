@@ -326,25 +326,12 @@ TEST(RaycastCpu, SubmapOnTheRealMap) {
 // The CPU march reads bit masks (kern::MarchMasks) instead of leaf headers and voxel values; the
 // CUDA kernel reads the grid. Both paths must give bit-identical results (same voxels, same math).
 namespace {
-/// The cast constants of map m (as the scanner sets them for a refined cast).
-kern::CastParams castParamsOf(const LevelSetMap& m) {
-  kern::CastParams p;
-  p.inv_voxel = float(1.0 / m.voxelSize());
-  p.w_m = float(m.halfThickness());
-  const auto bb = static_cast<const nanovdb::FloatGrid*>(m.gridData())->indexBBox();
-  for (int a = 0; a < 3; ++a) {
-    p.bbox_min[a] = bb.min()[a];
-    p.bbox_max[a] = bb.max()[a];
-  }
-  return p;
-}
-
 void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const Pose3& T) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
   detail::MarchMaskStore store;
   detail::buildMarchMasks(m.gridData(), store);
   ASSERT_NE(store.masks.leaf_neg, nullptr);
-  const kern::CastParams p = castParamsOf(m);
+  const kern::CastParams p = detail::castParamsOf(m);
   const kern::Rigid3f R = toRigid3f(T);
   auto acc = grid->getAccessor();
   using AccT = decltype(acc);
@@ -376,7 +363,7 @@ void expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, con
   detail::MarchMaskStore store;
   if (masks) detail::buildMarchMasks(m.gridData(), store);
   const kern::MarchMasks* mm = masks ? &store.masks : nullptr;
-  const kern::CastParams p = castParamsOf(m);
+  const kern::CastParams p = detail::castParamsOf(m);
   const kern::Rigid3f R = toRigid3f(T);
   auto acc = grid->getAccessor();
   using AccT = decltype(acc);

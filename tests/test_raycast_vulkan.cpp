@@ -270,13 +270,7 @@ TEST(RaycastVulkan, MarchDoesNotBounceBetweenCellsAtAnEdge) {
   b.n_rays = 1;
   b.min_range = 0.f;
   b.max_range = 100.f;
-  b.params.inv_voxel = float(1.0 / m.voxelSize());
-  b.params.w_m = float(m.halfThickness());
-  const auto bb = static_cast<const nanovdb::FloatGrid*>(m.gridData())->indexBBox();
-  for (int a = 0; a < 3; ++a) {
-    b.params.bbox_min[a] = bb.min()[a];
-    b.params.bbox_max[a] = bb.max()[a];
-  }
+  b.params = detail::castParamsOf(m);
   std::uint8_t hit = 0;
   float range = 0.f, steps = 0.f;
   detail::RayOutputs o;

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "vdbloc/map/level_set_map.hpp"
 #include "vdbloc/raycast/kernels/raycast_math.hpp"
 
 namespace vdbloc::detail {
@@ -42,6 +43,10 @@ struct MarchMaskStore {
   kern::MarchMasks masks;
 };
 void buildMarchMasks(const void* float_grid, MarchMaskStore& out);
+
+/// The cast constants of map m (voxel, shell half thickness, active index box; refine on or off),
+/// as every backend of the scanner uses them.
+kern::CastParams castParamsOf(const LevelSetMap& m, bool refine = true);
 
 /// A map resident on a GPU backend, with reusable ray/result buffers.
 class RaycastDevice {

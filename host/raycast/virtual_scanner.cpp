@@ -60,6 +60,19 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out) {
   out.masks.first_leaf = leaf0;
   out.masks.first_lower = lower0;
 }
+
+kern::CastParams castParamsOf(const LevelSetMap& m, bool refine) {
+  kern::CastParams p;
+  p.inv_voxel = float(1.0 / m.voxelSize());
+  p.w_m = float(m.halfThickness());
+  p.refine = refine ? 1 : 0;
+  const auto bb = static_cast<const nanovdb::FloatGrid*>(m.gridData())->indexBBox();
+  for (int a = 0; a < 3; ++a) {
+    p.bbox_min[a] = bb.min()[a];
+    p.bbox_max[a] = bb.max()[a];
+  }
+  return p;
+}
 }  // namespace detail
 
 std::size_t ScanResult::hitCount() const noexcept {
@@ -101,19 +114,7 @@ struct VirtualScanner::Impl {
   std::unique_ptr<detail::RaycastDevice> device;
   detail::MarchMaskStore masks;  // CPU backend: bit masks for the march (kern::MarchMasks)
 
-  kern::CastParams params() const {
-    kern::CastParams p;
-    p.inv_voxel = float(1.0 / map.voxelSize());
-    p.w_m = float(map.halfThickness());
-    p.refine = settings.refine ? 1 : 0;
-    const auto* g = static_cast<const nanovdb::FloatGrid*>(map.gridData());
-    const auto bb = g->indexBBox();
-    for (int a = 0; a < 3; ++a) {
-      p.bbox_min[a] = bb.min()[a];
-      p.bbox_max[a] = bb.max()[a];
-    }
-    return p;
-  }
+  kern::CastParams params() const { return detail::castParamsOf(map, settings.refine); }
 
   ScanResult run(const std::vector<kern::Rigid3f>& poses, const std::vector<Eigen::Vector4f>& d, float min_r, float max_r) const {
     const auto t0 = std::chrono::steady_clock::now();
