@@ -72,7 +72,8 @@ if(VDBLOC_WITH_CUDA)
   target_include_directories(vdbloc_cuda PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include
                              ${CMAKE_CURRENT_BINARY_DIR}/generated/include
                              ${CMAKE_CURRENT_SOURCE_DIR}/host /usr/include /usr/include/eigen3)
-  target_compile_options(vdbloc_cuda PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:--expt-relaxed-constexpr
+  # -lineinfo: source lines for Nsight Compute's source view (no effect on the generated code)
+  target_compile_options(vdbloc_cuda PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:--expt-relaxed-constexpr -lineinfo
     -diag-suppress=20012,20011,20013,20014,20015 -Xcompiler=-fPIC,-Wall,-Wno-unknown-pragmas>)  # Eigen's nvcc pragmas in the host pass
   set_target_properties(vdbloc_cuda PROPERTIES POSITION_INDEPENDENT_CODE ON CUDA_SEPARABLE_COMPILATION OFF)
   target_link_libraries(vdbloc_cuda PRIVATE CUDA::cudart_static)
