@@ -29,6 +29,7 @@ void check(cudaError_t e, const char* what) {
 }
 
 using DevBuf = cudabuf::DeviceBuffer<unsigned char, check>;  // bytes
+using PinBuf = cudabuf::PinnedBuffer<unsigned long long, check>;
 
 struct KernelOut {
   std::uint8_t* hit;
@@ -371,11 +372,15 @@ public:
     poses_.alloc(pb);
     check(cudaMemcpy(poses_.ptr, b.poses, pb, cudaMemcpyHostToDevice), "upload poses");
     // the direction table rarely changes: upload only when it differs from the resident copy
-    if (dirs_host_.size() != b.n_rays * 4 || std::memcmp(dirs_host_.data(), b.dirs, db) != 0) {
+    // (known by the owner's key, else compared)
+    const bool same = b.dirs_key != 0 ? b.dirs_key == dirs_key_
+                                      : dirs_host_.size() == b.n_rays * 4 && std::memcmp(dirs_host_.data(), b.dirs, db) == 0;
+    if (!same) {
       dirs_.alloc(db);
       check(cudaMemcpy(dirs_.ptr, b.dirs, db, cudaMemcpyHostToDevice), "upload directions");
       dirs_host_.assign(b.dirs, b.dirs + b.n_rays * 4);
     }
+    dirs_key_ = b.dirs_key;
   }
 
   /// Refined casts as wavefront rounds (see waveMarchKernel): the host reads each queue's length
@@ -487,12 +492,11 @@ public:
     last_kernel_ms_ = ms;
   }
 
-  std::size_t submap(const RayBatch& b, std::uint32_t* indices, std::size_t* hits) override {
+  void submap(const RayBatch& b, std::vector<std::uint32_t>& indices, std::size_t* hits) override {
     upload(b);
-    if (n_points_ == 0) {
-      *hits = 0;
-      return 0;
-    }
+    indices.clear();
+    *hits = 0;
+    if (n_points_ == 0) return;
     auto* count = counter_.as<unsigned long long>();
     check(cudaEventRecord(ev0_), "cudaEventRecord");
     check(cudaMemsetAsync(count, 0, 2 * sizeof(unsigned long long)), "cudaMemset");
@@ -514,16 +518,19 @@ public:
           "cub select");
     check(cudaMemsetAsync(flags_.ptr, 0, n_points_), "cudaMemset flags");
     check(cudaEventRecord(ev1_), "cudaEventRecord");
-    unsigned long long hc[2] = {0, 0};
-    check(cudaMemcpy(hc, count, sizeof hc, cudaMemcpyDeviceToHost), "download counts");
+    counts_host_.alloc(2);
+    check(cudaMemcpyAsync(counts_host_.ptr, count, 2 * sizeof(unsigned long long), cudaMemcpyDeviceToHost),
+          "download counts");
+    check(cudaStreamSynchronize(nullptr), "download counts");
     int k = 0;
-    std::memcpy(&k, &hc[1], sizeof k);
-    if (k > 0) check(cudaMemcpy(indices, selected_.ptr, std::size_t(k) * 4, cudaMemcpyDeviceToHost), "download indices");
+    std::memcpy(&k, &counts_host_.ptr[1], sizeof k);
+    if (k < 0 || std::size_t(k) > n_points_) throw std::runtime_error("cuda raycast: submap count out of range");
+    indices.resize(std::size_t(k));
+    if (k > 0) check(cudaMemcpy(indices.data(), selected_.ptr, std::size_t(k) * 4, cudaMemcpyDeviceToHost), "download indices");
     float ms = 0.f;
     cudaEventElapsedTime(&ms, ev0_, ev1_);
     last_kernel_ms_ = ms;
-    *hits = std::size_t(hc[0]);
-    return std::size_t(k);
+    *hits = std::size_t(counts_host_.ptr[0]);
   }
 
   double lastKernelMs() const override { return last_kernel_ms_; }
@@ -537,6 +544,8 @@ private:
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
   DevBuf queue_[2], wave_count_;
   std::vector<float> dirs_host_;
+  std::uint64_t dirs_key_ = 0;  ///< RayBatch::dirs_key of the resident direction table
+  PinBuf counts_host_;
   cudaEvent_t ev0_ = nullptr, ev1_ = nullptr;
   double last_kernel_ms_ = 0.0;
 };

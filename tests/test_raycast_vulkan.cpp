@@ -295,3 +295,10 @@ TEST(RaycastVulkan, MarchDoesNotBounceBetweenCellsAtAnEdge) {
   GTEST_SKIP() << "built without Vulkan (the test drives the Vulkan device object directly)";
 #endif
 }
+
+// The direction table stays resident between calls: alternating the scanner's scan with ray lists
+// of their own on one scanner gives what fresh scanners give (tests/raycast_maps.hpp).
+TEST(RaycastVulkan, ResidentDirectionTableFollowsTheCalls) {
+  VDBLOC_REQUIRE_VULKAN();
+  test::expectResidentDirectionTableFollowsTheCalls(Backend::Vulkan);
+}

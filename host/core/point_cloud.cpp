@@ -65,19 +65,29 @@ std::size_t PointCloud::firstNonFinite() const noexcept {
   return points.size();
 }
 
-PointCloud PointCloud::select(const std::vector<std::size_t>& idx) const {
-  checkAttributeSizes(*this);  // a short attribute array would be read past its end
+namespace {
+template <typename Index>
+PointCloud selectPoints(const PointCloud& in, const std::vector<Index>& idx) {
+  checkAttributeSizes(in);  // a short attribute array would be read past its end
   PointCloud out;
-  out.stamp = stamp;
-  out.frame_id = frame_id;
+  out.stamp = in.stamp;
+  out.frame_id = in.frame_id;
   out.points.reserve(idx.size());
-  for (std::size_t i : idx) out.points.push_back(points.at(i));
-  if (hasNormals()) { out.normals.reserve(idx.size()); for (std::size_t i : idx) out.normals.push_back(normals[i]); }
-  if (hasIntensity()) { out.intensity.reserve(idx.size()); for (std::size_t i : idx) out.intensity.push_back(intensity[i]); }
-  if (hasTimeOffset()) { out.time_offset.reserve(idx.size()); for (std::size_t i : idx) out.time_offset.push_back(time_offset[i]); }
-  if (hasRing()) { out.ring.reserve(idx.size()); for (std::size_t i : idx) out.ring.push_back(ring[i]); }
+  for (const Index i : idx) out.points.push_back(in.points.at(std::size_t(i)));
+  auto copy = [&](auto& dst, const auto& src) {
+    dst.reserve(idx.size());
+    for (const Index i : idx) dst.push_back(src[std::size_t(i)]);
+  };
+  if (in.hasNormals()) copy(out.normals, in.normals);
+  if (in.hasIntensity()) copy(out.intensity, in.intensity);
+  if (in.hasTimeOffset()) copy(out.time_offset, in.time_offset);
+  if (in.hasRing()) copy(out.ring, in.ring);
   return out;
 }
+}  // namespace
+
+PointCloud PointCloud::select(const std::vector<std::size_t>& idx) const { return selectPoints(*this, idx); }
+PointCloud PointCloud::select(const std::vector<std::uint32_t>& idx) const { return selectPoints(*this, idx); }
 
 void PointCloud::append(const PointCloud& o) {
   const bool was_empty = empty();

@@ -30,6 +30,9 @@ struct RayBatch {
   std::size_t n_poses = 0;
   const float* dirs = nullptr;           ///< float4 sensor-frame directions
   std::size_t n_rays = 0;
+  /// Nonzero: the owner's key for the contents of dirs (the same key always means the same table,
+  /// so a device holding it skips the compare of the resident copy: 2 MB for OS0-128); 0: compare.
+  std::uint64_t dirs_key = 0;
   float min_range = 0.f, max_range = 0.f;
   int mode = kern::kCastShell;
   kern::CastParams params;
@@ -53,8 +56,9 @@ class RaycastDevice {
 public:
   virtual ~RaycastDevice() = default;
   virtual void cast(const RayBatch& b, const RayOutputs& out) = 0;
-  /// Submap: flags the map points hit by the batch (one pose) and returns their indices ascending.
-  virtual std::size_t submap(const RayBatch& b, std::uint32_t* indices, std::size_t* hits) = 0;
+  /// Submap: flags the map points hit by the batch (one pose); indices receives them ascending
+  /// (resized to their count), hits the number of rays that hit.
+  virtual void submap(const RayBatch& b, std::vector<std::uint32_t>& indices, std::size_t* hits) = 0;
   /// Device time of the last cast/submap (kernels only, from device timers) [ms].
   virtual double lastKernelMs() const = 0;
 };

@@ -3,6 +3,7 @@
 
 #include <tbb/parallel_for.h>
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
 
@@ -111,6 +112,7 @@ struct VirtualScanner::Impl {
   Backend backend = Backend::Cpu;
   RaycastSettings settings;
   std::vector<Eigen::Vector4f> dirs;
+  std::uint64_t dirs_key = 0;  ///< detail::RayBatch::dirs_key of dirs (unique per scanner)
   std::unique_ptr<detail::RaycastDevice> device;
   detail::MarchMaskStore masks;  // CPU backend: bit masks for the march (kern::MarchMasks)
 
@@ -143,6 +145,7 @@ struct VirtualScanner::Impl {
     b.n_poses = poses.size();
     b.dirs = d.front().data();
     b.n_rays = d.size();
+    b.dirs_key = &d == &dirs ? dirs_key : 0;
     b.min_range = min_r;
     b.max_range = max_r;
     b.mode = settings.naive_zero_crossing ? kern::kCastNaive : kern::kCastShell;
@@ -201,6 +204,8 @@ VirtualScanner::VirtualScanner(LevelSetMap map, SensorModel sensor, Backend back
   impl_->sensor = std::move(sensor);
   impl_->settings = settings;
   for (const auto& d : impl_->sensor.directions()) impl_->dirs.emplace_back(d.x(), d.y(), d.z(), 0.f);
+  static std::atomic<std::uint64_t> next_dirs_key{1};
+  impl_->dirs_key = next_dirs_key.fetch_add(1);
   impl_->backend = resolveBackend(backend);
   const LevelSetMap& m = impl_->map;
   if (impl_->backend == Backend::Cpu && !m.empty()) detail::buildMarchMasks(m.gridData(), impl_->masks);
@@ -286,13 +291,12 @@ Submap VirtualScanner::extractSubmap(const Pose3& T) const {
   b.n_poses = 1;
   b.dirs = impl_->dirs.front().data();
   b.n_rays = impl_->dirs.size();
+  b.dirs_key = impl_->dirs_key;
   b.min_range = impl_->sensor.min_range_m;
   b.max_range = impl_->sensor.max_range_m;
   b.params = impl_->params();
   if (impl_->device) {
-    s.indices.resize(m.points().size());
-    const std::size_t k = impl_->device->submap(b, s.indices.data(), &s.hits);
-    s.indices.resize(k);
+    impl_->device->submap(b, s.indices, &s.hits);
     s.kernel_ms = impl_->device->lastKernelMs();
   } else {
     std::vector<std::int32_t> mp(impl_->dirs.size(), -1);
@@ -324,8 +328,7 @@ Submap VirtualScanner::extractSubmap(const Pose3& T) const {
       for (std::uint64_t v = bits[w]; v != 0; v &= v - 1)
         s.indices.push_back(std::uint32_t(64 * w + std::size_t(__builtin_ctzll(v))));
   }
-  std::vector<std::size_t> idx(s.indices.begin(), s.indices.end());
-  s.cloud = m.points().select(idx);
+  s.cloud = m.points().select(s.indices);
   s.cloud.frame_id = "map";
   s.ms = msSince(t0);
   if (!impl_->device) s.kernel_ms = s.ms;

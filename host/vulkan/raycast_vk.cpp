@@ -100,11 +100,15 @@ public:
     // poses as 3 rows of [R | t]
     Buffer(poses_, b.n_poses * 48);
     poses_.upload(b.poses, b.n_poses * 48);
-    if (dirs_host_.size() != b.n_rays * 4 || std::memcmp(dirs_host_.data(), b.dirs, b.n_rays * 16) != 0) {
+    // the direction table: uploaded when it differs from the resident one (the owner's key, else compared)
+    const bool same = b.dirs_key != 0 ? b.dirs_key == dirs_key_
+                                      : dirs_host_.size() == b.n_rays * 4 && std::memcmp(dirs_host_.data(), b.dirs, b.n_rays * 16) == 0;
+    if (!same) {
       Buffer(dirs_, b.n_rays * 16);
       dirs_.upload(b.dirs, b.n_rays * 16);
       dirs_host_.assign(b.dirs, b.dirs + b.n_rays * 4);
     }
+    dirs_key_ = b.dirs_key;
     const std::size_t slice = std::min<std::size_t>(std::size_t(1) << 20, ctx_.maxStorageBufferRange() / 16);
     std::vector<float> o0, o1, o2;
     steps_sum_ = 0.0;
@@ -189,7 +193,7 @@ public:
                                 : std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   }
 
-  std::size_t submap(const RayBatch& b, std::uint32_t* indices, std::size_t* hits) override {
+  void submap(const RayBatch& b, std::vector<std::uint32_t>& indices, std::size_t* hits) override {
     // ray-cast on the device, de-duplicate on the host (flags over the map points)
     std::vector<std::uint8_t> hit(b.n_rays);
     std::vector<std::int32_t> mp(b.n_rays);
@@ -210,11 +214,10 @@ public:
       if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < n_points_)
         bits[std::size_t(mp[i]) >> 6] |= std::uint64_t(1) << (std::size_t(mp[i]) & 63);
     }
-    std::size_t k = 0;
+    indices.clear();
     for (std::size_t w = 0; w < bits.size(); ++w)
-      for (std::uint64_t v = bits[w]; v != 0; v &= v - 1) indices[k++] = std::uint32_t(64 * w + std::size_t(__builtin_ctzll(v)));
+      for (std::uint64_t v = bits[w]; v != 0; v &= v - 1) indices.push_back(std::uint32_t(64 * w + std::size_t(__builtin_ctzll(v))));
     *hits = h;
-    return k;
   }
 
   double lastKernelMs() const override { return last_ms_; }
@@ -251,6 +254,7 @@ private:
   double steps_sum_ = 0.0, steps_max_ = 0.0;
   std::size_t steps_argmax_ = 0;
   std::vector<float> dirs_host_;
+  std::uint64_t dirs_key_ = 0;  ///< RayBatch::dirs_key of the resident direction table
   std::uint32_t chunk_log2_ = 0, igrid_offset_ = 0;
   std::size_t num_chunks_ = 0;
   bool want_flags_ = false;

@@ -77,8 +77,13 @@ TEST(RaycastCuda, ResidentGridAcrossCallsAndBigBatch) {
   EXPECT_GT(a.kernel_ms, 0.0);
 }
 
-// The wavefront cast (march and refinement as separate passes, the default) and the fused kernel
-// (VDBLOC_CUDA_RAYCAST=wave=0) run the same per-ray functions in the same order: the same hits.
+TEST(RaycastCuda, ResidentDirectionTableFollowsTheCalls) {
+  if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
+  test::expectResidentDirectionTableFollowsTheCalls(Backend::Cuda);
+}
+
+// The wavefront cast (march and refinement as separate passes, VDBLOC_CUDA_RAYCAST=wave=1) and the
+// fused kernel (the default until the wavefront is measured faster) run the same per-ray functions in the same order: the same hits.
 // Both are compiled by nvcc, but inlined into different kernels, so a contraction into FMAs may
 // differ between them; the tolerance is for that and far below the CPU parity's.
 TEST(RaycastCuda, WavefrontMatchesFusedKernel) {

@@ -49,6 +49,7 @@ struct PointCloud {
   std::size_t firstNonFinite() const noexcept;
   /// Keeps the points whose indices are listed (attributes follow), in the given order.
   PointCloud select(const std::vector<std::size_t>& indices) const;
+  PointCloud select(const std::vector<std::uint32_t>& indices) const;
   /// Appends another cloud; attributes present in only one of them are dropped.
   void append(const PointCloud& other);
   /// Axis-aligned bounds; returns false for an empty cloud.
