@@ -132,6 +132,9 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
 // those of the fused cast (the same per-ray functions in the same order: tests/test_raycast_cpu.cpp
 // runs these passes on the CPU and holds them to the fused cast bit for bit).
 constexpr int kWaveThreads = 128;
+/// Batches from this many rays up are cast as wavefront rounds by default (Tuning::wave): 32
+/// OS0-128 scans. Between one pose and 64 the crossover is not measured yet.
+constexpr std::uint64_t kWaveMinRays = std::uint64_t(1) << 22;
 
 struct WaveArgs {
   const nanovdb::FloatGrid* grid;
@@ -280,7 +283,12 @@ struct Tuning {
   std::size_t shape = 0;
   bool masks = true;
   bool persist = true;
-  bool wave = false;       ///< refined casts as wavefront passes (else the fused kernel); off until measured on a GPU
+  /// Refined casts as wavefront passes (1), as the fused kernel (0), or by batch size (-1, the
+  /// default): the wavefront from kWaveMinRays rays up. Measured on the H200 (docs/benchmarks.md):
+  /// hdl_map OS0-128 x 64 poses (8.4 M rays) 417 against 300 M rays/s kernel, the sphere 1,430
+  /// against 1,160; one pose (131k rays) 40 against 83 (the rounds' launches and queue reads, and
+  /// the finish pass waits for the slowest ray as the fused kernel does).
+  int wave = -1;
   long long tail = -1;     ///< wavefront: finish in one fused pass at most this many rays (-1: n / 64, >= 2048)
   bool stats = false;      ///< print the rays of each wavefront round to stderr
   int march_blocks = 0;    ///< wavefront march pass: 8 = registers capped for 8 blocks of 128 per SM
@@ -290,7 +298,7 @@ Tuning readTuning() {
   const char* e = std::getenv("VDBLOC_CUDA_RAYCAST");
   if (!e) return t;
   int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, masks = t.masks, persist = t.persist,
-      wave = t.wave, tail = -1, stats = 0;
+      tail = -1, stats = 0;
   const std::string s(e);
   auto num = [&](const char* key, int& v) {
     const auto at = s.find(key);
@@ -300,13 +308,12 @@ Tuning readTuning() {
   num("minblocks=", minb);
   num("masks=", masks);
   num("persist=", persist);
-  num("wave=", wave);
+  num("wave=", t.wave);
   num("tail=", tail);
   num("stats=", stats);
   num("march_blocks=", t.march_blocks);
   t.masks = masks != 0;
   t.persist = persist != 0;
-  t.wave = wave != 0;
   t.tail = tail;
   t.stats = stats != 0;
   bool found = false;
@@ -433,7 +440,8 @@ public:
 
   void launch(const RayBatch& b, const KernelOut& o) {
     const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
-    if (b.mode != kern::kCastNaive && tuning_.wave && n < (std::uint64_t(1) << 32)) return launchWavefront(b, o);
+    const bool wave = tuning_.wave > 0 || (tuning_.wave < 0 && n >= kWaveMinRays);
+    if (b.mode != kern::kCastNaive && wave && n < (std::uint64_t(1) << 32)) return launchWavefront(b, o);
     // the naive baseline runs as plain NanoVDB code would: one ray per thread (castSensorRay's
     // naive mode reads the grid, never the masks)
     static const auto shell = castKernels<kern::kCastShell, false>(std::make_index_sequence<kNumShapes>());

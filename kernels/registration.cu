@@ -677,10 +677,11 @@ public:
     if (n == 0) throw BackendUnavailable("registration (cuda): no CUDA device");
     check(cudaStreamCreateWithFlags(&stream_, cudaStreamNonBlocking), "cudaStreamCreate");
     out_.alloc(kMaxRecord);
-    // VDBLOC_CUDA_REG_RESULT=mapped: the last block writes the reduced record straight into
-    // mapped pinned memory (no copy per evaluation); default: cudaMemcpyAsync into pinned memory
+    // The last block writes the reduced record straight into mapped pinned memory (no copy per
+    // evaluation: NDT 20k / 100k 0.64 ms against 0.88 ms with the copy, H200, docs/benchmarks.md);
+    // VDBLOC_CUDA_REG_RESULT=copy: cudaMemcpyAsync into pinned memory instead
     const char* rm = std::getenv("VDBLOC_CUDA_REG_RESULT");
-    mapped_ = rm && std::string(rm) == "mapped";
+    mapped_ = !(rm && std::string(rm) == "copy");
     host_out_.alloc(kMaxRecord, mapped_ ? cudaHostAllocMapped : cudaHostAllocDefault);
     // VDBLOC_CUDA_REG_PRECISION=float: all-float per-point evaluations (default double: the CPU's
     // arithmetic, so the optimiser takes the CPU's path; the points are few, latency dominates)

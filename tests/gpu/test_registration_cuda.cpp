@@ -1,6 +1,9 @@
 // CUDA parity of the registration hot paths with the CPU reference (label cuda, GPU machine):
 // correspondences, NDT score/gradient/Hessian, final poses (shared checks), and the fused ICP /
 // point-to-plane / GICP linearization (CUDA only).
+#include <cstdlib>
+#include <string>
+
 #include "registration_gpu_parity.hpp"
 
 using namespace vdbloc;
@@ -118,6 +121,30 @@ TEST(RegistrationCuda, DeviceReductionIsDeterministic) {
   const auto a = g->ndtLinearize(0, S.T_true, true);
   for (int r = 0; r < 20; ++r) {
     const auto b = g->ndtLinearize(0, S.T_true, true);
+    EXPECT_EQ(a.e, b.e);
+    EXPECT_EQ(a.inliers, b.inliers);
+    EXPECT_TRUE(a.H == b.H);
+    EXPECT_TRUE(a.b == b.b);
+  }
+}
+
+// The reduced record reaches the host either through mapped pinned memory (the default) or by a
+// copy into pinned memory (VDBLOC_CUDA_REG_RESULT=copy): the same kernel and reduction, so the
+// same bits.
+TEST(RegistrationCuda, MappedAndCopiedResultsAreIdentical) {
+  VDBLOC_REQUIRE_CUDA();
+  const Scene& S = scene();
+  const char* old = std::getenv("VDBLOC_CUDA_REG_RESULT");
+  const std::string saved = old ? old : "";
+  ::unsetenv("VDBLOC_CUDA_REG_RESULT");
+  const NdtDevice mapped(S);
+  ::setenv("VDBLOC_CUDA_REG_RESULT", "copy", 1);
+  const NdtDevice copied(S);
+  if (old) ::setenv("VDBLOC_CUDA_REG_RESULT", saved.c_str(), 1);
+  else ::unsetenv("VDBLOC_CUDA_REG_RESULT");
+  for (const Pose3& T : {S.T_true, Pose3(S.T_true * poseFromXYZRPY(0.05, -0.02, 0.01, 0.0, 0.0, 0.01))}) {
+    const auto a = mapped.g->ndtLinearize(0, T, true), b = copied.g->ndtLinearize(0, T, true);
+    EXPECT_GT(a.inliers, 0);
     EXPECT_EQ(a.e, b.e);
     EXPECT_EQ(a.inliers, b.inliers);
     EXPECT_TRUE(a.H == b.H);
