@@ -409,12 +409,26 @@ public:
     };
     const std::uint64_t tail = tuning_.tail >= 0 ? std::uint64_t(tuning_.tail) : std::max<std::uint64_t>(2048, n / 64);
     std::string log;
+    // stats: time of each pass between events recorded after the launches (a pass after a queue
+    // read includes the host round trip of that read)
+    std::vector<cudaEvent_t> evs;
+    std::vector<const char*> passes;
+    auto mark = [&](const char* pass) {
+      if (!tuning_.stats) return;
+      cudaEvent_t e = nullptr;
+      check(cudaEventCreate(&e), "cudaEventCreate");
+      check(cudaEventRecord(e), "cudaEventRecord");
+      evs.push_back(e);
+      passes.push_back(pass);
+    };
+    mark("start");
     check(cudaMemsetAsync(cnt, 0, 2 * sizeof(unsigned)), "cudaMemset");
     // march passes: registers unbounded (80-86 on sm_90: 6 blocks per SM) or capped for 8 blocks (march_blocks=8)
     const auto march_fresh = tuning_.march_blocks == 8 ? waveMarchKernel<true, 8> : waveMarchKernel<true, 1>;
     const auto march_again = tuning_.march_blocks == 8 ? waveMarchKernel<false, 8> : waveMarchKernel<false, 1>;
     march_fresh<<<blocks(n), kWaveThreads>>>(A, n, nullptr, to_refine, cnt);
     check(cudaGetLastError(), "waveMarchKernel launch");
+    mark("march");
     for (int round = 0;; ++round) {
       const std::uint64_t nr = read(0);
       if (tuning_.stats) log += " refine " + std::to_string(nr);
@@ -422,6 +436,7 @@ public:
       check(cudaMemsetAsync(cnt + 1, 0, sizeof(unsigned)), "cudaMemset");
       waveRefineKernel<<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1);
       check(cudaGetLastError(), "waveRefineKernel launch");
+      mark("refine");
       const std::uint64_t nm = read(1);
       if (tuning_.stats) log += " march " + std::to_string(nm);
       if (nm == 0) break;
@@ -429,13 +444,27 @@ public:
         if (tuning_.stats) log += " (finish)";
         waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
+        mark("finish");
         break;
       }
       check(cudaMemsetAsync(cnt, 0, sizeof(unsigned)), "cudaMemset");
       march_again<<<blocks(nm), kWaveThreads>>>(A, nm, to_march, to_refine, cnt);
       check(cudaGetLastError(), "waveMarchKernel launch");
+      mark("march");
     }
-    if (tuning_.stats) std::fprintf(stderr, "vdbloc cuda wavefront: %llu rays:%s\n", (unsigned long long)n, log.c_str());
+    if (tuning_.stats) {
+      std::string times;
+      if (!evs.empty()) check(cudaEventSynchronize(evs.back()), "cudaEventSynchronize");
+      for (std::size_t k = 1; k < evs.size(); ++k) {
+        float ms = 0.f;
+        cudaEventElapsedTime(&ms, evs[k - 1], evs[k]);
+        char b[48];
+        std::snprintf(b, sizeof b, " %s %.3f", passes[k], double(ms));
+        times += b;
+      }
+      for (cudaEvent_t e : evs) cudaEventDestroy(e);
+      std::fprintf(stderr, "vdbloc cuda wavefront: %llu rays:%s; pass ms:%s\n", (unsigned long long)n, log.c_str(), times.c_str());
+    }
   }
 
   void launch(const RayBatch& b, const KernelOut& o) {

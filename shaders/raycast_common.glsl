@@ -77,6 +77,7 @@ const int kExitSteps = 16;
 const float kExitStep = 1.0;
 const int kMaxCells = 64;
 const float kMidpointBelowCos = 0.3;
+const int kMaxBrushes = 8;
 
 pnanovdb_buf_t buf;
 pnanovdb_readaccessor_t acc;

@@ -398,6 +398,7 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
   bool first = true, need_probe = true;
   bool armed = t0 > t_first + 1e-4;
   float t_skip = t0;
+  int brushes = 0;  // kMaxBrushes ends the ray
   // the guard only bounds a pathological ray (the C++ march's 2^20); a ray crosses far fewer cells
   [[dont_unroll]] for (int guard = 0; guard < (1 << 20); ++guard) {
     ++g_steps;
@@ -451,7 +452,10 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
           float tw;
           const int r = refineMachine(o, d, vx, h.t0, t0, pc.refine != 0, t_m, n, tw);
           if (r == 1) return t_m >= tmin_m && t_m <= tmax_m;
-          if (r == 2) t_skip = tw + kBracketAhead + 1.0;
+          if (r == 2) {
+            if (++brushes >= kMaxBrushes) return false;
+            t_skip = tw + kBracketAhead + 1.0;
+          }
           else if (r == 0 && pc.refine != 0) t_skip = h.t0 + kBracketAhead;
         }
       } else {

@@ -42,6 +42,15 @@ constexpr float kExitStep = 1.0f;      ///< ... sampled every voxel. A 2-voxel s
                                        ///< demo from 0.010 to 0.015 m; a chord-scaled step changed grazing hits
 constexpr int kMaxCells = 64;          ///< cells one search may visit (>= the reach above x sqrt(3))
 constexpr float kMidpointBelowCos = 0.3f;  ///< below this incidence cosine: entry/exit midpoint, validated
+/// A ray that has brushed the shell this many times without meeting the surface ends as a miss.
+/// Such rays skim a surface at about the shell's height (on hdl_map mostly downward rays that pass
+/// through gaps of a sparse ground and dip in and out of its shell for metres): each dip is a
+/// refinement plus an exit search, and the few rays with dozens of dips (the worst 72 of OS0-128)
+/// set the latency of a one-pose cast on a GPU. On hdl_map at 4 ring poses (524k rays) 1,433 rays
+/// brush more than 8 times; 617 of them used to hit something metres further on, past the surface
+/// they were skimming, the others ended as misses anyway; the costliest remaining ray does 7x less
+/// work than the costliest before.
+constexpr int kMaxBrushes = 8;
 
 /// Calls f(std::integral_constant<int, a>) for a runtime axis a in {0, 1, 2}: per-axis arrays are
 /// then indexed by constants, so the GPU keeps them in registers (a runtime index puts the whole
@@ -402,6 +411,7 @@ struct MarchState {
   float t_skip;   ///< candidates before this time were examined already
   int armed;      ///< a non-negative voxel (or a coarse step) was passed: a negative voxel is a candidate
   int resume;     ///< 1: voxel c was examined already (a candidate that was no surface): step on first
+  int brushes;    ///< brushes of the shell so far (kMaxBrushes ends the ray)
 };
 
 /// Sets up the ray o_w + t d_w (d_w normalised here; zero/NaN/inf directions and NaN origins never
@@ -431,6 +441,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::V
   st.t_skip = t0;
   st.armed = t0 > t_first + 1e-4f ? 1 : 0;  // entered the box from outside: nothing behind us
   st.resume = 0;
+  st.brushes = 0;
   return true;
 }
 
@@ -455,6 +466,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
   const float* inv = S.inv;
   const int* s = S.R.s;
   const float t1 = S.t1;
+  if (!(st.t_skip <= t1)) return false;  // no candidate can be taken any more (kMaxBrushes, or past the window)
   int c[3] = {st.c[0], st.c[1], st.c[2]};
   // Two DDAs share the boundary times: leaf-sized cells C (8^3 voxels: empty lower-node slots and
   // leaves with no negative value are one step each, no float-to-int per step) and voxels inside
@@ -620,7 +632,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveCandidate(const AccT& acc, const CastPa
   float tw;
   if (refineCrossing(acc, S.R, st.c[0], st.c[1], st.c[2], st.t, S.t0, K, tw, g)) {
     if (surfaceHit(acc, P, S.R, tw, g, t_m, n, true)) return true;
-    st.t_skip = tw + kBracketAhead + 1.0f;  // a grazing brush of the shell: look further on
+    // a grazing brush of the shell: look further on, up to kMaxBrushes of them
+    st.t_skip = ++st.brushes >= kMaxBrushes ? 3.0e38f : tw + kBracketAhead + 1.0f;
   } else {
     st.t_skip = st.t + kBracketAhead;  // the interpolated field was searched up to here
   }
@@ -652,6 +665,7 @@ struct ParkedRay {
   uint32_t ray;  ///< flat index over poses x rays
   int c[3];
   float t, t_skip;
+  int brushes;
 };
 
 VDBLOC_HOSTDEV VDBLOC_INLINE ParkedRay parkRay(uint32_t ray, const MarchState& st) {
@@ -662,6 +676,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE ParkedRay parkRay(uint32_t ray, const MarchState& s
   e.c[2] = st.c[2];
   e.t = st.t;
   e.t_skip = st.t_skip;
+  e.brushes = st.brushes;
   return e;
 }
 
@@ -673,6 +688,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void unparkRay(const ParkedRay& e, bool examined, M
   st.c[2] = e.c[2];
   st.t = e.t;
   st.t_skip = e.t_skip;
+  st.brushes = e.brushes;
   st.armed = 1;
   st.resume = examined ? 1 : 0;
 }
