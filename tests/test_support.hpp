@@ -14,6 +14,7 @@
 #include <string>
 #include <unistd.h>
 
+#include "data_dir.hpp"
 #include "vdbloc/core/backend.hpp"
 
 namespace vdbloc::test {
@@ -23,11 +24,8 @@ const char* configuredDataDir();
 const char* configuredBinaryDir();
 const char* configuredSourceDir();
 
-/// ../shared/data (or $VDBLOC_DATA_DIR).
-inline std::filesystem::path dataDir() {
-  if (const char* e = std::getenv("VDBLOC_DATA_DIR")) return e;
-  return configuredDataDir();
-}
+/// ../shared/data (or $VDBLOC_DATA_DIR: data_dir.hpp).
+inline std::filesystem::path dataDir() { return dataDirOr(configuredDataDir()); }
 
 /// True when running under CI (CI=true), where the real data must be present.
 inline bool inCI() {
