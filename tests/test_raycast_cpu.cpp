@@ -353,12 +353,13 @@ void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const
 }  // namespace
 
 // The CUDA wavefront cast runs the march and the refinement as separate passes over queues of
-// parked rays (kern::ParkedRay: only the voxel, its time and the skip time survive between the
-// passes; setupRay recomputes the rest). The same passes on the CPU must end every ray exactly as
-// the fused cast does, and the resume path must be exercised (rays that brush the shell go back
-// to the march).
+// parked rays (kern::ParkedRay: only the voxel, its time, the skip time and the brush count survive
+// between the passes; setupRay recomputes the rest). The same passes on the CPU must end every ray
+// exactly as the fused cast does, and the resume path must be exercised (rays that brush the shell
+// go back to the march). No ray goes back to the march after kern::kMaxBrushes brushes; returns
+// how many rays reached that limit.
 namespace {
-void expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, const Pose3& T, bool masks) {
+std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, const Pose3& T, bool masks) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
   detail::MarchMaskStore store;
   if (masks) detail::buildMarchMasks(m.gridData(), store);
@@ -391,12 +392,13 @@ void expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, con
     Ray r;
     if (setup(i, r) && kern::marchRay(acc, r.S, r.st, mm)) to_refine.push_back(kern::parkRay(i, r.st));
   }
-  std::size_t rounds = 0, resumed = 0;
+  std::size_t rounds = 0, resumed = 0, at_limit = 0;
   while (!to_refine.empty()) {
     to_march.clear();
     for (const kern::ParkedRay& e : to_refine) {
       Ray r;
-      ASSERT_TRUE(setup(e.ray, r));
+      EXPECT_TRUE(setup(e.ray, r));
+      EXPECT_LT(e.brushes, kern::kMaxBrushes) << "ray " << e.ray << " refined again after the brush limit";
       kern::unparkRay(e, false, r.st);
       float t = 0.f;
       nanovdb::Vec3f nrm(0.f);
@@ -404,6 +406,7 @@ void expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, con
         if (t >= s.min_range_m && t <= s.max_range_m)
           kern::sensorHit(static_cast<const AccT*>(nullptr), p, r.dir, r.o, r.d, t, nrm, wave[e.ray]);
       } else {
+        at_limit += r.st.brushes == kern::kMaxBrushes;
         to_march.push_back(kern::parkRay(e.ray, r.st));
       }
     }
@@ -411,24 +414,24 @@ void expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, con
     to_refine.clear();
     for (const kern::ParkedRay& e : to_march) {
       Ray r;
-      ASSERT_TRUE(setup(e.ray, r));
+      EXPECT_TRUE(setup(e.ray, r));
       kern::unparkRay(e, true, r.st);
       if (kern::marchRay(acc, r.S, r.st, mm)) to_refine.push_back(kern::parkRay(e.ray, r.st));
     }
-    ASSERT_LT(++rounds, 10000u);
+    EXPECT_LT(++rounds, 10000u);
+    if (rounds >= 10000u) break;
   }
-  std::size_t hits = 0;
+  std::size_t hits = 0, mismatches = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    ASSERT_EQ(fused[i].hit, wave[i].hit) << "ray " << i;
-    ASSERT_EQ(fused[i].range, wave[i].range) << "ray " << i;
-    for (int k = 0; k < 3; ++k) {
-      ASSERT_EQ(fused[i].n_map[k], wave[i].n_map[k]) << "ray " << i;
-      ASSERT_EQ(fused[i].p_map[k], wave[i].p_map[k]) << "ray " << i;
-    }
+    bool same = fused[i].hit == wave[i].hit && fused[i].range == wave[i].range;
+    for (int k = 0; k < 3; ++k) same = same && fused[i].n_map[k] == wave[i].n_map[k] && fused[i].p_map[k] == wave[i].p_map[k];
+    if (!same && mismatches++ < 5) ADD_FAILURE() << "ray " << i << ": fused and wavefront passes differ";
     hits += std::size_t(fused[i].hit);
   }
+  EXPECT_EQ(mismatches, 0u);
   EXPECT_GT(hits, n / 10);
   EXPECT_GT(resumed, 0u) << "no ray went back to the march: the resume path was not tested";
+  return at_limit;
 }
 }  // namespace
 
@@ -439,7 +442,10 @@ TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheSphere) {
 
 TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheRealMap) {
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
-  expectWavefrontMatchesFused(test::hdlTestMap(), SensorModel::preset("os0-128"), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), true);
+  const std::size_t at_limit = expectWavefrontMatchesFused(test::hdlTestMap(), SensorModel::preset("os0-128"),
+                                                           poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), true);
+  std::printf("rays that reached the brush limit: %zu\n", at_limit);
+  EXPECT_GT(at_limit, 0u) << "no ray reached kern::kMaxBrushes: the limit was not exercised";
 }
 
 TEST(RaycastCpu, MarchMasksMatchGridReadsOnTheSphere) {
