@@ -378,16 +378,11 @@ public:
     const std::size_t pb = b.n_poses * sizeof(kern::Rigid3f), db = b.n_rays * sizeof(float4);
     poses_.alloc(pb);
     check(cudaMemcpy(poses_.ptr, b.poses, pb, cudaMemcpyHostToDevice), "upload poses");
-    // the direction table rarely changes: upload only when it differs from the resident copy
-    // (known by the owner's key, else compared)
-    const bool same = b.dirs_key != 0 ? b.dirs_key == dirs_key_
-                                      : dirs_host_.size() == b.n_rays * 4 && std::memcmp(dirs_host_.data(), b.dirs, db) == 0;
-    if (!same) {
+    // the direction table rarely changes: uploaded only when it differs from the resident one
+    dirs_resident_.sync(b, [&] {
       dirs_.alloc(db);
       check(cudaMemcpy(dirs_.ptr, b.dirs, db, cudaMemcpyHostToDevice), "upload directions");
-      dirs_host_.assign(b.dirs, b.dirs + b.n_rays * 4);
-    }
-    dirs_key_ = b.dirs_key;
+    });
   }
 
   /// Refined casts as wavefront rounds (see waveMarchKernel): the host reads each queue's length
@@ -580,8 +575,7 @@ private:
   int sms_ = 1;
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
   DevBuf queue_[2], wave_count_;
-  std::vector<float> dirs_host_;
-  std::uint64_t dirs_key_ = 0;  ///< RayBatch::dirs_key of the resident direction table
+  ResidentDirections dirs_resident_;
   PinBuf counts_host_;
   cudaEvent_t ev0_ = nullptr, ev1_ = nullptr;
   double last_kernel_ms_ = 0.0;

@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <cstring>
 #include <string>
 #include <vector>
 
@@ -46,6 +47,31 @@ struct MarchMaskStore {
   kern::MarchMasks masks;
 };
 void buildMarchMasks(const void* float_grid, MarchMaskStore& out);
+
+/// The direction table a device holds: a host copy and the owner's key (RayBatch::dirs_key).
+struct ResidentDirections {
+  std::vector<float> host;
+  std::uint64_t key = 0;
+  /// Calls upload() when b's table differs from the resident one (by key when b has one, else by
+  /// contents), then records b's as resident (not when upload throws).
+  template <typename Upload>
+  void sync(const RayBatch& b, Upload&& upload) {
+    const bool same = b.dirs_key != 0 ? b.dirs_key == key
+                                      : host.size() == b.n_rays * 4 && std::memcmp(host.data(), b.dirs, b.n_rays * 16) == 0;
+    if (!same) {
+      upload();
+      host.assign(b.dirs, b.dirs + b.n_rays * 4);
+    }
+    key = b.dirs_key;
+  }
+};
+
+/// The map points the rays hit (hit[i] and 0 <= map_point[i] < n_points), ascending and
+/// de-duplicated, into indices; returns how many rays hit. One bit per map point (0.1 MB for the
+/// 0.8 M points of the Spot scenario: cheaper to clear and scan word by word than a byte per point
+/// or sorting the hits).
+std::size_t hitMapPoints(const std::uint8_t* hit, const std::int32_t* map_point, std::size_t n_rays,
+                         std::size_t n_points, std::vector<std::uint32_t>& indices);
 
 /// The cast constants of map m (voxel, shell half thickness, active index box; refine on or off),
 /// as every backend of the scanner uses them.

@@ -62,6 +62,26 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out) {
   out.masks.first_lower = lower0;
 }
 
+std::size_t hitMapPoints(const std::uint8_t* hit, const std::int32_t* mp, std::size_t n_rays, std::size_t np,
+                         std::vector<std::uint32_t>& indices) {
+  std::vector<std::uint64_t> bits((np + 63) / 64, 0);
+  std::size_t hits = 0, distinct = 0;
+  for (std::size_t i = 0; i < n_rays; ++i) {
+    hits += hit[i];
+    if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < np) {
+      std::uint64_t& w = bits[std::size_t(mp[i]) >> 6];
+      const std::uint64_t b = std::uint64_t(1) << (std::size_t(mp[i]) & 63);
+      distinct += (w & b) == 0;
+      w |= b;
+    }
+  }
+  indices.clear();
+  indices.reserve(distinct);
+  for (std::size_t w = 0; w < bits.size(); ++w)
+    for (std::uint64_t v = bits[w]; v != 0; v &= v - 1) indices.push_back(std::uint32_t(64 * w + std::size_t(__builtin_ctzll(v))));
+  return hits;
+}
+
 kern::CastParams castParamsOf(const LevelSetMap& m, bool refine) {
   kern::CastParams p;
   p.inv_voxel = float(1.0 / m.voxelSize());
@@ -308,25 +328,7 @@ Submap VirtualScanner::extractSubmap(const Pose3& T) const {
     o.range = range.data();
     o.map_point = mp.data();
     impl_->castCpu(b, o);
-    // The hit map points, ascending and de-duplicated, through one bit per map point (0.1 MB for
-    // the 0.8 M points of the Spot scenario: cheaper to clear and scan word by word than a byte
-    // per point or sorting the hits).
-    const std::size_t np = m.points().size();
-    std::vector<std::uint64_t> bits((np + 63) / 64, 0);
-    std::size_t distinct = 0;
-    for (std::size_t i = 0; i < mp.size(); ++i) {
-      s.hits += hit[i];
-      if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < np) {
-        std::uint64_t& w = bits[std::size_t(mp[i]) >> 6];
-        const std::uint64_t b = std::uint64_t(1) << (std::size_t(mp[i]) & 63);
-        distinct += (w & b) == 0;
-        w |= b;
-      }
-    }
-    s.indices.reserve(distinct);
-    for (std::size_t w = 0; w < bits.size(); ++w)
-      for (std::uint64_t v = bits[w]; v != 0; v &= v - 1)
-        s.indices.push_back(std::uint32_t(64 * w + std::size_t(__builtin_ctzll(v))));
+    s.hits = detail::hitMapPoints(hit.data(), mp.data(), mp.size(), m.points().size(), s.indices);
   }
   s.cloud = m.points().select(s.indices);
   s.cloud.frame_id = "map";

@@ -100,15 +100,10 @@ public:
     // poses as 3 rows of [R | t]
     Buffer(poses_, b.n_poses * 48);
     poses_.upload(b.poses, b.n_poses * 48);
-    // the direction table: uploaded when it differs from the resident one (the owner's key, else compared)
-    const bool same = b.dirs_key != 0 ? b.dirs_key == dirs_key_
-                                      : dirs_host_.size() == b.n_rays * 4 && std::memcmp(dirs_host_.data(), b.dirs, b.n_rays * 16) == 0;
-    if (!same) {
+    dirs_resident_.sync(b, [&] {
       Buffer(dirs_, b.n_rays * 16);
       dirs_.upload(b.dirs, b.n_rays * 16);
-      dirs_host_.assign(b.dirs, b.dirs + b.n_rays * 4);
-    }
-    dirs_key_ = b.dirs_key;
+    });
     const std::size_t slice = std::min<std::size_t>(std::size_t(1) << 20, ctx_.maxStorageBufferRange() / 16);
     std::vector<float> o0, o1, o2;
     steps_sum_ = 0.0;
@@ -205,19 +200,7 @@ public:
     RayBatch b1 = b;
     b1.mode = kern::kCastShell;
     cast(b1, o);
-    // de-duplicated and ascending through one bit per map point, as the CPU path (cheaper to clear
-    // and scan than a byte per point)
-    std::vector<std::uint64_t> bits((n_points_ + 63) / 64, 0);
-    std::size_t h = 0;
-    for (std::size_t i = 0; i < b.n_rays; ++i) {
-      h += hit[i];
-      if (hit[i] && mp[i] >= 0 && std::size_t(mp[i]) < n_points_)
-        bits[std::size_t(mp[i]) >> 6] |= std::uint64_t(1) << (std::size_t(mp[i]) & 63);
-    }
-    indices.clear();
-    for (std::size_t w = 0; w < bits.size(); ++w)
-      for (std::uint64_t v = bits[w]; v != 0; v &= v - 1) indices.push_back(std::uint32_t(64 * w + std::size_t(__builtin_ctzll(v))));
-    *hits = h;
+    *hits = hitMapPoints(hit.data(), mp.data(), b.n_rays, n_points_, indices);  // as the CPU path
   }
 
   double lastKernelMs() const override { return last_ms_; }
@@ -253,8 +236,7 @@ private:
   const bool stats_ = std::getenv("VDBLOC_VK_RAYCAST_STATS") != nullptr;
   double steps_sum_ = 0.0, steps_max_ = 0.0;
   std::size_t steps_argmax_ = 0;
-  std::vector<float> dirs_host_;
-  std::uint64_t dirs_key_ = 0;  ///< RayBatch::dirs_key of the resident direction table
+  ResidentDirections dirs_resident_;
   std::uint32_t chunk_log2_ = 0, igrid_offset_ = 0;
   std::size_t num_chunks_ = 0;
   bool want_flags_ = false;

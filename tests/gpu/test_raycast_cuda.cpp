@@ -82,8 +82,9 @@ TEST(RaycastCuda, ResidentDirectionTableFollowsTheCalls) {
   test::expectResidentDirectionTableFollowsTheCalls(Backend::Cuda);
 }
 
-// The wavefront cast (march and refinement as separate passes, VDBLOC_CUDA_RAYCAST=wave=1) and the
-// fused kernel (the default until the wavefront is measured faster) run the same per-ray functions in the same order: the same hits.
+// The wavefront cast (march and refinement as separate passes; the default from 2^22 rays up,
+// VDBLOC_CUDA_RAYCAST=wave=1 forces it) and the fused kernel (wave=0) run the same per-ray
+// functions in the same order: the same hits.
 // Both are compiled by nvcc, but inlined into different kernels, so a contraction into FMAs may
 // differ between them; the tolerance is for that and far below the CPU parity's.
 TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
