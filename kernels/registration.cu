@@ -42,7 +42,6 @@ constexpr int kKnnMax = 32;     // largest k of the device covariances
 constexpr int kFallbackBlock = 256;
 constexpr int kFallbackGrid = 264;  // 2 per H100 SM; blocks beyond the fallback count exit at once
 constexpr int kScanThreads = 1024;
-constexpr int kMaxNdtSplit = 4;  // threads per point of ndtKernel (VDBLOC_CUDA_NDT_SPLIT)
 constexpr int kCovThreads = 128;  // knnCovKernel block
 
 struct Rigid {
@@ -208,17 +207,12 @@ struct NdtArgs {
 constexpr int kNdtValues = kSysValues;  // H (21), b (6), e, inliers, r2, r2_euclid (rmse)
 
 /// S = double: the CPU's arithmetic (ndtLinearizeCpu) on the Gaussians in double; S =
-/// float: all-float per point (VDBLOC_CUDA_REG_PRECISION=float). Split threads per point
-/// (VDBLOC_CUDA_NDT_SPLIT=2|4, default 1): thread k of a point takes the point's Gaussians k,
-/// k + Split, ... and adds its own partial system (the per-point system is linear in the gathered
-/// g3 and M3), so the chain of dependent Gaussian loads per thread is Split times shorter; the sums
-/// are the same up to the order of the additions.
-template <typename S, int Split>
+/// float: all-float per point (VDBLOC_CUDA_REG_PRECISION=float).
+template <typename S>
 __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
   using V3 = Eigen::Matrix<S, 3, 1>;
   using M3 = Eigen::Matrix<S, 3, 3>;
-  const int gt = blockIdx.x * kBlock + threadIdx.x;
-  const int i = gt / Split, sub = gt - (gt / Split) * Split;
+  const int i = blockIdx.x * kBlock + threadIdx.x;
   S v[kNdtValues];
 #pragma unroll
   for (int k = 0; k < kNdtValues; ++k) v[k] = S(0);
@@ -239,16 +233,14 @@ __global__ void __launch_bounds__(kBlock) ndtKernel(NdtArgs a) {
         end = a.start[cell + 1];
       }
     }
-    const bool scored = end > begin;  // the point counts once (thread 0 of its group)
-    begin += sub;
-    if (sub == 0 && scored) v[28] = S(1);
     if (end > begin) {
+      v[28] = S(1);  // scored
       const ThreadPoint<S, RigidD> tp(a.src, i, a.Td);
       V3 g3 = V3::Zero();
       M3 Mx = M3::Zero();
       S e = S(0), r2 = S(0), r2e = S(0);
       bool contributed = false;
-      for (int k = begin; k < end; k += Split) {
+      for (int k = begin; k < end; ++k) {
         const int g = a.direct1 ? single : a.vox[k];
         const double* mu = a.means + 3 * g;
         const double* si = a.icov + 9 * g;
@@ -691,11 +683,6 @@ public:
     host_reduce_ = rr && std::string(rr) == "host";
     const char* pr = std::getenv("VDBLOC_CUDA_REG_PRECISION");
     double_ = !(pr && std::string(pr) == "float");
-    // VDBLOC_CUDA_NDT_SPLIT=2|4: threads per point in the NDT evaluation (ndtKernel; default 1)
-    if (const char* sp = std::getenv("VDBLOC_CUDA_NDT_SPLIT")) {
-      const int k = std::atoi(sp);
-      ndt_split_ = (k == 2 || k == 4) ? k : 1;
-    }
     if (mapped_)
       check(cudaHostGetDevicePointer(reinterpret_cast<void**>(&out_mapped_), host_out_.ptr, 0),
             "cudaHostGetDevicePointer");
@@ -761,7 +748,7 @@ public:
     blocks_ = (n_ + kBlock - 1) / kBlock;
     src_.alloc(n_);
     corr_.alloc(n_);
-    partial_.alloc(std::max<std::size_t>(1, (n_ * kMaxNdtSplit + kBlock - 1) / kBlock) * kMaxRecord);
+    partial_.alloc(std::max<std::size_t>(1, blocks_) * kMaxRecord);
     src_cov_ready_ = false;
     corr_valid_ = false;
     if (n_ == 0) return;
@@ -849,7 +836,7 @@ public:
     else
       icpKernel<float><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "icpKernel launch");
-    return unpackSystem(fetch(kSysValues, blocks_), kSysValues);
+    return unpackSystem(fetch(kSysValues), kSysValues);
   }
 
   void lastCorrespondences(std::vector<int>& corr) override {
@@ -867,7 +854,7 @@ public:
     GeoArgs a{src_.ptr, static_cast<int>(n_), toRigidD(T), corr_.ptr, tgt_normal_.ptr, reduce()};
     icpGeoKernel<<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "icpGeoKernel launch");
-    H_geo = unpackUpper(fetch(kGeoValues, blocks_));
+    H_geo = unpackUpper(fetch(kGeoValues));
     return true;
   }
 
@@ -900,11 +887,12 @@ public:
               kern::VoxelTableView{L.keys.ptr, L.vals.ptr, L.mask}, L.start.ptr, L.vox.ptr,
               kern::VoxelTableView{L.tkeys.ptr, L.tvals.ptr, L.tmask}, L.d1, L.d2, L.inv_res,
               hessian ? 1 : 0, direct1 ? 1 : 0, reduce()};
-    const std::size_t grid = (n_ * static_cast<std::size_t>(ndt_split_) + kBlock - 1) / kBlock;
-    if (double_) launchNdt<double>(static_cast<unsigned>(grid), a);
-    else launchNdt<float>(static_cast<unsigned>(grid), a);
+    if (double_)
+      ndtKernel<double><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
+    else
+      ndtKernel<float><<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "ndtKernel launch");
-    return unpackSystem(fetch(kNdtValues, grid), kNdtValues);
+    return unpackSystem(fetch(kNdtValues), kNdtValues);
   }
 
   bool ndtReport(int level, const Pose3& T, kern::LinearSystem<double>& gn, Eigen::Matrix<double, 6, 6>& H_geo) override {
@@ -916,7 +904,7 @@ public:
                     kern::VoxelTableView{L.tkeys.ptr, L.tvals.ptr, L.tmask}, L.inv_res, reduce()};
     ndtReportKernel<<<static_cast<unsigned>(blocks_), kBlock, 0, stream_>>>(a);
     check(cudaGetLastError(), "ndtReportKernel launch");
-    const double* r = fetch(kNdtReportValues, blocks_);
+    const double* r = fetch(kNdtReportValues);
     gn = unpackSystem(r, kSysValues);
     H_geo = unpackUpper(r + kSysValues);
     return true;
@@ -929,24 +917,17 @@ private:
     return levels_[static_cast<std::size_t>(level)];
   }
   Reduce reduce() { return Reduce{partial_.ptr, counter_.ptr, mapped_ ? out_mapped_ : out_.ptr}; }
-  /// The NDT evaluation kernel with ndt_split_ threads per point.
-  template <typename S>
-  void launchNdt(unsigned grid, const NdtArgs& a) {
-    if (ndt_split_ == 4) ndtKernel<S, 4><<<grid, kBlock, 0, stream_>>>(a);
-    else if (ndt_split_ == 2) ndtKernel<S, 2><<<grid, kBlock, 0, stream_>>>(a);
-    else ndtKernel<S, 1><<<grid, kBlock, 0, stream_>>>(a);
-  }
-  /// Waits for the reduced record (nv doubles) in pinned memory (copied there unless mapped);
-  /// blocks: the grid of the reducing launch (the host-reduce diagnostics sum its block records).
-  const double* fetch(int nv, std::size_t blocks) {
+  /// Waits for the reduced record (nv doubles) in pinned memory (copied there unless mapped); every
+  /// reducing launch has blocks_ blocks (the host-reduce diagnostics sum their records).
+  const double* fetch(int nv) {
     if (host_reduce_) {  // diagnostics: the block records summed here in block order
-      host_partial_.resize(blocks * static_cast<std::size_t>(nv));
+      host_partial_.resize(blocks_ * static_cast<std::size_t>(nv));
       check(cudaMemcpyAsync(host_partial_.data(), partial_.ptr, host_partial_.size() * sizeof(double),
                             cudaMemcpyDeviceToHost, stream_),
             "cudaMemcpyAsync D2H");
       check(cudaStreamSynchronize(stream_), "evaluation");
       host_sum_.assign(static_cast<std::size_t>(nv), 0.0);
-      for (std::size_t b = 0; b < blocks; ++b)
+      for (std::size_t b = 0; b < blocks_; ++b)
         for (int k = 0; k < nv; ++k) host_sum_[static_cast<std::size_t>(k)] += host_partial_[b * nv + k];
       return host_sum_.data();
     }
@@ -997,7 +978,6 @@ private:
   DevBuf<unsigned> counter_;
   PinnedBuf<double> host_out_;
   bool mapped_ = false, double_ = true, host_reduce_ = false;
-  int ndt_split_ = 1;
   std::vector<double> host_partial_, host_sum_;
   double* out_mapped_ = nullptr;  // device address of host_out_ when mapped_
   PinnedBuf<float4> staging_;
