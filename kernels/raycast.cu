@@ -40,6 +40,8 @@ struct KernelOut {
   std::int32_t* map_point;
   std::uint8_t* flags;         // submap: per map point
   unsigned long long* hits;    // submap: hit counter
+  unsigned* ray_clk = nullptr;             // clock=1: SM cycles per ray (fused persistent kernel)
+  unsigned long long* lane_ns = nullptr;   // clock=1: per thread, globaltimer at its start and its end
 };
 
 /// Launch shapes of the cast kernel. Registers bound occupancy (the unbounded refined kernel takes
@@ -109,6 +111,8 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
   }
   // persistent: the lanes that are free together take consecutive rays with one atomic
   const unsigned lane = threadIdx.x & 31u;
+  unsigned long long t_start = 0;
+  if (o.lane_ns) asm volatile("mov.u64 %0, %%globaltimer;" : "=l"(t_start));
   while (true) {
     const unsigned m = __activemask();
     const int leader = __ffs(m) - 1;
@@ -117,9 +121,18 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
     base = __shfl_sync(m, base, leader);
     const std::uint64_t i = base + __popc(m & ((1u << lane) - 1u));
     if (i >= n_total) break;
+    const long long c0 = o.ray_clk ? clock64() : 0;
     hits += castOne<Mode>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
+    if (o.ray_clk) o.ray_clk[i] = unsigned(clock64() - c0);
   }
   if (o.hits && hits) atomicAdd(o.hits, hits);
+  if (o.lane_ns) {
+    unsigned long long t_end = 0;
+    asm volatile("mov.u64 %0, %%globaltimer;" : "=l"(t_end));
+    const std::uint64_t tid = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
+    o.lane_ns[2 * tid] = t_start;
+    o.lane_ns[2 * tid + 1] = t_end;
+  }
 }
 
 // ---- wavefront cast: the march and the refinement as separate passes over queues of rays ----
@@ -292,13 +305,15 @@ struct Tuning {
   long long tail = -1;     ///< wavefront: finish in one fused pass at most this many rays (-1: n / 64, >= 2048)
   bool stats = false;      ///< print the rays of each wavefront round to stderr
   int march_blocks = 0;    ///< wavefront march pass: 8 = registers capped for 8 blocks of 128 per SM
+  int brushes = -1;        ///< brushes=N: CastParams::max_brushes for experiments (-1: kMaxBrushes)
+  bool clock = false;      ///< clock=1: the fused persistent kernel times every ray and thread (stderr summary)
 };
 Tuning readTuning() {
   Tuning t;
   const char* e = std::getenv("VDBLOC_CUDA_RAYCAST");
   if (!e) return t;
   int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, masks = t.masks, persist = t.persist,
-      tail = -1, stats = 0;
+      tail = -1, stats = 0, clk = 0;
   const std::string s(e);
   auto num = [&](const char* key, int& v) {
     const auto at = s.find(key);
@@ -312,6 +327,9 @@ Tuning readTuning() {
   num("tail=", tail);
   num("stats=", stats);
   num("march_blocks=", t.march_blocks);
+  num("brushes=", t.brushes);
+  num("clock=", clk);
+  t.clock = clk != 0;
   t.masks = masks != 0;
   t.persist = persist != 0;
   t.tail = tail;
@@ -462,7 +480,10 @@ public:
     }
   }
 
-  void launch(const RayBatch& b, const KernelOut& o) {
+  void launch(const RayBatch& batch, const KernelOut& out) {
+    RayBatch b = batch;
+    KernelOut o = out;
+    if (tuning_.brushes >= 0) b.params.max_brushes = tuning_.brushes;
     const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
     const bool wave = tuning_.wave > 0 || (tuning_.wave < 0 && n >= kWaveMinRays);
     if (b.mode != kern::kCastNaive && wave && n < (std::uint64_t(1) << 32)) return launchWavefront(b, o);
@@ -481,11 +502,54 @@ public:
       blocks = std::min<std::uint64_t>(blocks, std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_));
       check(cudaMemsetAsync(next_.ptr, 0, sizeof(unsigned long long)), "cudaMemset");
     }
+    const bool clocked = persist && tuning_.clock;
+    if (clocked) {
+      clk_.alloc(std::size_t(n) * sizeof(unsigned));
+      lane_.alloc(std::size_t(blocks) * threads * 2 * sizeof(unsigned long long));
+      check(cudaMemsetAsync(lane_.ptr, 0, lane_.count), "cudaMemset");
+      o.ray_clk = clk_.as<unsigned>();
+      o.lane_ns = lane_.as<unsigned long long>();
+    }
     fn<<<unsigned(blocks), unsigned(threads)>>>(grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(),
                                                 b.params, poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
                                                 b.n_rays, n, b.min_range, b.max_range, mm_, o,
                                                 next_.as<unsigned long long>());
     check(cudaGetLastError(), "castKernel launch");
+    if (clocked) printClock(n, std::size_t(blocks) * threads);
+  }
+
+  /// clock=1: where the time of a fused cast goes, to stderr: the SM cycles of the rays (quantiles,
+  /// the costliest rays by flat index) and when the threads finished relative to the first start.
+  void printClock(std::uint64_t n, std::size_t n_threads) {
+    std::vector<unsigned> clk(n);
+    std::vector<unsigned long long> lane(2 * n_threads);
+    check(cudaMemcpy(clk.data(), clk_.ptr, clk.size() * sizeof(unsigned), cudaMemcpyDeviceToHost), "download clock");
+    check(cudaMemcpy(lane.data(), lane_.ptr, lane.size() * sizeof(unsigned long long), cudaMemcpyDeviceToHost), "download clock");
+    std::vector<std::uint32_t> order(n);
+    for (std::uint64_t i = 0; i < n; ++i) order[i] = std::uint32_t(i);
+    std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return clk[a] > clk[b]; });
+    double sum = 0;
+    for (unsigned c : clk) sum += c;
+    auto q = [&](double f) { return clk[order[std::min<std::uint64_t>(n - 1, std::uint64_t(double(n) * (1.0 - f)))]]; };
+    std::string top;
+    for (std::size_t k = 0; k < std::min<std::size_t>(12, n); ++k)
+      top += " " + std::to_string(order[k]) + ":" + std::to_string(clk[order[k]]);
+    unsigned long long t0 = ~0ull;
+    std::vector<double> ends;
+    for (std::size_t k = 0; k < n_threads; ++k)
+      if (lane[2 * k]) t0 = std::min(t0, lane[2 * k]);
+    for (std::size_t k = 0; k < n_threads; ++k)
+      if (lane[2 * k]) ends.push_back(double(lane[2 * k + 1] - t0) * 1e-3);
+    std::sort(ends.begin(), ends.end());
+    auto e = [&](double f) { return ends.empty() ? 0.0 : ends[std::min(ends.size() - 1, std::size_t(double(ends.size()) * f))]; };
+    int khz = 0, dev = 0;
+    cudaGetDevice(&dev);
+    cudaDeviceGetAttribute(&khz, cudaDevAttrClockRate, dev);
+    std::fprintf(stderr,
+                 "vdbloc cuda clock: %llu rays, %zu threads, SM clock %d MHz; ray cycles mean %.0f p50 %u p90 %u p99 %u "
+                 "p99.9 %u max %u; costliest (ray:cycles)%s; thread end us p10 %.1f p50 %.1f p90 %.1f p99 %.1f max %.1f\n",
+                 (unsigned long long)n, ends.size(), khz / 1000, sum / double(n), q(0.5), q(0.9), q(0.99), q(0.999),
+                 clk[order[0]], top.c_str(), e(0.1), e(0.5), e(0.9), e(0.99), ends.empty() ? 0.0 : ends.back());
   }
 
   void cast(const RayBatch& b, const RayOutputs& out) override {
@@ -574,7 +638,7 @@ private:
   DevBuf leaf_neg_, lower_neg_, next_;
   int sms_ = 1;
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
-  DevBuf queue_[2], wave_count_;
+  DevBuf queue_[2], wave_count_, clk_, lane_;
   ResidentDirections dirs_resident_;
   PinBuf counts_host_;
   cudaEvent_t ev0_ = nullptr, ev1_ = nullptr;

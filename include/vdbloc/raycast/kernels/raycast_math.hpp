@@ -28,7 +28,8 @@ struct CastParams {
                             ///< first negative voxel), normal still from the gradient
   int bbox_min[3] = {0, 0, 0};  ///< index bbox of active voxels (inclusive)
   int bbox_max[3] = {0, 0, 0};
-  int pad = 0;
+  int max_brushes = 8;      ///< kMaxBrushes (the GLSL twin's constant); the CUDA backend's VDBLOC_CUDA_RAYCAST
+                            ///< brushes=N changes it for experiments only
 };
 
 /// Refinement constants (the GLSL twin uses the same values):
@@ -51,6 +52,7 @@ constexpr float kMidpointBelowCos = 0.3f;  ///< below this incidence cosine: ent
 /// they were skimming, the others ended as misses anyway; the costliest remaining ray does 7x less
 /// work than the costliest before.
 constexpr int kMaxBrushes = 8;
+static_assert(kMaxBrushes == CastParams().max_brushes, "CastParams::max_brushes defaults to kMaxBrushes");
 
 /// Calls f(std::integral_constant<int, a>) for a runtime axis a in {0, 1, 2}: per-axis arrays are
 /// then indexed by constants, so the GPU keeps them in registers (a runtime index puts the whole
@@ -632,8 +634,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveCandidate(const AccT& acc, const CastPa
   float tw;
   if (refineCrossing(acc, S.R, st.c[0], st.c[1], st.c[2], st.t, S.t0, K, tw, g)) {
     if (surfaceHit(acc, P, S.R, tw, g, t_m, n, true)) return true;
-    // a grazing brush of the shell: look further on, up to kMaxBrushes of them
-    st.t_skip = ++st.brushes >= kMaxBrushes ? 3.0e38f : tw + kBracketAhead + 1.0f;
+    // a grazing brush of the shell: look further on, up to P.max_brushes (kMaxBrushes) of them
+    st.t_skip = ++st.brushes >= P.max_brushes ? 3.0e38f : tw + kBracketAhead + 1.0f;
   } else {
     st.t_skip = st.t + kBracketAhead;  // the interpolated field was searched up to here
   }
