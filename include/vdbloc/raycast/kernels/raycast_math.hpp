@@ -255,21 +255,47 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const IndexRay
   }
 }
 
+/// Shell exit search: samples taken together. The sample times are fixed in advance (t_in + k
+/// step), so on a GPU a batch of them is one memory round trip instead of one each (their loads
+/// are independent); the samples are then tested in order, so the result is that of one sample at
+/// a time (up to kExitBatch - 1 samples past the exit are read for nothing). On the CPU, where
+/// out-of-order execution overlaps the loads anyway, one at a time.
+#if defined(__CUDA_ARCH__)
+constexpr int kExitBatch = 4;
+#else
+constexpr int kExitBatch = 1;
+#endif
+
 /// Finds where the ray leaves the shell after entering it at index time t_in (phi back to >= 0),
 /// sampling ahead in steps of `step` index units for at most kExitSteps, then Illinois on the last
 /// step (samples: the bracket may span cells). Returns false if the ray stays inside.
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const IndexRay& R, float t_in, float step, float& t_out) {
   float ta = t_in, fa = -1e-6f;  // the entry root itself: inside just past it
-  while (ta < t_in + float(kExitSteps)) {
-    const float tb = ta + step;
-    const float fb = phiAt(acc, R.o, R.d, tb);
-    if (fb >= 0.0f) {
-      t_out = falsiSampled(acc, R, ta, fa, tb, fb);
-      return true;
+  const float t_end = t_in + float(kExitSteps);
+  while (ta < t_end) {
+    float tb[kExitBatch], fb[kExitBatch];
+    float t = ta;
+#if defined(__CUDA_ARCH__)
+#pragma unroll
+#endif
+    for (int j = 0; j < kExitBatch; ++j) {
+      t = t + step;
+      tb[j] = t;
+      fb[j] = phiAt(acc, R.o, R.d, t);
     }
-    ta = tb;
-    fa = fb;
+#if defined(__CUDA_ARCH__)
+#pragma unroll
+#endif
+    for (int j = 0; j < kExitBatch; ++j) {
+      if (!(ta < t_end)) return false;
+      if (fb[j] >= 0.0f) {
+        t_out = falsiSampled(acc, R, ta, fa, tb[j], fb[j]);
+        return true;
+      }
+      ta = tb[j];
+      fa = fb[j];
+    }
   }
   return false;
 }
@@ -502,6 +528,10 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
       // voxel DDA inside the leaf; tm = exit time of voxel (x, y, z) along each axis
       int x = c[0], y = c[1], z = c[2];
       const uint64_t* lm = mm ? mm->leaf_neg + 8 * nodeIndex(leaf, mm->first_leaf) : nullptr;
+      // the mask word of the x-slab the ray is in (bits (y, z) of x & 7): read again only when x
+      // changes, so a step along y or z is no memory access
+      int wx = -1;
+      uint64_t word = 0;
       float tm0 = crossAt(o, inv, 0, x + (s[0] > 0 ? 1 : 0));
       float tm1 = crossAt(o, inv, 1, y + (s[1] > 0 ? 1 : 0));
       float tm2 = crossAt(o, inv, 2, z + (s[2] > 0 ? 1 : 0));
@@ -510,7 +540,17 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
           skip_first = false;
         } else {
           const uint32_t off = (uint32_t(x & 7) << 6) | (uint32_t(y & 7) << 3) | uint32_t(z & 7);
-          if (lm ? maskBit(lm, off) : leaf->getValue(off) < 0.0f) {
+          bool neg;
+          if (lm) {
+            if ((x & 7) != wx) {
+              wx = x & 7;
+              word = lm[wx];
+            }
+            neg = ((word >> (off & 63u)) & 1u) != 0u;
+          } else {
+            neg = leaf->getValue(off) < 0.0f;
+          }
+          if (neg) {
             if (armed && t >= t_skip) {
               st.c[0] = x;
               st.c[1] = y;
