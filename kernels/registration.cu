@@ -688,56 +688,22 @@ public:
             "cudaHostGetDevicePointer");
     counter_.alloc(1);
     check(cudaMemsetAsync(counter_.ptr, 0, sizeof(unsigned), stream_), "cudaMemsetAsync");
-    if (d.ndt) {
-      for (const NdtLevel& L : *d.ndt) {
-        CudaLevel c;
-        std::vector<double> md(3 * L.mean_d.size()), id(9 * L.icov.size());
-        for (std::size_t g = 0; g < L.mean_d.size(); ++g)
-          for (int r = 0; r < 3; ++r) md[3 * g + r] = L.mean_d[g](r);
-        for (std::size_t g = 0; g < L.icov.size(); ++g)
-          for (int r = 0; r < 3; ++r)
-            for (int q = 0; q < 3; ++q) id[9 * g + 3 * r + q] = L.icov[g](r, q);
-        c.means.upload(md, stream_);
-        c.icov.upload(id, stream_);
-        std::vector<Eigen::Vector4f> nn(L.normal.size());
-        for (std::size_t i = 0; i < nn.size(); ++i) nn[i] << L.normal[i].cast<float>(), 0.f;
-        c.normals.upload(nn, stream_);
-        c.keys.upload(L.cell_table.keys, stream_);
-        c.vals.upload(L.cell_table.values, stream_);
-        c.start.upload(L.cell_start, stream_);
-        c.vox.upload(L.cell_voxels, stream_);
-        c.tkeys.upload(L.table.keys, stream_);
-        c.tvals.upload(L.table.values, stream_);
-        c.mask = L.cell_table.mask;
-        c.tmask = L.table.mask;
-        c.d1 = L.d1;
-        c.d2 = L.d2;
-        c.inv_res = static_cast<float>(1.0 / L.resolution);
-        levels_.push_back(std::move(c));
-      }
-    }
-    if (d.points && !d.points->empty()) {
-      pts_host_ = d.points;
-      tgt_.upload(*d.points, stream_);
-      buildGrid(d.max_correspondence_distance_m);
-      if (d.normals) {
-        std::vector<Eigen::Vector4f> nn(d.normals->size());
-        for (std::size_t i = 0; i < nn.size(); ++i) nn[i] << (*d.normals)[i].cast<float>(), 0.f;
-        tgt_normal_.upload(nn, stream_);
-        has_normals_ = true;
-      }
-      if (d.covs) {
-        tgt_cov_.upload(packCovs(*d.covs), stream_);
-        has_covs_ = true;
-      }
-    }
-    check(cudaStreamSynchronize(stream_), "target upload");
+    loadTarget(d);
   }
   ~CudaTarget() override {
     if (stream_) {
       cudaStreamSynchronize(stream_);
       cudaStreamDestroy(stream_);
     }
+  }
+
+  /// A new target in this object: the stream, the pinned record and every device buffer are kept
+  /// (they only grow), so a localizer that re-targets at every submap refresh pays the uploads,
+  /// not the set-up (stream, pinned and device allocations).
+  bool retarget(const GpuTargetData& d) override {
+    check(cudaStreamSynchronize(stream_), "retarget");
+    loadTarget(d);
+    return true;
   }
 
   Backend backend() const override { return Backend::Cuda; }
@@ -911,6 +877,59 @@ public:
   }
 
 private:
+  /// Uploads d's target (NDT levels, points with their correspondence grid, normals, GICP
+  /// covariances) into the resident buffers, replacing any earlier one.
+  void loadTarget(const GpuTargetData& d) {
+    levels_.resize(d.ndt ? d.ndt->size() : 0);
+    corr_valid_ = false;
+    if (d.ndt) {
+      for (std::size_t li = 0; li < d.ndt->size(); ++li) {
+        const NdtLevel& L = (*d.ndt)[li];
+        CudaLevel& c = levels_[li];
+        std::vector<double> md(3 * L.mean_d.size()), id(9 * L.icov.size());
+        for (std::size_t g = 0; g < L.mean_d.size(); ++g)
+          for (int r = 0; r < 3; ++r) md[3 * g + r] = L.mean_d[g](r);
+        for (std::size_t g = 0; g < L.icov.size(); ++g)
+          for (int r = 0; r < 3; ++r)
+            for (int q = 0; q < 3; ++q) id[9 * g + 3 * r + q] = L.icov[g](r, q);
+        c.means.upload(md, stream_);
+        c.icov.upload(id, stream_);
+        std::vector<Eigen::Vector4f> nn(L.normal.size());
+        for (std::size_t i = 0; i < nn.size(); ++i) nn[i] << L.normal[i].cast<float>(), 0.f;
+        c.normals.upload(nn, stream_);
+        c.keys.upload(L.cell_table.keys, stream_);
+        c.vals.upload(L.cell_table.values, stream_);
+        c.start.upload(L.cell_start, stream_);
+        c.vox.upload(L.cell_voxels, stream_);
+        c.tkeys.upload(L.table.keys, stream_);
+        c.tvals.upload(L.table.values, stream_);
+        c.mask = L.cell_table.mask;
+        c.tmask = L.table.mask;
+        c.d1 = L.d1;
+        c.d2 = L.d2;
+        c.inv_res = static_cast<float>(1.0 / L.resolution);
+      }
+    }
+    pts_host_ = nullptr;
+    has_normals_ = has_covs_ = false;
+    if (d.points && !d.points->empty()) {
+      pts_host_ = d.points;
+      tgt_.upload(*d.points, stream_);
+      buildGrid(d.max_correspondence_distance_m);
+      if (d.normals) {
+        std::vector<Eigen::Vector4f> nn(d.normals->size());
+        for (std::size_t i = 0; i < nn.size(); ++i) nn[i] << (*d.normals)[i].cast<float>(), 0.f;
+        tgt_normal_.upload(nn, stream_);
+        has_normals_ = true;
+      }
+      if (d.covs) {
+        tgt_cov_.upload(packCovs(*d.covs), stream_);
+        has_covs_ = true;
+      }
+    }
+    check(cudaStreamSynchronize(stream_), "target upload");
+  }
+
   CudaLevel& levelAt(int level) {
     if (level < 0 || static_cast<std::size_t>(level) >= levels_.size())
       throw InvalidInput("registration (cuda): NDT level out of range");

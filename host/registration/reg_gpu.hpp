@@ -27,6 +27,9 @@ class GpuTarget {
 public:
   virtual ~GpuTarget() = default;
   virtual Backend backend() const = 0;
+  /// Replaces the resident target with d's, keeping the device resources (stream, buffers).
+  /// false: not supported (the caller makes a new GpuTarget).
+  virtual bool retarget(const GpuTargetData& /*d*/) { return false; }
   /// Uploads the source once per alignment; the calls below use it.
   virtual void setSource(const std::vector<Eigen::Vector4f>& src) = 0;
   /// Exact nearest target point within max_dist of T * src[i], or -1.

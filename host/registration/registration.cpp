@@ -136,6 +136,7 @@ struct Registration::Impl {
   bool built = false;
   std::vector<double> built_res;
   mutable std::shared_ptr<reg::GpuTarget> gpu;  // lazily uploaded target (GPU backends)
+  mutable bool gpu_stale = false;                // gpu holds an earlier target: retarget before use
   mutable std::mutex gpu_mutex;
 
   std::vector<double> resolutions() const {
@@ -148,7 +149,7 @@ struct Registration::Impl {
 
 void Registration::Impl::buildTarget() {
   const auto t0 = Clock::now();
-  gpu.reset();
+  gpu_stale = true;  // the device object is re-targeted (or made anew) at the next alignment
   tgt_cov.clear();
   tgt_normal.clear();
   ndt.clear();
@@ -481,10 +482,11 @@ RegistrationResult Registration::Impl::alignImpl(const PointCloud& source, const
     double corr_ms = 0.0, lin_ms = 0.0;
     if (backend != Backend::Cpu) {
       std::lock_guard<std::mutex> lk(gpu_mutex);
-      if (!gpu)
-        gpu = makeGpuTarget(backend, GpuTargetData{&tgt, &ndt, s.max_correspondence_distance_m,
-                                                   tgt_normal.empty() ? nullptr : &tgt_normal,
-                                                   tgt_cov.empty() ? nullptr : &tgt_cov});
+      const GpuTargetData data{&tgt, &ndt, s.max_correspondence_distance_m, tgt_normal.empty() ? nullptr : &tgt_normal,
+                               tgt_cov.empty() ? nullptr : &tgt_cov};
+      if (gpu && gpu_stale && !gpu->retarget(data)) gpu.reset();
+      if (!gpu) gpu = makeGpuTarget(backend, data);
+      gpu_stale = false;
       g = gpu;
     }
     std::unique_lock<std::mutex> gpu_lock(gpu_mutex, std::defer_lock);  // one alignment at a time per device target
