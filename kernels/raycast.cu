@@ -307,6 +307,7 @@ struct Tuning {
   int march_blocks = 0;    ///< wavefront march pass: 8 = registers capped for 8 blocks of 128 per SM
   int brushes = -1;        ///< brushes=N: CastParams::max_brushes for experiments (-1: kMaxBrushes)
   bool clock = false;      ///< clock=1: the fused persistent kernel times every ray and thread (stderr summary)
+  bool dist = true;        ///< dist=0: the march without the cell distances (kern::MarchMasks::lower_dist)
 };
 Tuning readTuning() {
   Tuning t;
@@ -329,6 +330,9 @@ Tuning readTuning() {
   num("march_blocks=", t.march_blocks);
   num("brushes=", t.brushes);
   num("clock=", clk);
+  int dist = 1;
+  num("dist=", dist);
+  t.dist = dist != 0;
   t.clock = clk != 0;
   t.masks = masks != 0;
   t.persist = persist != 0;
@@ -369,6 +373,12 @@ public:
         char* db = grid_.as<char>();
         mm_.leaf_neg = leaf_neg_.as<const std::uint64_t>();
         mm_.lower_neg = lower_neg_.as<const std::uint64_t>();
+        if (tuning_.dist && !ms.lower_dist.empty()) {
+          lower_dist_.alloc(ms.lower_dist.size());
+          check(cudaMemcpy(lower_dist_.ptr, ms.lower_dist.data(), ms.lower_dist.size(), cudaMemcpyHostToDevice),
+                "upload masks");
+          mm_.lower_dist = lower_dist_.as<const std::uint8_t>();
+        }
         mm_.first_leaf = db + (static_cast<const char*>(ms.masks.first_leaf) - hb);
         mm_.first_lower = db + (static_cast<const char*>(ms.masks.first_lower) - hb);
       }
@@ -635,7 +645,7 @@ private:
   Tuning tuning_ = readTuning();
   std::size_t n_points_;
   kern::MarchMasks mm_;
-  DevBuf leaf_neg_, lower_neg_, next_;
+  DevBuf leaf_neg_, lower_neg_, lower_dist_, next_;
   int sms_ = 1;
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
   DevBuf queue_[2], wave_count_, clk_, lane_;

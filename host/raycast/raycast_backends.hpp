@@ -44,6 +44,7 @@ struct RayBatch {
 /// null for a grid without leaves. The masks point into the grid: keep it alive and unmoved.
 struct MarchMaskStore {
   std::vector<std::uint64_t> leaf_neg, lower_neg;
+  std::vector<std::uint8_t> lower_dist;  ///< kern::MarchMasks::lower_dist (4096 per lower node)
   kern::MarchMasks masks;
 };
 void buildMarchMasks(const void* float_grid, MarchMaskStore& out);

@@ -34,6 +34,7 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out) {
   const std::size_t n_leaf = tree.nodeCount(0), n_lower = tree.nodeCount(1);
   out.leaf_neg.assign(8 * n_leaf, 0);
   out.lower_neg.assign(64 * n_lower, 0);
+  out.lower_dist.assign(4096 * n_lower, 255);
   out.masks = kern::MarchMasks();
   if (n_leaf == 0 || n_lower == 0) return;
   const auto* leaf0 = tree.getFirstLeaf();
@@ -54,10 +55,37 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out) {
         const auto* leaf = lower.probeChild(lower.offsetToGlobalCoord(n));
         if (leaf && leaf->minimum() < 0.0f) w[n >> 6] |= std::uint64_t(1) << (n & 63);
       }
+      // Chebyshev distance (in leaf cells) to the nearest slot with the bit set, by repeated
+      // 3x3x3 dilation of the slot bits: rows of 16 slots along z (slot n = x << 8 | y << 4 | z)
+      std::uint16_t cur[256], grown[256], tmp[256];
+      bool any = false;
+      for (int r = 0; r < 256; ++r) {
+        cur[r] = std::uint16_t(w[r >> 2] >> ((r & 3) * 16));
+        any = any || cur[r] != 0;
+      }
+      if (!any) continue;
+      std::uint8_t* dist = &out.lower_dist[4096 * l];
+      std::uint16_t seen[256] = {};
+      for (int k = 0; k < 16; ++k) {
+        for (int r = 0; r < 256; ++r) {
+          for (std::uint32_t b = std::uint32_t(cur[r] & ~seen[r]); b != 0; b &= b - 1)
+            dist[(r << 4) | __builtin_ctz(b)] = std::uint8_t(k);
+          seen[r] = cur[r];
+        }
+        for (int r = 0; r < 256; ++r) tmp[r] = std::uint16_t(cur[r] | (cur[r] << 1) | (cur[r] >> 1));
+        for (int x = 0; x < 16; ++x)
+          for (int y = 0; y < 16; ++y)
+            grown[x * 16 + y] = std::uint16_t(tmp[x * 16 + y] | (y > 0 ? tmp[x * 16 + y - 1] : 0) | (y < 15 ? tmp[x * 16 + y + 1] : 0));
+        for (int x = 0; x < 16; ++x)
+          for (int y = 0; y < 16; ++y)
+            cur[x * 16 + y] = std::uint16_t(grown[x * 16 + y] | (x > 0 ? grown[(x - 1) * 16 + y] : 0) |
+                                            (x < 15 ? grown[(x + 1) * 16 + y] : 0));
+      }
     }
   });
   out.masks.leaf_neg = out.leaf_neg.data();
   out.masks.lower_neg = out.lower_neg.data();
+  out.masks.lower_dist = out.lower_dist.data();
   out.masks.first_leaf = leaf0;
   out.masks.first_lower = lower0;
 }

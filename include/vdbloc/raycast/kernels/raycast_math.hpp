@@ -350,6 +350,10 @@ VDBLOC_HOSTDEV VDBLOC_INLINE float crossAt(const nanovdb::Vec3f& o, const float*
 struct MarchMasks {
   const uint64_t* leaf_neg = nullptr;   ///< 8 words per leaf (NanoVDB leaf order): bit n = value(n) < 0
   const uint64_t* lower_neg = nullptr;  ///< 64 words per lower node: bit n = child leaf n with minimum < 0
+  /// Optional, with lower_neg: 4096 bytes per lower node, byte n = Chebyshev distance in leaf cells
+  /// from child slot n to the nearest slot of the same node whose lower_neg bit is set (0: set;
+  /// 255: none in the node). The march jumps over the empty cube this guarantees.
+  const uint8_t* lower_dist = nullptr;
   const void* first_leaf = nullptr;     ///< tree().getFirstLeaf(): leaves are contiguous, fixed size
   const void* first_lower = nullptr;    ///< tree().getFirstLower()
 };
@@ -605,6 +609,57 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
       const auto* lo = cur.lo;
       const uint64_t* lo_mask = cur.lo_mask;
       const int l0 = C[0] >> 4, l1 = C[1] >> 4, l2 = C[2] >> 4;  // the lower node (16^3 cells)
+      const uint8_t* ld = (lo_mask && mm->lower_dist) ? mm->lower_dist + 4096 * nodeIndex(lo, mm->first_lower) : nullptr;
+      if (ld) {
+        // With the distances: from an empty cell at Chebyshev distance D >= 2 from the nearest
+        // cell that may hold the shell, the cube of cells within D - 1 (clipped to the node) is
+        // empty too, so the ray goes to where it leaves that cube in one step. The cells it skips
+        // hold no candidate, as in the one-cell steps; the cell it enters is found on the exit axis
+        // exactly and on the others from the position there, kept inside the cube.
+        const int nb[3] = {l0 << 4, l1 << 4, l2 << 4};
+        int D = ld[((C[0] & 15) << 8) | ((C[1] & 15) << 4) | (C[2] & 15)];
+        while (true) {
+          int a;
+          bool left = false;
+          if (D <= 1) {
+            a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
+            t = a == 0 ? tc[0] : (a == 1 ? tc[1] : tc[2]);
+            if (!(t <= t1)) return false;
+            withAxis(a, [&](auto A) {
+              C[A] += s[A];
+              tc[A] = crossAt(o, inv, A, (C[A] + (s[A] > 0 ? 1 : 0)) * 8);
+              left = (C[A] >> 4) != (A == 0 ? l0 : (A == 1 ? l1 : l2));
+            });
+          } else {
+            int lo_c[3], hi_c[3];
+            float te[3];
+            for (int k = 0; k < 3; ++k) {
+              lo_c[k] = C[k] - (D - 1) < nb[k] ? nb[k] : C[k] - (D - 1);
+              hi_c[k] = C[k] + (D - 1) > nb[k] + 15 ? nb[k] + 15 : C[k] + (D - 1);
+              te[k] = crossAt(o, inv, k, s[k] > 0 ? (hi_c[k] + 1) * 8 : lo_c[k] * 8);
+            }
+            a = (te[0] < te[1] && te[0] < te[2]) ? 0 : (te[1] < te[2] ? 1 : 2);
+            t = a == 0 ? te[0] : (a == 1 ? te[1] : te[2]);
+            if (!(t <= t1)) return false;
+            for (int k = 0; k < 3; ++k) {
+              if (k == a) {
+                C[k] = s[k] > 0 ? hi_c[k] + 1 : lo_c[k] - 1;
+              } else {
+                const int q = floorToInt(o[k] + d[k] * t) >> 3;
+                C[k] = q < lo_c[k] ? lo_c[k] : (q > hi_c[k] ? hi_c[k] : q);
+              }
+              tc[k] = crossAt(o, inv, k, (C[k] + (s[k] > 0 ? 1 : 0)) * 8);
+            }
+            left = (C[a] >> 4) != (a == 0 ? l0 : (a == 1 ? l1 : l2));
+          }
+          entry_axis = a;
+          if (left) break;  // left the lower node
+          D = ld[((C[0] & 15) << 8) | ((C[1] & 15) << 4) | (C[2] & 15)];
+          if (D == 0) break;  // a leaf that may hold the shell
+        }
+        voxel_known = false;
+        continue;
+      }
       while (true) {
         const int a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
         t = a == 0 ? tc[0] : (a == 1 ? tc[1] : tc[2]);
