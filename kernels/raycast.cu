@@ -186,13 +186,15 @@ __device__ __forceinline__ void pushWave(bool push, const kern::ParkedRay& e, ke
 }
 
 /// Stores ray i's end: a surface at t with normal n (hit: inside the range window), else a miss.
-__device__ __forceinline__ void storeEnd(const WaveArgs& A, std::uint64_t i, const float* ds, const nanovdb::Vec3f& o,
-                                         const nanovdb::Vec3f& d, bool hit, float t, const nanovdb::Vec3f& n) {
+template <typename AccT>
+__device__ __forceinline__ void storeEnd(const WaveArgs& A, const AccT& acc, std::uint64_t i, const float* ds,
+                                         const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, bool hit, float t,
+                                         const nanovdb::Vec3f& n) {
   kern::RayOut r;
   if (hit) {
     auto iacc = A.igrid->getAccessor();
     const bool want_mp = A.o.map_point != nullptr || A.o.flags != nullptr;
-    kern::sensorHit(want_mp ? &iacc : nullptr, A.P, ds, o, d, t, n, r);
+    kern::sensorHit(acc, want_mp ? &iacc : nullptr, A.mm.leaf_neg ? &A.mm : nullptr, A.P, ds, o, d, t, n, r);
   }
   storeRay(A.o, i, r);
 }
@@ -244,7 +246,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, con
     nanovdb::Vec3f n(0.f);
     if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
       hit = t >= A.min_r && t <= A.max_r;
-      storeEnd(A, e.ray, ds, o, d, hit, t, n);
+      storeEnd(A, acc, e.ray, ds, o, d, hit, t, n);
     } else {
       again = true;
       e = kern::parkRay(e.ray, st);
@@ -277,7 +279,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
         break;
       }
     }
-    storeEnd(A, e.ray, ds, o, d, hit, t, n);
+    storeEnd(A, acc, e.ray, ds, o, d, hit, t, n);
   }
   countHits(A.o, hit);
 }
@@ -308,6 +310,7 @@ struct Tuning {
   int brushes = -1;        ///< brushes=N: CastParams::max_brushes for experiments (-1: kMaxBrushes)
   bool clock = false;      ///< clock=1: the fused persistent kernel times every ray and thread (stderr summary)
   bool dist = true;        ///< dist=0: the march without the cell distances (kern::MarchMasks::lower_dist)
+  bool ileaf = true;       ///< ileaf=0: map points by the index grid's accessor (not MarchMasks::index_first_leaf)
 };
 Tuning readTuning() {
   Tuning t;
@@ -333,6 +336,9 @@ Tuning readTuning() {
   int dist = 1;
   num("dist=", dist);
   t.dist = dist != 0;
+  int ileaf = 1;
+  num("ileaf=", ileaf);
+  t.ileaf = ileaf != 0;
   t.clock = clk != 0;
   t.masks = masks != 0;
   t.persist = persist != 0;
@@ -363,7 +369,7 @@ public:
     if (tuning_.masks) {
       // the march masks (host/raycast/virtual_scanner.cpp), with node pointers rebased to the device grid
       MarchMaskStore ms;
-      buildMarchMasks(grid, ms);
+      buildMarchMasks(grid, ms, tuning_.ileaf ? igrid : nullptr);
       if (ms.masks.leaf_neg) {
         leaf_neg_.alloc(ms.leaf_neg.size() * 8);
         lower_neg_.alloc(ms.lower_neg.size() * 8);
@@ -381,6 +387,9 @@ public:
         }
         mm_.first_leaf = db + (static_cast<const char*>(ms.masks.first_leaf) - hb);
         mm_.first_lower = db + (static_cast<const char*>(ms.masks.first_lower) - hb);
+        if (ms.masks.index_first_leaf)
+          mm_.index_first_leaf = igrid_.as<char>() + (static_cast<const char*>(ms.masks.index_first_leaf) -
+                                                      static_cast<const char*>(igrid));
       }
     }
     flags_.alloc(n_points_ > 0 ? n_points_ : 1);

@@ -329,26 +329,30 @@ namespace {
 void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const Pose3& T) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
   detail::MarchMaskStore store;
-  detail::buildMarchMasks(m.gridData(), store);
+  detail::buildMarchMasks(m.gridData(), store, m.indexGridData());
   ASSERT_NE(store.masks.leaf_neg, nullptr);
+  ASSERT_NE(store.masks.lower_dist, nullptr);
+  // the index grid is built over the float grid's voxels: the map points come through its leaves
+  ASSERT_NE(store.masks.index_first_leaf, nullptr);
   const kern::CastParams p = detail::castParamsOf(m);
   const kern::Rigid3f R = toRigid3f(T);
   auto acc = grid->getAccessor();
-  using AccT = decltype(acc);
-  std::size_t hits = 0;
+  auto iacc = static_cast<const nanovdb::Int32Grid*>(m.indexGridData())->getAccessor();
+  std::size_t hits = 0, with_point = 0;
   for (const Eigen::Vector3f& d : s.directions()) {
     const float dir[3] = {d.x(), d.y(), d.z()};
     kern::RayOut a, b;
-    kern::castSensorRay(*grid, acc, static_cast<const AccT*>(nullptr), p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, a,
-                        nullptr);
-    kern::castSensorRay(*grid, acc, static_cast<const AccT*>(nullptr), p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, b,
-                        &store.masks);
+    kern::castSensorRay(*grid, acc, &iacc, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, a, nullptr);
+    kern::castSensorRay(*grid, acc, &iacc, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, b, &store.masks);
     ASSERT_EQ(a.hit, b.hit);
     ASSERT_EQ(a.range, b.range);
     for (int k = 0; k < 3; ++k) ASSERT_EQ(a.n_map[k], b.n_map[k]);
+    ASSERT_EQ(a.map_point, b.map_point);
     hits += std::size_t(a.hit);
+    with_point += std::size_t(a.hit && a.map_point >= 0);
   }
   EXPECT_GT(hits, s.directions().size() / 10);
+  EXPECT_GT(with_point, hits * 9 / 10);
 }
 }  // namespace
 

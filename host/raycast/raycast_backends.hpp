@@ -47,7 +47,9 @@ struct MarchMaskStore {
   std::vector<std::uint8_t> lower_dist;  ///< kern::MarchMasks::lower_dist (4096 per lower node)
   kern::MarchMasks masks;
 };
-void buildMarchMasks(const void* float_grid, MarchMaskStore& out);
+/// index_grid (optional, an Int32Grid): sets masks.index_first_leaf when its leaves are the float
+/// grid's (same count and origins in the same order).
+void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid = nullptr);
 
 /// The direction table a device holds: a host copy and the owner's key (RayBatch::dirs_key).
 struct ResidentDirections {

@@ -28,7 +28,7 @@ constexpr std::size_t kMaxRaysPerCall = std::size_t(1) << 31;
 }  // namespace
 
 namespace detail {
-void buildMarchMasks(const void* float_grid, MarchMaskStore& out) {
+void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(float_grid);
   const auto& tree = grid->tree();
   const std::size_t n_leaf = tree.nodeCount(0), n_lower = tree.nodeCount(1);
@@ -88,6 +88,15 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out) {
   out.masks.lower_dist = out.lower_dist.data();
   out.masks.first_leaf = leaf0;
   out.masks.first_lower = lower0;
+  if (index_grid) {  // the index grid's leaves at the float grid's positions: same count, same origins
+    const auto& itree = static_cast<const nanovdb::Int32Grid*>(index_grid)->tree();
+    if (itree.nodeCount(0) == n_leaf) {
+      const auto* ileaf0 = itree.getFirstLeaf();
+      bool same = true;
+      for (std::size_t l = 0; l < n_leaf && same; ++l) same = ileaf0[l].origin() == leaf0[l].origin();
+      if (same) out.masks.index_first_leaf = ileaf0;
+    }
+  }
 }
 
 std::size_t hitMapPoints(const std::uint8_t* hit, const std::int32_t* mp, std::size_t n_rays, std::size_t np,
@@ -256,7 +265,7 @@ VirtualScanner::VirtualScanner(LevelSetMap map, SensorModel sensor, Backend back
   impl_->dirs_key = next_dirs_key.fetch_add(1);
   impl_->backend = resolveBackend(backend);
   const LevelSetMap& m = impl_->map;
-  if (impl_->backend == Backend::Cpu && !m.empty()) detail::buildMarchMasks(m.gridData(), impl_->masks);
+  if (impl_->backend == Backend::Cpu && !m.empty()) detail::buildMarchMasks(m.gridData(), impl_->masks, m.indexGridData());
   if (impl_->backend == Backend::Cuda && !m.empty()) {
 #if VDBLOC_WITH_CUDA
     try {

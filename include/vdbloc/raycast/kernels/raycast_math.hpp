@@ -354,6 +354,11 @@ struct MarchMasks {
   /// from child slot n to the nearest slot of the same node whose lower_neg bit is set (0: set;
   /// 255: none in the node). The march jumps over the empty cube this guarantees.
   const uint8_t* lower_dist = nullptr;
+  /// Optional: the index grid's first leaf when its tree has the float grid's topology (the same
+  /// leaves in the same order, checked when the masks are built). The map point of a hit voxel is
+  /// then read from the index leaf at the float leaf's position (found through the accessor that
+  /// refined the hit, which mostly holds it already) instead of by a walk down the index tree.
+  const void* index_first_leaf = nullptr;
   const void* first_leaf = nullptr;     ///< tree().getFirstLeaf(): leaves are contiguous, fixed size
   const void* first_lower = nullptr;    ///< tree().getFirstLower()
 };
@@ -823,6 +828,12 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void sensorRay(const Rigid3f& T, const float* dir_s
                      T.m[8] * dir_s[0] + T.m[9] * dir_s[1] + T.m[10] * dir_s[2]);
 }
 
+/// The voxel whose nearest map point a hit at out.p_map takes (the voxel centred nearest to it).
+VDBLOC_HOSTDEV VDBLOC_INLINE nanovdb::Coord hitVoxel(const CastParams& P, const RayOut& out) {
+  return nanovdb::Coord(floorToInt(out.p_map[0] * P.inv_voxel + 0.5f), floorToInt(out.p_map[1] * P.inv_voxel + 0.5f),
+                        floorToInt(out.p_map[2] * P.inv_voxel + 0.5f));
+}
+
 /// The outputs of a hit of sensor ray dir_s (map-frame ray o + s d, from sensorRay) at range t [m]
 /// with normal n. iacc may be null (no map-point lookup).
 template <typename IAccT>
@@ -839,10 +850,27 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void sensorHit(const IAccT* iacc, const CastParams&
   out.n_map[0] = n[0];
   out.n_map[1] = n[1];
   out.n_map[2] = n[2];
-  if (iacc) {
-    const nanovdb::Vec3f q(out.p_map[0] * P.inv_voxel + 0.5f, out.p_map[1] * P.inv_voxel + 0.5f, out.p_map[2] * P.inv_voxel + 0.5f);
-    out.map_point = iacc->getValue(nanovdb::Coord(floorToInt(q[0]), floorToInt(q[1]), floorToInt(q[2])));
+  if (iacc) out.map_point = iacc->getValue(hitVoxel(P, out));
+}
+
+/// sensorHit, with the map point read through the float grid's leaf when the masks allow it
+/// (MarchMasks::index_first_leaf; the same value as the index grid's accessor gives).
+template <typename AccT, typename IAccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE void sensorHit(const AccT& acc, const IAccT* iacc, const MarchMasks* mm, const CastParams& P,
+                                            const float* dir_s, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t,
+                                            const nanovdb::Vec3f& n, RayOut& out) {
+  sensorHit(static_cast<const IAccT*>(nullptr), P, dir_s, o, d, t, n, out);
+  if (!iacc) return;
+  const nanovdb::Coord c = hitVoxel(P, out);
+  if (mm && mm->index_first_leaf) {
+    const auto* leaf = acc.probeLeaf(c);
+    if (leaf) {
+      using ILeafT = typename std::remove_cv<typename std::remove_pointer<decltype(iacc->probeLeaf(c))>::type>::type;
+      out.map_point = (static_cast<const ILeafT*>(mm->index_first_leaf) + nodeIndex(leaf, mm->first_leaf))->getValue(c);
+      return;
+    }
   }
+  out.map_point = iacc->getValue(c);
 }
 
 /// One ray of a sensor at pose T (sensor -> map): direction dir_s (sensor frame, xyz), range window.
@@ -863,7 +891,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, co
   } else {
     hit = castRay(acc, P, o, d, min_r, max_r, t, n, mm);
   }
-  if (hit) sensorHit(iacc, P, dir_s, o, d, t, n, out);
+  // the naive baseline reads the index grid as plain NanoVDB code would
+  if (hit) sensorHit(acc, iacc, mode == kCastNaive ? nullptr : mm, P, dir_s, o, d, t, n, out);
 }
 
 }  // namespace vdbloc::kern
