@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz` (pack: ../shared/device/pack.sh, as
+# for tools/gpu_run.sh): the raycast and localization-step rows of this build against those of an
+# older libvdbloc.so.0 in the same call, then this build's variants and diagnostics:
+#   dist=0   (no cell-distance jumps in the march), ileaf=0 (map points by the index tree),
+#   brushes=2, the wavefront's pass times (stats=1) and the fused kernel's per-ray clock (clock=1).
+# Usage there:  bash tools/gpu_raycast_ab.sh [OLD_LIB_DIR]   (a folder holding an older libvdbloc.so.0;
+# without one only this build runs). Everything also lands in $OUT/all.txt. The public API the
+# bench uses (VirtualScanner, Localizer) must be the same in both libraries.
+set -uo pipefail
+export LD_LIBRARY_PATH=$PWD/gpu/lib PATH=$PWD/gpu/bin:$PATH VDBLOC_DATA_DIR=$PWD/gpu/extra
+export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json VDBLOC_BENCH_MAPS=${VDBLOC_BENCH_MAPS:-hdl,sphere}
+OUT=${OUT:-/tmp/out}
+mkdir -p "$OUT"
+exec > >(tee "$OUT/all.txt") 2>&1
+BIN=$PWD/gpu/bin
+OLD=${1:-}
+[ -n "$OLD" ] && OLD=$(cd "$OLD" && pwd):$PWD/gpu/lib
+B() {  # B SECONDS FILTER: one benchmark group, lines of results only
+  local s=$1; shift
+  echo "== $1 (${VDBLOC_CUDA_RAYCAST:-default} ${LD_LIBRARY_PATH%%:*}) $(date +%T)"
+  timeout "$s" "$BIN/vdbloc_bench" --benchmark_filter="$1" --benchmark_min_time=0.1 2>&1 | grep '^BM_' | cut -c1-400
+}
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv
+echo "== CUDA tests"
+timeout 90 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|^\[==========\]' | head -30
+R='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/(refined|naive)|BM_Submap/.*cuda'
+B 45 "$R"
+[ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 45 "$R"
+for f in 'BM_Raycast/hdl/os0-128/poses:1/cuda/refined' 'BM_Submap/hdl/os0-128/raycast/cuda'; do
+  echo "== clock $f"
+  VDBLOC_CUDA_RAYCAST=clock=1 timeout 20 "$BIN/vdbloc_bench" --benchmark_filter="$f" --benchmark_min_time=0.01 2>&1 |
+    grep -E 'clock|^BM_' | tail -2 | cut -c1-900
+done
+B 25 'BM_LocStepOs0/.*cuda'
+[ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 25 'BM_LocStepOs0/.*cuda'
+echo "== wavefront passes"
+VDBLOC_CUDA_RAYCAST=wave=1,stats=1 timeout 20 "$BIN/vdbloc_bench" --benchmark_filter='BM_Raycast/(hdl|sphere)/os0-128/poses:64/cuda/refined' \
+  --benchmark_min_time=0.01 2>&1 | grep wavefront | tail -2 | cut -c1-600
+for v in dist=0 ileaf=0 brushes=2; do
+  VDBLOC_CUDA_RAYCAST=$v B 30 'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/refined|BM_Submap/hdl.*cuda'
+done
+echo "== Vulkan raycast tests"
+timeout 60 "$BIN/vdbloc_tests" --gtest_filter='RaycastVulkan.*' 2>&1 | grep -E '^\[  (FAILED|PASSED) |^\[==========\]' | head -5
+B 60 'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined'
+date
