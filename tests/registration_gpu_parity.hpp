@@ -132,4 +132,35 @@ inline void expectFinalPoseParity(Backend backend) {
   }
 }
 
+/// A Registration that is given new targets (smaller and larger than the first, so device buffers
+/// are reused and grown) aligns exactly as a fresh Registration with that target does: the same
+/// pose bits, iterations and RMSE, and the first target again gives the first result. CUDA keeps
+/// its device object across setTarget (GpuTarget::retarget); Vulkan makes a new one.
+inline void expectRetargetMatchesFresh(Backend backend) {
+  const Scene& S = scene();
+  const PointCloud source = transformCloud(test::syntheticRoom(3, 0.35, 0.005), S.T_true.inverse());
+  const PointCloud small = test::syntheticRoom(4, 0.2), large = test::syntheticRoom(5, 0.07);
+  for (RegistrationMethod m : {RegistrationMethod::Ndt, RegistrationMethod::Gicp}) {
+    RegistrationSettings s;
+    s.method = m;
+    s.backend = backend;
+    Registration reused(s);
+    reused.setTarget(S.target);
+    const auto first = reused.align(source, Pose3::Identity());
+    EXPECT_EQ(first.backend, backend);
+    for (const PointCloud* t : {&small, &large, &S.target}) {
+      reused.setTarget(*t);
+      const auto a = reused.align(source, Pose3::Identity());
+      Registration fresh(s);
+      fresh.setTarget(*t);
+      const auto b = fresh.align(source, Pose3::Identity());
+      EXPECT_TRUE(a.T_target_source.matrix() == b.T_target_source.matrix()) << toString(m) << ", " << t->size() << " target points";
+      EXPECT_EQ(a.iterations, b.iterations) << toString(m);
+      EXPECT_EQ(a.rmse, b.rmse) << toString(m);
+    }
+    const auto again = reused.align(source, Pose3::Identity());
+    EXPECT_TRUE(again.T_target_source.matrix() == first.T_target_source.matrix()) << toString(m);
+  }
+}
+
 }  // namespace vdbloc::test::reg_parity

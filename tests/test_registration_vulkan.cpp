@@ -20,3 +20,8 @@ TEST(RegistrationVulkan, FinalPoseMatchesCpu) {
   VDBLOC_REQUIRE_VULKAN();
   expectFinalPoseParity(Backend::Vulkan);
 }
+
+TEST(RegistrationVulkan, RetargetGivesTheResultOfAFreshTarget) {
+  VDBLOC_REQUIRE_VULKAN();
+  expectRetargetMatchesFresh(Backend::Vulkan);
+}

@@ -311,32 +311,9 @@ TEST(RegistrationCuda, NdtDirect1MatchesCpu) {
   }
 }
 
-// Registration::setTarget re-targets the resident device object (stream and buffers kept) instead
-// of making a new one: an alignment after a re-target gives exactly what a fresh Registration with
-// that target gives, for a smaller and a larger target than the first (buffers reused, and grown).
+// Registration::setTarget re-targets the resident device object (GpuTarget::retarget: stream and
+// buffers kept) instead of making a new one: see expectRetargetMatchesFresh.
 TEST(RegistrationCuda, RetargetGivesTheResultOfAFreshTarget) {
   VDBLOC_REQUIRE_CUDA();
-  const Scene& S = scene();
-  const PointCloud small = test::syntheticRoom(4, 0.2), large = test::syntheticRoom(5, 0.07);
-  for (RegistrationMethod m : {RegistrationMethod::Ndt, RegistrationMethod::Gicp}) {
-    RegistrationSettings s;
-    s.method = m;
-    s.backend = Backend::Cuda;
-    Registration reused(s);
-    reused.setTarget(S.target);
-    const auto first = reused.align(S.source, Pose3::Identity());
-    EXPECT_EQ(first.backend, Backend::Cuda);
-    for (const PointCloud* t : {&small, &large, &S.target}) {
-      reused.setTarget(*t);
-      const auto a = reused.align(S.source, Pose3::Identity());
-      Registration fresh(s);
-      fresh.setTarget(*t);
-      const auto b = fresh.align(S.source, Pose3::Identity());
-      EXPECT_TRUE(a.T_target_source.matrix() == b.T_target_source.matrix()) << toString(m) << " " << t->size();
-      EXPECT_EQ(a.iterations, b.iterations) << toString(m);
-      EXPECT_EQ(a.rmse, b.rmse) << toString(m);
-    }
-    const auto again = reused.align(S.source, Pose3::Identity());
-    EXPECT_TRUE(again.T_target_source.matrix() == first.T_target_source.matrix()) << toString(m);
-  }
+  expectRetargetMatchesFresh(Backend::Cuda);
 }
