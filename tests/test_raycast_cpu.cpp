@@ -460,3 +460,39 @@ TEST(RaycastCpu, MarchMasksMatchGridReadsOnTheRealMap) {
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
   expectMasksMatchGridReads(test::hdlTestMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4));
 }
+
+// The march's cell distances (kern::MarchMasks::lower_dist) are, per lower node, the Chebyshev
+// distance from each child slot to the nearest slot whose lower_neg bit is set (255 in a node
+// without one): checked against brute force on every lower node.
+namespace {
+void expectCellDistancesAreChebyshev(const LevelSetMap& m) {
+  detail::MarchMaskStore store;
+  detail::buildMarchMasks(m.gridData(), store);
+  const std::size_t n_lower = store.lower_neg.size() / 64;
+  ASSERT_EQ(store.lower_dist.size(), 4096 * n_lower);
+  std::size_t checked = 0, far = 0;
+  for (std::size_t l = 0; l < n_lower; ++l) {
+    std::vector<int> set;
+    for (int n = 0; n < 4096; ++n)
+      if ((store.lower_neg[64 * l + std::size_t(n >> 6)] >> (n & 63)) & 1u) set.push_back(n);
+    for (int n = 0; n < 4096; ++n) {
+      int best = 255;
+      for (int q : set)
+        best = std::min(best, std::max({std::abs((n >> 8) - (q >> 8)), std::abs(((n >> 4) & 15) - ((q >> 4) & 15)),
+                                        std::abs((n & 15) - (q & 15))}));
+      ASSERT_EQ(int(store.lower_dist[4096 * l + std::size_t(n)]), best) << "lower node " << l << " slot " << n;
+      far += best >= 2 && best < 255;
+    }
+    checked += set.empty() ? 0 : 1;
+  }
+  EXPECT_GT(checked, 0u);
+  EXPECT_GT(far, 0u) << "no slot two or more cells from the shell: the jumps are not exercised";
+}
+}  // namespace
+
+TEST(RaycastCpu, CellDistancesAreChebyshevDistancesOnTheSphere) { expectCellDistancesAreChebyshev(sphereMap()); }
+
+TEST(RaycastCpu, CellDistancesAreChebyshevDistancesOnTheRealMap) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  expectCellDistancesAreChebyshev(test::hdlTestMap());
+}

@@ -67,11 +67,14 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
       std::uint8_t* dist = &out.lower_dist[4096 * l];
       std::uint16_t seen[256] = {};
       for (int k = 0; k < 16; ++k) {
+        bool full = true;
         for (int r = 0; r < 256; ++r) {
           for (std::uint32_t b = std::uint32_t(cur[r] & ~seen[r]); b != 0; b &= b - 1)
             dist[(r << 4) | __builtin_ctz(b)] = std::uint8_t(k);
           seen[r] = cur[r];
+          full = full && cur[r] == 0xFFFFu;
         }
+        if (full) break;  // every slot has its distance
         for (int r = 0; r < 256; ++r) tmp[r] = std::uint16_t(cur[r] | (cur[r] << 1) | (cur[r] >> 1));
         for (int x = 0; x < 16; ++x)
           for (int y = 0; y < 16; ++y)
