@@ -621,7 +621,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
         // empty too, so the ray goes to where it leaves that cube in one step. The cells it skips
         // hold no candidate, as in the one-cell steps; the cell it enters is found on the exit axis
         // exactly and on the others from the position there, kept inside the cube.
-        const int nb[3] = {l0 << 4, l1 << 4, l2 << 4};
+        const int nb[3] = {l0 * 16, l1 * 16, l2 * 16};  // first cell of the node per axis
         int D = ld[((C[0] & 15) << 8) | ((C[1] & 15) << 4) | (C[2] & 15)];
         while (true) {
           int a;
