@@ -316,34 +316,30 @@ Tuning readTuning() {
   Tuning t;
   const char* e = std::getenv("VDBLOC_CUDA_RAYCAST");
   if (!e) return t;
-  int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, masks = t.masks, persist = t.persist,
-      tail = -1, stats = 0, clk = 0;
+  int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, tail = -1;
   const std::string s(e);
   auto num = [&](const char* key, int& v) {
     const auto at = s.find(key);
     if (at != std::string::npos) v = std::atoi(s.c_str() + at + std::strlen(key));
   };
+  auto flag = [&](const char* key, bool& v) {  // key=0 / key=1, absent: v as it is
+    int i = v ? 1 : 0;
+    num(key, i);
+    v = i != 0;
+  };
   num("threads=", threads);
   num("minblocks=", minb);
-  num("masks=", masks);
-  num("persist=", persist);
+  flag("masks=", t.masks);
+  flag("persist=", t.persist);
   num("wave=", t.wave);
   num("tail=", tail);
-  num("stats=", stats);
+  flag("stats=", t.stats);
   num("march_blocks=", t.march_blocks);
   num("brushes=", t.brushes);
-  num("clock=", clk);
-  int dist = 1;
-  num("dist=", dist);
-  t.dist = dist != 0;
-  int ileaf = 1;
-  num("ileaf=", ileaf);
-  t.ileaf = ileaf != 0;
-  t.clock = clk != 0;
-  t.masks = masks != 0;
-  t.persist = persist != 0;
+  flag("clock=", t.clock);
+  flag("dist=", t.dist);
+  flag("ileaf=", t.ileaf);
   t.tail = tail;
-  t.stats = stats != 0;
   bool found = false;
   for (std::size_t k = 0; k < kNumShapes; ++k)
     if (kShapes[k].threads == threads && kShapes[k].min_blocks == minb) t.shape = k, found = true;

@@ -408,7 +408,7 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
       nanovdb::Vec3f nrm(0.f);
       if (kern::resolveCandidate(acc, p, r.S, r.st, t, nrm)) {
         if (t >= s.min_range_m && t <= s.max_range_m)
-          kern::sensorHit(static_cast<const AccT*>(nullptr), p, r.dir, r.o, r.d, t, nrm, wave[e.ray]);
+          kern::sensorHit(r.dir, r.o, r.d, t, nrm, wave[e.ray]);
       } else {
         at_limit += r.st.brushes == kern::kMaxBrushes;
         to_march.push_back(kern::parkRay(e.ray, r.st));

@@ -615,75 +615,60 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
       const uint64_t* lo_mask = cur.lo_mask;
       const int l0 = C[0] >> 4, l1 = C[1] >> 4, l2 = C[2] >> 4;  // the lower node (16^3 cells)
       const uint8_t* ld = (lo_mask && mm->lower_dist) ? mm->lower_dist + 4096 * nodeIndex(lo, mm->first_lower) : nullptr;
-      if (ld) {
-        // With the distances: from an empty cell at Chebyshev distance D >= 2 from the nearest
-        // cell that may hold the shell, the cube of cells within D - 1 (clipped to the node) is
-        // empty too, so the ray goes to where it leaves that cube in one step. The cells it skips
-        // hold no candidate, as in the one-cell steps; the cell it enters is found on the exit axis
-        // exactly and on the others from the position there, kept inside the cube.
-        const int nb[3] = {l0 * 16, l1 * 16, l2 * 16};  // first cell of the node per axis
-        int D = ld[((C[0] & 15) << 8) | ((C[1] & 15) << 4) | (C[2] & 15)];
-        while (true) {
-          int a;
-          bool left = false;
-          if (D <= 1) {
-            a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
-            t = a == 0 ? tc[0] : (a == 1 ? tc[1] : tc[2]);
-            if (!(t <= t1)) return false;
-            withAxis(a, [&](auto A) {
-              C[A] += s[A];
-              tc[A] = crossAt(o, inv, A, (C[A] + (s[A] > 0 ? 1 : 0)) * 8);
-              left = (C[A] >> 4) != (A == 0 ? l0 : (A == 1 ? l1 : l2));
-            });
-          } else {
-            int lo_c[3], hi_c[3];
-            float te[3];
-            for (int k = 0; k < 3; ++k) {
-              lo_c[k] = C[k] - (D - 1) < nb[k] ? nb[k] : C[k] - (D - 1);
-              hi_c[k] = C[k] + (D - 1) > nb[k] + 15 ? nb[k] + 15 : C[k] + (D - 1);
-              te[k] = crossAt(o, inv, k, s[k] > 0 ? (hi_c[k] + 1) * 8 : lo_c[k] * 8);
-            }
-            a = (te[0] < te[1] && te[0] < te[2]) ? 0 : (te[1] < te[2] ? 1 : 2);
-            t = a == 0 ? te[0] : (a == 1 ? te[1] : te[2]);
-            if (!(t <= t1)) return false;
-            for (int k = 0; k < 3; ++k) {
-              if (k == a) {
-                C[k] = s[k] > 0 ? hi_c[k] + 1 : lo_c[k] - 1;
-              } else {
-                const int q = floorToInt(o[k] + d[k] * t) >> 3;
-                C[k] = q < lo_c[k] ? lo_c[k] : (q > hi_c[k] ? hi_c[k] : q);
-              }
-              tc[k] = crossAt(o, inv, k, (C[k] + (s[k] > 0 ? 1 : 0)) * 8);
-            }
-            left = (C[a] >> 4) != (a == 0 ? l0 : (a == 1 ? l1 : l2));
-          }
-          entry_axis = a;
-          if (left) break;  // left the lower node
-          D = ld[((C[0] & 15) << 8) | ((C[1] & 15) << 4) | (C[2] & 15)];
-          if (D == 0) break;  // a leaf that may hold the shell
-        }
-        voxel_known = false;
-        continue;
-      }
+      // D: the Chebyshev distance of cell C from the nearest cell whose leaf may hold the shell (0:
+      // this one). With the distances (ld) it is read from the table; without them only 0 or 1 is
+      // known (the mask bit, else the leaf itself), so every step is one cell. From an empty cell at
+      // D >= 2 the cube of cells within D - 1 (clipped to the node) is empty too, so the ray goes to
+      // where it leaves that cube in one step. The cells it skips hold no candidate, as in the
+      // one-cell steps; the cell it enters is found on the exit axis exactly and on the others from
+      // the position there, kept inside the cube.
+      const int nb[3] = {l0 * 16, l1 * 16, l2 * 16};  // first cell of the node per axis
+      auto cellDist = [&]() -> int {
+        if (ld) return ld[((C[0] & 15) << 8) | ((C[1] & 15) << 4) | (C[2] & 15)];
+        const nanovdb::Coord q(C[0] * 8, C[1] * 8, C[2] * 8);
+        if (lo_mask) return maskBit(lo_mask, lo->CoordToOffset(q)) ? 0 : 1;
+        const auto* next = lo->probeChild(q);
+        return next && next->minimum() < 0.0f ? 0 : 1;
+      };
+      int D = ld ? cellDist() : 1;  // the cell the ray is in holds no shell (find gave dim 8)
       while (true) {
-        const int a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
-        t = a == 0 ? tc[0] : (a == 1 ? tc[1] : tc[2]);
-        if (!(t <= t1)) return false;
+        int a;
         bool left = false;
-        withAxis(a, [&](auto A) {
-          C[A] += s[A];
-          tc[A] = crossAt(o, inv, A, (C[A] + (s[A] > 0 ? 1 : 0)) * 8);
-          left = (C[A] >> 4) != (A == 0 ? l0 : (A == 1 ? l1 : l2));
-        });
+        if (D <= 1) {
+          a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
+          t = a == 0 ? tc[0] : (a == 1 ? tc[1] : tc[2]);
+          if (!(t <= t1)) return false;
+          withAxis(a, [&](auto A) {
+            C[A] += s[A];
+            tc[A] = crossAt(o, inv, A, (C[A] + (s[A] > 0 ? 1 : 0)) * 8);
+            left = (C[A] >> 4) != (A == 0 ? l0 : (A == 1 ? l1 : l2));
+          });
+        } else {
+          int lo_c[3], hi_c[3];
+          float te[3];
+          for (int k = 0; k < 3; ++k) {
+            lo_c[k] = C[k] - (D - 1) < nb[k] ? nb[k] : C[k] - (D - 1);
+            hi_c[k] = C[k] + (D - 1) > nb[k] + 15 ? nb[k] + 15 : C[k] + (D - 1);
+            te[k] = crossAt(o, inv, k, s[k] > 0 ? (hi_c[k] + 1) * 8 : lo_c[k] * 8);
+          }
+          a = (te[0] < te[1] && te[0] < te[2]) ? 0 : (te[1] < te[2] ? 1 : 2);
+          t = a == 0 ? te[0] : (a == 1 ? te[1] : te[2]);
+          if (!(t <= t1)) return false;
+          for (int k = 0; k < 3; ++k) {
+            if (k == a) {
+              C[k] = s[k] > 0 ? hi_c[k] + 1 : lo_c[k] - 1;
+            } else {
+              const int q = floorToInt(o[k] + d[k] * t) >> 3;
+              C[k] = q < lo_c[k] ? lo_c[k] : (q > hi_c[k] ? hi_c[k] : q);
+            }
+            tc[k] = crossAt(o, inv, k, (C[k] + (s[k] > 0 ? 1 : 0)) * 8);
+          }
+          left = (C[a] >> 4) != (a == 0 ? l0 : (a == 1 ? l1 : l2));
+        }
         entry_axis = a;
         if (left) break;  // left the lower node
-        const nanovdb::Coord q(C[0] * 8, C[1] * 8, C[2] * 8);
-        if (lo_mask) {
-          if (maskBit(lo_mask, lo->CoordToOffset(q))) break;  // a leaf that may hold the shell
-        } else {
-          const auto* next = lo->probeChild(q);
-          if (next && next->minimum() < 0.0f) break;
-        }
+        D = cellDist();
+        if (D == 0) break;  // a leaf that may hold the shell
       }
       voxel_known = false;
       continue;
@@ -835,11 +820,9 @@ VDBLOC_HOSTDEV VDBLOC_INLINE nanovdb::Coord hitVoxel(const CastParams& P, const 
 }
 
 /// The outputs of a hit of sensor ray dir_s (map-frame ray o + s d, from sensorRay) at range t [m]
-/// with normal n. iacc may be null (no map-point lookup).
-template <typename IAccT>
-VDBLOC_HOSTDEV VDBLOC_INLINE void sensorHit(const IAccT* iacc, const CastParams& P, const float* dir_s,
-                                            const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t,
-                                            const nanovdb::Vec3f& n, RayOut& out) {
+/// with normal n, all but the map point.
+VDBLOC_HOSTDEV VDBLOC_INLINE void sensorHit(const float* dir_s, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d,
+                                            float t, const nanovdb::Vec3f& n, RayOut& out) {
   const float sl = nanovdb::Vec3f(dir_s[0], dir_s[1], dir_s[2]).length();  // sensor-frame direction length
   const float ts = t / sl;
   out.hit = 1;
@@ -850,16 +833,15 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void sensorHit(const IAccT* iacc, const CastParams&
   out.n_map[0] = n[0];
   out.n_map[1] = n[1];
   out.n_map[2] = n[2];
-  if (iacc) out.map_point = iacc->getValue(hitVoxel(P, out));
 }
 
-/// sensorHit, with the map point read through the float grid's leaf when the masks allow it
-/// (MarchMasks::index_first_leaf; the same value as the index grid's accessor gives).
+/// sensorHit with the map point (iacc may be null: none), read through the float grid's leaf when
+/// the masks allow it (MarchMasks::index_first_leaf; the same value as the index grid's accessor).
 template <typename AccT, typename IAccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE void sensorHit(const AccT& acc, const IAccT* iacc, const MarchMasks* mm, const CastParams& P,
                                             const float* dir_s, const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, float t,
                                             const nanovdb::Vec3f& n, RayOut& out) {
-  sensorHit(static_cast<const IAccT*>(nullptr), P, dir_s, o, d, t, n, out);
+  sensorHit(dir_s, o, d, t, n, out);
   if (!iacc) return;
   const nanovdb::Coord c = hitVoxel(P, out);
   if (mm && mm->index_first_leaf) {
