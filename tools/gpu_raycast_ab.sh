@@ -43,4 +43,6 @@ done
 echo "== Vulkan raycast tests"
 timeout 60 "$BIN/vdbloc_tests" --gtest_filter='RaycastVulkan.*' 2>&1 | grep -E '^\[  (FAILED|PASSED) |^\[==========\]' | head -5
 B 60 'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined'
+echo "== balm (map built from 9 balm_seq scans, its first 64 poses)"
+VDBLOC_BENCH_MAPS=balm B 90 'BM_Raycast/balm/(os0-128|vlp16)/poses:(1|64)/(cuda|vulkan)/(refined|naive)|BM_Submap/balm.*cuda'
 date
