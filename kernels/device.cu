@@ -5,6 +5,7 @@
 #include <string>
 
 #include "cuda/cuda_api.hpp"
+#include "cuda_buffers.cuh"
 #include "vdbloc/core/kernels/transform_math.hpp"
 
 namespace vdbloc::cuda {
@@ -43,16 +44,15 @@ int deviceCount(std::string* name, std::string* error) {
 void transformPoints(const float* in, float* out, std::size_t n, const float* rigid12) {
   kern::Rigid3f T;
   for (int i = 0; i < 12; ++i) T.m[i] = rigid12[i];
-  float4 *d_in = nullptr, *d_out = nullptr;
-  check(cudaMalloc(&d_in, n * sizeof(float4)), "cudaMalloc");
-  check(cudaMalloc(&d_out, n * sizeof(float4)), "cudaMalloc");
-  check(cudaMemcpy(d_in, in, n * sizeof(float4), cudaMemcpyHostToDevice), "cudaMemcpy H2D");
+  // RAII buffers: a failed copy or launch throws without leaking them
+  cudabuf::DeviceBuffer<float4, check> d_in, d_out;
+  d_in.alloc(n);
+  d_out.alloc(n);
+  check(cudaMemcpy(d_in.ptr, in, n * sizeof(float4), cudaMemcpyHostToDevice), "cudaMemcpy H2D");
   const unsigned blocks = static_cast<unsigned>((n + 255) / 256);
-  transformKernel<<<blocks, 256>>>(d_in, d_out, n, T);
+  if (n) transformKernel<<<blocks, 256>>>(d_in.ptr, d_out.ptr, n, T);
   check(cudaGetLastError(), "transformKernel launch");
-  check(cudaMemcpy(out, d_out, n * sizeof(float4), cudaMemcpyDeviceToHost), "cudaMemcpy D2H");
-  cudaFree(d_in);
-  cudaFree(d_out);
+  check(cudaMemcpy(out, d_out.ptr, n * sizeof(float4), cudaMemcpyDeviceToHost), "cudaMemcpy D2H");
 }
 
 }  // namespace vdbloc::cuda

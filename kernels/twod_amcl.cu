@@ -2,10 +2,10 @@
 // (vdbloc/twod/kernels/amcl_math.hpp).
 #include <cuda_runtime.h>
 
-#include <mutex>
 #include <stdexcept>
 #include <string>
 
+#include "cuda_buffers.cuh"
 #include "twod/amcl_cuda.hpp"
 
 namespace vdbloc::cuda {
@@ -13,6 +13,8 @@ namespace {
 void check(cudaError_t e, const char* what) {
   if (e != cudaSuccess) throw std::runtime_error(std::string("cuda (twod amcl): ") + what + ": " + cudaGetErrorString(e));
 }
+template <typename T>
+using DevBuf = cudabuf::DeviceBuffer<T, check>;
 
 __global__ void lfKernel(twod::kern::GridView g, const float* poses, std::size_t n, const float* ex, const float* ey,
                          int nb, float* out) {
@@ -28,58 +30,55 @@ __global__ void beamKernel(twod::kern::GridView g, twod::kern::BeamParams p, con
   out[i] = twod::kern::beamLogLik(g, p, poses[3 * i], poses[3 * i + 1], poses[3 * i + 2], r, ang, is_max, nb);
 }
 
-struct Cache {
-  const void* cells_host = nullptr;
-  const void* table_host = nullptr;
-  std::size_t ncells = 0;
-  std::uint8_t* cells = nullptr;
-  float* table = nullptr;
-};
-Cache g_cache;
-std::mutex g_mutex;
+/// A stream-ordered copy of `count` T from host memory (pageable: staged by the driver).
+template <typename T>
+void put(DevBuf<T>& d, const T* h, std::size_t count, cudaStream_t s) {
+  d.reserve(count);
+  if (count) check(cudaMemcpyAsync(d.ptr, h, count * sizeof(T), cudaMemcpyHostToDevice, s), "cudaMemcpyAsync H2D");
+}
 }  // namespace
 
-void twodLogLikelihoods(const twod::kern::GridView& g, std::size_t ncells, const twod::kern::BeamParams& p, int model,
-                        const float* poses3, std::size_t n, const float* a, const float* b, const std::uint8_t* is_max,
-                        int nbeams, float* out) {
-  std::lock_guard<std::mutex> lock(g_mutex);
-  if (g_cache.cells_host != g.cells || g_cache.table_host != g.lf_logp || g_cache.ncells != ncells) {
-    cudaFree(g_cache.cells);
-    cudaFree(g_cache.table);
-    g_cache = Cache{};
-    check(cudaMalloc(&g_cache.cells, ncells), "cudaMalloc cells");
-    check(cudaMalloc(&g_cache.table, ncells * sizeof(float)), "cudaMalloc table");
-    check(cudaMemcpy(g_cache.cells, g.cells, ncells, cudaMemcpyHostToDevice), "upload cells");
-    check(cudaMemcpy(g_cache.table, g.lf_logp, ncells * sizeof(float), cudaMemcpyHostToDevice), "upload table");
-    g_cache.cells_host = g.cells;
-    g_cache.table_host = g.lf_logp;
-    g_cache.ncells = ncells;
+struct AmclDevice::State {
+  cudaStream_t stream = nullptr;
+  twod::kern::GridView grid;  ///< device pointers
+  DevBuf<std::uint8_t> cells, is_max;
+  DevBuf<float> table, poses, a, b, out;
+  ~State() {
+    if (stream) cudaStreamDestroy(stream);
   }
-  twod::kern::GridView dg = g;
-  dg.cells = g_cache.cells;
-  dg.lf_logp = g_cache.table;
-  float *d_poses = nullptr, *d_a = nullptr, *d_b = nullptr, *d_out = nullptr;
-  std::uint8_t* d_max = nullptr;
+};
+
+AmclDevice::AmclDevice(const twod::kern::GridView& g, std::size_t ncells) : s_(new State) {
+  check(cudaStreamCreateWithFlags(&s_->stream, cudaStreamNonBlocking), "cudaStreamCreate");
+  s_->cells.alloc(ncells);
+  s_->table.alloc(ncells);
+  check(cudaMemcpyAsync(s_->cells.ptr, g.cells, ncells, cudaMemcpyHostToDevice, s_->stream), "upload cells");
+  check(cudaMemcpyAsync(s_->table.ptr, g.lf_logp, ncells * sizeof(float), cudaMemcpyHostToDevice, s_->stream),
+        "upload table");
+  check(cudaStreamSynchronize(s_->stream), "upload map");
+  s_->grid = g;
+  s_->grid.cells = s_->cells.ptr;
+  s_->grid.lf_logp = s_->table.ptr;
+}
+
+AmclDevice::~AmclDevice() = default;
+
+void AmclDevice::logLikelihoods(const twod::kern::BeamParams& p, int model, const float* poses3, std::size_t n,
+                                const float* a, const float* b, const std::uint8_t* is_max, int nbeams, float* out) {
+  if (n == 0) return;
+  State& S = *s_;
   const std::size_t nbs = static_cast<std::size_t>(nbeams);
-  check(cudaMalloc(&d_poses, 3 * n * sizeof(float)), "cudaMalloc poses");
-  check(cudaMalloc(&d_a, nbs * sizeof(float)), "cudaMalloc beams");
-  check(cudaMalloc(&d_b, nbs * sizeof(float)), "cudaMalloc beams");
-  check(cudaMalloc(&d_max, nbs), "cudaMalloc beams");
-  check(cudaMalloc(&d_out, n * sizeof(float)), "cudaMalloc out");
-  check(cudaMemcpy(d_poses, poses3, 3 * n * sizeof(float), cudaMemcpyHostToDevice), "upload poses");
-  check(cudaMemcpy(d_a, a, nbs * sizeof(float), cudaMemcpyHostToDevice), "upload beams");
-  check(cudaMemcpy(d_b, b, nbs * sizeof(float), cudaMemcpyHostToDevice), "upload beams");
-  check(cudaMemcpy(d_max, is_max, nbs, cudaMemcpyHostToDevice), "upload beams");
+  put(S.poses, poses3, 3 * n, S.stream);
+  put(S.a, a, nbs, S.stream);
+  put(S.b, b, nbs, S.stream);
+  if (model != 0) put(S.is_max, is_max, nbs, S.stream);
+  S.out.reserve(n);
   const unsigned blocks = static_cast<unsigned>((n + 127) / 128);
-  if (model == 0) lfKernel<<<blocks, 128>>>(dg, d_poses, n, d_a, d_b, nbeams, d_out);
-  else beamKernel<<<blocks, 128>>>(dg, p, d_poses, n, d_a, d_b, d_max, nbeams, d_out);
+  if (model == 0) lfKernel<<<blocks, 128, 0, S.stream>>>(S.grid, S.poses.ptr, n, S.a.ptr, S.b.ptr, nbeams, S.out.ptr);
+  else beamKernel<<<blocks, 128, 0, S.stream>>>(S.grid, p, S.poses.ptr, n, S.a.ptr, S.b.ptr, S.is_max.ptr, nbeams, S.out.ptr);
   check(cudaGetLastError(), "kernel launch");
-  check(cudaMemcpy(out, d_out, n * sizeof(float), cudaMemcpyDeviceToHost), "download");
-  cudaFree(d_poses);
-  cudaFree(d_a);
-  cudaFree(d_b);
-  cudaFree(d_max);
-  cudaFree(d_out);
+  check(cudaMemcpyAsync(out, S.out.ptr, n * sizeof(float), cudaMemcpyDeviceToHost, S.stream), "download");
+  check(cudaStreamSynchronize(S.stream), "cudaStreamSynchronize");
 }
 
 }  // namespace vdbloc::cuda

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <mutex>
 #include <numeric>
 #include <sstream>
 #include <unordered_map>
@@ -249,6 +250,10 @@ struct Amcl::Impl {
   double best_cluster_weight = 0.0;  // share of the weight in the published cluster
   int updates_since_resample = 0;
   Pose2 T_base_laser;
+#if VDBLOC_WITH_CUDA
+  std::mutex cuda_mutex;                      // logLikelihoods() is const and may be called concurrently
+  std::unique_ptr<cuda::AmclDevice> cuda_dev;  // the map on the device, uploaded at the first CUDA batch
+#endif
 
   Impl(std::shared_ptr<const OccupancyGrid> m, AmclSettings st)
       : map(std::move(m)), s(std::move(st)), rng(s.seed), arena(s.threads > 0 ? s.threads : tbb::task_arena::automatic) {
@@ -352,9 +357,11 @@ struct Amcl::Impl {
         p3[3 * i + 2] = static_cast<float>(poses[i].theta);
       }
       const bool beam = m == LaserModel::Beam;
-      cuda::twodLogLikelihoods(gv, map->cells().size(), bp, beam ? 1 : 0, p3.data(), poses.size(),
-                               beam ? b.r.data() : b.ex.data(), beam ? b.ang.data() : b.ey.data(), b.is_max.data(),
-                               static_cast<int>(b.r.size()), res.data());
+      std::lock_guard<std::mutex> lock(cuda_mutex);
+      if (!cuda_dev) cuda_dev = std::make_unique<cuda::AmclDevice>(gv, map->cells().size());
+      cuda_dev->logLikelihoods(bp, beam ? 1 : 0, p3.data(), poses.size(), beam ? b.r.data() : b.ex.data(),
+                               beam ? b.ang.data() : b.ey.data(), b.is_max.data(), static_cast<int>(b.r.size()),
+                               res.data());
       for (std::size_t i = 0; i < poses.size(); ++i) out[i] = res[i];
       return out;
 #endif
