@@ -496,3 +496,57 @@ TEST(RaycastCpu, CellDistancesAreChebyshevDistancesOnTheRealMap) {
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
   expectCellDistancesAreChebyshev(test::hdlTestMap());
 }
+
+// The march's two loop structures (kern::kFlatMarch: one step per iteration on CUDA, per-level
+// inner loops on the CPU) visit the same voxels: every candidate of every ray (march state after
+// each call, the ray resumed past each candidate until it leaves its window) is the same, with the
+// masks and cell distances, with the masks alone, and reading the grid.
+namespace {
+void expectFlatMarchMatchesNested(const LevelSetMap& m, const SensorModel& s, const Pose3& T) {
+  const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
+  detail::MarchMaskStore store;
+  detail::buildMarchMasks(m.gridData(), store);
+  kern::MarchMasks no_dist = store.masks;
+  no_dist.lower_dist = nullptr;
+  const kern::CastParams p = detail::castParamsOf(m);
+  const kern::Rigid3f R = toRigid3f(T);
+  auto acc = grid->getAccessor();
+  using AccT = decltype(acc);
+  const auto& dirs = s.directions();
+  const kern::MarchMasks* variants[] = {&store.masks, &no_dist, nullptr};
+  for (const kern::MarchMasks* mm : variants) {
+    std::size_t candidates = 0, differ = 0;
+    for (std::size_t i = 0; i < dirs.size(); ++i) {
+      const float dir[3] = {dirs[i].x(), dirs[i].y(), dirs[i].z()};
+      nanovdb::Vec3f o, d;
+      kern::sensorRay(R, dir, o, d);
+      kern::RaySetup S;
+      kern::MarchState a, b;
+      if (!kern::setupRay(p, o, d, s.max_range_m, S, a)) continue;
+      b = a;
+      kern::MarchCursor<AccT> ca(&acc.root(), mm), cb(&acc.root(), mm);
+      for (int k = 0; k < 100000; ++k) {
+        const bool ra = kern::marchRay<AccT, false>(acc, S, a, ca);
+        const bool rb = kern::marchRay<AccT, true>(acc, S, b, cb);
+        const bool same = ra == rb && (!ra || (a.c[0] == b.c[0] && a.c[1] == b.c[1] && a.c[2] == b.c[2] &&
+                                               a.t == b.t && a.armed == b.armed));
+        if (!same && differ++ < 5) ADD_FAILURE() << "ray " << i << ", candidate " << k << ": the two marches differ";
+        if (!ra || !same) break;
+        ++candidates;
+        a.resume = b.resume = 1;  // step past the candidate, as after a brush
+      }
+    }
+    EXPECT_EQ(differ, 0u);
+    EXPECT_GT(candidates, dirs.size() / 4) << (mm ? "masks" : "grid reads");
+  }
+}
+}  // namespace
+
+TEST(RaycastCpu, FlatMarchMatchesNestedMarchOnTheSphere) {
+  expectFlatMarchMatchesNested(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1));
+}
+
+TEST(RaycastCpu, FlatMarchMatchesNestedMarchOnTheRealMap) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  expectFlatMarchMatchesNested(test::hdlTestMap(), SensorModel::preset("os0-128"), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4));
+}

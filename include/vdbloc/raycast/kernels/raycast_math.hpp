@@ -482,6 +482,16 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::V
   return true;
 }
 
+/// The march's loop structure (the steps and their order are the same either way): on a GPU one
+/// step per iteration of a single loop, whatever the level, so the lanes of a warp at different
+/// levels step together; on the CPU a level's steps run in a loop of their own (fewer mispredicted
+/// level switches: ~6 % faster on hdl_map).
+#if defined(__CUDA_ARCH__)
+constexpr bool kFlatMarch = true;
+#else
+constexpr bool kFlatMarch = false;
+#endif
+
 /// Marches the ray from state st to its next candidate: the first voxel with phi < 0 after a
 /// non-negative one (or a coarse step) at a time >= st.t_skip. Returns true with st at that voxel
 /// (st.c, st.t), false when the ray leaves its window.
@@ -494,7 +504,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::V
 /// GLSL twin's march).
 /// cur: the tree cursor (a cache of the nodes the ray is in; any state gives the same result), kept
 /// by a caller that marches one ray in several calls.
-template <typename AccT>
+template <typename AccT, bool Flat = kFlatMarch>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, const RaySetup& S, MarchState& st,
                                            MarchCursor<AccT>& cur) {
   const MarchMasks* mm = cur.mm;
@@ -520,31 +530,100 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
   bool skip_first = st.resume != 0;  // voxel c was examined before the ray stopped there
   const float t_skip = st.t_skip;
   float t = st.t;  // entry time of the cell / voxel
+  // The level the ray is at (mode): kProbe looks up the node of cell C and picks the level, kVoxel
+  // steps the voxels of a leaf that may hold the shell, kCell the cell DDA over the leaf-sized
+  // cells of a lower node. With Flat (kFlatMarch: CUDA) each iteration of the loop takes one step: the
+  // lanes of a warp are at different levels, and per-level inner loops ran one level's lanes while
+  // the others waited for them (Nsight Compute, run 4: 5.0 of 32 threads active per issued
+  // instruction in the fused kernel). The steps and their order are the same either way.
+  enum : int { kProbe = 0, kVoxel = 1, kCell = 2 };
+  int mode = kProbe;
+  // kVoxel: the leaf's mask words and the word of the x-slab the ray is in (bits (y, z) of x & 7:
+  // read again only when x changes, so a step along y or z is no memory access); tm = exit times
+  // of voxel c along each axis
+  const typename MarchCursor<AccT>::LeafT* leaf = nullptr;
+  const uint64_t* lm = nullptr;
+  int wx = -1;
+  uint64_t word = 0;
+  float tm0 = 0.0f, tm1 = 0.0f, tm2 = 0.0f;
+  // kCell: the lower node (l: its index per axis, 16^3 cells) and its cell distances (ld, null
+  // without them). D: the Chebyshev distance of cell C from the nearest cell whose leaf may hold
+  // the shell (0: this one). With the distances it is read from the table; without them only 0 or
+  // 1 is known (the mask bit, else the leaf itself), so every step is one cell. From an empty cell
+  // at D >= 2 the cube of cells within D - 1 (clipped to the node) is empty too, so the ray goes to
+  // where it leaves that cube in one step. The cells it skips hold no candidate, as in the
+  // one-cell steps; the cell it enters is found on the exit axis exactly and on the others from
+  // the position there, kept inside the cube.
+  const uint8_t* ld = nullptr;
+  int l0 = 0, l1 = 0, l2 = 0;
+  int D = 1;
+  auto cellDist = [&]() -> int {
+    if (ld) return ld[((C[0] & 15) << 8) | ((C[1] & 15) << 4) | (C[2] & 15)];
+    const nanovdb::Coord q(C[0] * 8, C[1] * 8, C[2] * 8);
+    if (cur.lo_mask) return maskBit(cur.lo_mask, cur.lo->CoordToOffset(q)) ? 0 : 1;
+    const auto* next = cur.lo->probeChild(q);
+    return next && next->minimum() < 0.0f ? 0 : 1;
+  };
   for (int guard = 0; guard < (1 << 20); ++guard) {
-    int dim;
-    const auto* leaf = cur.find(nanovdb::Coord(C[0] * 8, C[1] * 8, C[2] * 8), dim);
-    if (leaf) {
-      if (!voxel_known) {  // the entry voxel: on the entry face, the other axes from the position
-        for (int k = 0; k < 3; ++k) {
-          if (k == entry_axis) {
-            c[k] = s[k] > 0 ? C[k] * 8 : C[k] * 8 + 7;
-          } else {
-            const int q = floorToInt(o[k] + d[k] * t);
-            c[k] = q < C[k] * 8 ? C[k] * 8 : (q > C[k] * 8 + 7 ? C[k] * 8 + 7 : q);
+    if (mode == kProbe) {
+      int dim;
+      leaf = cur.find(nanovdb::Coord(C[0] * 8, C[1] * 8, C[2] * 8), dim);
+      if (leaf) {
+        if (!voxel_known) {  // the entry voxel: on the entry face, the other axes from the position
+          for (int k = 0; k < 3; ++k) {
+            if (k == entry_axis) {
+              c[k] = s[k] > 0 ? C[k] * 8 : C[k] * 8 + 7;
+            } else {
+              const int q = floorToInt(o[k] + d[k] * t);
+              c[k] = q < C[k] * 8 ? C[k] * 8 : (q > C[k] * 8 + 7 ? C[k] * 8 + 7 : q);
+            }
           }
+          voxel_known = true;
+        }
+        lm = mm ? mm->leaf_neg + 8 * nodeIndex(leaf, mm->first_leaf) : nullptr;
+        wx = -1;
+        tm0 = crossAt(o, inv, 0, c[0] + (s[0] > 0 ? 1 : 0));
+        tm1 = crossAt(o, inv, 1, c[1] + (s[1] > 0 ? 1 : 0));
+        tm2 = crossAt(o, inv, 2, c[2] + (s[2] > 0 ? 1 : 0));
+        mode = kVoxel;
+      } else {
+        skip_first = false;
+        armed = true;
+        if (dim == 8) {  // leaf-sized cells of the current lower node: the cell DDA, one table or mask read per step
+          l0 = C[0] >> 4;
+          l1 = C[1] >> 4;
+          l2 = C[2] >> 4;
+          ld = (cur.lo_mask && mm->lower_dist) ? mm->lower_dist + 4096 * nodeIndex(cur.lo, mm->first_lower) : nullptr;
+          D = ld ? cellDist() : 1;  // the cell the ray is in holds no shell (find gave dim 8)
+          mode = kCell;
+        } else {
+          // a node-sized cell (empty or non-negative lower node, upper node, background): step over it
+          // to the neighbour across the face the ray leaves by, then restart the cell DDA there
+          const int bb[3] = {(C[0] * 8) & ~(dim - 1), (C[1] * 8) & ~(dim - 1), (C[2] * 8) & ~(dim - 1)};
+          const float te0 = crossAt(o, inv, 0, bb[0] + (s[0] > 0 ? dim : 0));
+          const float te1 = crossAt(o, inv, 1, bb[1] + (s[1] > 0 ? dim : 0));
+          const float te2 = crossAt(o, inv, 2, bb[2] + (s[2] > 0 ? dim : 0));
+          const int a = (te0 < te1 && te0 < te2) ? 0 : (te1 < te2 ? 1 : 2);
+          t = a == 0 ? te0 : (a == 1 ? te1 : te2);
+          if (!(t <= t1)) return false;
+          for (int k = 0; k < 3; ++k) {
+            if (k == a) {
+              c[k] = s[k] > 0 ? bb[k] + dim : bb[k] - 1;
+            } else {  // the entry voxel on the other axes, kept inside this cell's slab
+              const int q = floorToInt(o[k] + d[k] * t);
+              c[k] = q < bb[k] ? bb[k] : (q > bb[k] + dim - 1 ? bb[k] + dim - 1 : q);
+            }
+            C[k] = c[k] >> 3;
+            tc[k] = crossAt(o, inv, k, (C[k] + (s[k] > 0 ? 1 : 0)) * 8);
+          }
+          voxel_known = true;
+          continue;
         }
       }
-      // voxel DDA inside the leaf; tm = exit time of voxel (x, y, z) along each axis
-      int x = c[0], y = c[1], z = c[2];
-      const uint64_t* lm = mm ? mm->leaf_neg + 8 * nodeIndex(leaf, mm->first_leaf) : nullptr;
-      // the mask word of the x-slab the ray is in (bits (y, z) of x & 7): read again only when x
-      // changes, so a step along y or z is no memory access
-      int wx = -1;
-      uint64_t word = 0;
-      float tm0 = crossAt(o, inv, 0, x + (s[0] > 0 ? 1 : 0));
-      float tm1 = crossAt(o, inv, 1, y + (s[1] > 0 ? 1 : 0));
-      float tm2 = crossAt(o, inv, 2, z + (s[2] > 0 ? 1 : 0));
-      while (true) {
+    }
+    if (mode == kVoxel) {
+      int x = c[0], y = c[1], z = c[2];  // c again when the block is left
+      do {
         if (skip_first) {
           skip_first = false;
         } else {
@@ -592,46 +671,19 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
         }
         if (!(t <= t1)) return false;
         const int q = a == 0 ? x : (a == 1 ? y : z);
-        bool left = false;
         withAxis(a, [&](auto A) {
           if ((q >> 3) != C[A]) {
             C[A] = q >> 3;
             tc[A] = crossAt(o, inv, A, (C[A] + (s[A] > 0 ? 1 : 0)) * 8);
-            left = true;
+            mode = kProbe;  // voxel c is known: the leaf (or cell) there is looked up next
           }
         });
-        if (left) break;
-      }
+      } while (!Flat && mode == kVoxel);
       c[0] = x;
       c[1] = y;
       c[2] = z;
-      voxel_known = true;
-      continue;
-    }
-    skip_first = false;
-    armed = true;
-    if (dim == 8) {  // leaf-sized cells of the current lower node: the cell DDA, one mask test per step
-      const auto* lo = cur.lo;
-      const uint64_t* lo_mask = cur.lo_mask;
-      const int l0 = C[0] >> 4, l1 = C[1] >> 4, l2 = C[2] >> 4;  // the lower node (16^3 cells)
-      const uint8_t* ld = (lo_mask && mm->lower_dist) ? mm->lower_dist + 4096 * nodeIndex(lo, mm->first_lower) : nullptr;
-      // D: the Chebyshev distance of cell C from the nearest cell whose leaf may hold the shell (0:
-      // this one). With the distances (ld) it is read from the table; without them only 0 or 1 is
-      // known (the mask bit, else the leaf itself), so every step is one cell. From an empty cell at
-      // D >= 2 the cube of cells within D - 1 (clipped to the node) is empty too, so the ray goes to
-      // where it leaves that cube in one step. The cells it skips hold no candidate, as in the
-      // one-cell steps; the cell it enters is found on the exit axis exactly and on the others from
-      // the position there, kept inside the cube.
-      const int nb[3] = {l0 * 16, l1 * 16, l2 * 16};  // first cell of the node per axis
-      auto cellDist = [&]() -> int {
-        if (ld) return ld[((C[0] & 15) << 8) | ((C[1] & 15) << 4) | (C[2] & 15)];
-        const nanovdb::Coord q(C[0] * 8, C[1] * 8, C[2] * 8);
-        if (lo_mask) return maskBit(lo_mask, lo->CoordToOffset(q)) ? 0 : 1;
-        const auto* next = lo->probeChild(q);
-        return next && next->minimum() < 0.0f ? 0 : 1;
-      };
-      int D = ld ? cellDist() : 1;  // the cell the ray is in holds no shell (find gave dim 8)
-      while (true) {
+    } else {
+      do {
         int a;
         bool left = false;
         if (D <= 1) {
@@ -644,6 +696,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
             left = (C[A] >> 4) != (A == 0 ? l0 : (A == 1 ? l1 : l2));
           });
         } else {
+          const int nb[3] = {l0 * 16, l1 * 16, l2 * 16};  // first cell of the node per axis
           int lo_c[3], hi_c[3];
           float te[3];
           for (int k = 0; k < 3; ++k) {
@@ -666,33 +719,13 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
           left = (C[a] >> 4) != (a == 0 ? l0 : (a == 1 ? l1 : l2));
         }
         entry_axis = a;
-        if (left) break;  // left the lower node
-        D = cellDist();
-        if (D == 0) break;  // a leaf that may hold the shell
-      }
-      voxel_known = false;
-      continue;
+        if (!left) D = cellDist();
+        if (left || D == 0) {  // left the lower node, or a leaf that may hold the shell
+          voxel_known = false;
+          mode = kProbe;
+        }
+      } while (!Flat && mode == kCell);
     }
-    // a node-sized cell (empty or non-negative lower node, upper node, background): step over it
-    // to the neighbour across the face the ray leaves by, then restart the cell DDA there
-    const int bb[3] = {(C[0] * 8) & ~(dim - 1), (C[1] * 8) & ~(dim - 1), (C[2] * 8) & ~(dim - 1)};
-    const float te0 = crossAt(o, inv, 0, bb[0] + (s[0] > 0 ? dim : 0));
-    const float te1 = crossAt(o, inv, 1, bb[1] + (s[1] > 0 ? dim : 0));
-    const float te2 = crossAt(o, inv, 2, bb[2] + (s[2] > 0 ? dim : 0));
-    const int a = (te0 < te1 && te0 < te2) ? 0 : (te1 < te2 ? 1 : 2);
-    t = a == 0 ? te0 : (a == 1 ? te1 : te2);
-    if (!(t <= t1)) return false;
-    for (int k = 0; k < 3; ++k) {
-      if (k == a) {
-        c[k] = s[k] > 0 ? bb[k] + dim : bb[k] - 1;
-      } else {  // the entry voxel on the other axes, kept inside this cell's slab
-        const int q = floorToInt(o[k] + d[k] * t);
-        c[k] = q < bb[k] ? bb[k] : (q > bb[k] + dim - 1 ? bb[k] + dim - 1 : q);
-      }
-      C[k] = c[k] >> 3;
-      tc[k] = crossAt(o, inv, k, (C[k] + (s[k] > 0 ? 1 : 0)) * 8);
-    }
-    voxel_known = true;
   }
   return false;
 }
