@@ -9,3 +9,11 @@
 #define VDBLOC_HOSTDEV
 #define VDBLOC_INLINE inline
 #endif
+
+/// Unrolls the next loop in device code (short per-axis loops: their arrays then stay in registers
+/// instead of the stack); nothing on the host.
+#if defined(__CUDA_ARCH__)
+#define VDBLOC_UNROLL _Pragma("unroll")
+#else
+#define VDBLOC_UNROLL
+#endif

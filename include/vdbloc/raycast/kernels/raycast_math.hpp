@@ -67,6 +67,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void withAxis(int a, const F& f) {
 /// Clips the index-space ray o + t d (|d| = 1) to the box [lo, hi + 1]. Returns false if empty.
 VDBLOC_HOSTDEV VDBLOC_INLINE bool clipToBox(const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, const int* lo,
                                             const int* hi, float& t0, float& t1) {
+  VDBLOC_UNROLL
   for (int a = 0; a < 3; ++a) {
     const float l = float(lo[a]) - 1.0f, h = float(hi[a]) + 2.0f;  // one voxel margin for trilinear
     if (d[a] != 0.0f) {
@@ -100,6 +101,7 @@ struct IndexRay {
   bool moving[3];
   VDBLOC_HOSTDEV IndexRay() {}
   VDBLOC_HOSTDEV IndexRay(const nanovdb::Vec3f& o_, const nanovdb::Vec3f& d_) : o(o_), d(d_) {
+    VDBLOC_UNROLL
     for (int a = 0; a < 3; ++a) {
       moving[a] = d[a] != 0.0f;
       s[a] = d[a] < 0.0f ? -1 : 1;
@@ -135,6 +137,7 @@ struct RayCell {
     x[0] = i;
     x[1] = j;
     x[2] = k;
+    VDBLOC_UNROLL
     for (int a = 0; a < 3; ++a) {
       if (R.moving[a]) {
         lo[a] = R.cross(a, x[a] + (R.s[a] < 0 ? 1 : 0));
@@ -170,6 +173,7 @@ struct RayCell {
   /// phi (and its index-space gradient) on the ray at time t, from this cell's corners.
   VDBLOC_HOSTDEV VDBLOC_INLINE float phi(const IndexRay& R, float t, nanovdb::Vec3f* grad) const {
     float l[3];
+    VDBLOC_UNROLL
     for (int a = 0; a < 3; ++a) {
       const float u = R.o[a] + R.d[a] * t - float(x[a]);
       l[a] = u < 0.0f ? 0.0f : (u > 1.0f ? 1.0f : u);
@@ -467,6 +471,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::V
   const float t_first = t0;
   if (!clipToBox(o, d, P.bbox_min, P.bbox_max, t0, t1)) return false;
   S.R = IndexRay(o, d);
+  VDBLOC_UNROLL
   for (int a = 0; a < 3; ++a) S.inv[a] = S.R.moving[a] ? S.R.inv[a] : 1e30f;
   S.t0 = t0;
   S.t1 = t1;
@@ -520,6 +525,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
   // leaves that may hold the shell. tc[a] = time the ray leaves cell C across axis a.
   int C[3];
   float tc[3];
+  VDBLOC_UNROLL
   for (int a = 0; a < 3; ++a) {
     C[a] = c[a] >> 3;
     tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
@@ -570,6 +576,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
       leaf = cur.find(nanovdb::Coord(C[0] * 8, C[1] * 8, C[2] * 8), dim);
       if (leaf) {
         if (!voxel_known) {  // the entry voxel: on the entry face, the other axes from the position
+          VDBLOC_UNROLL
           for (int k = 0; k < 3; ++k) {
             if (k == entry_axis) {
               c[k] = s[k] > 0 ? C[k] * 8 : C[k] * 8 + 7;
@@ -606,6 +613,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
           const int a = (te0 < te1 && te0 < te2) ? 0 : (te1 < te2 ? 1 : 2);
           t = a == 0 ? te0 : (a == 1 ? te1 : te2);
           if (!(t <= t1)) return false;
+          VDBLOC_UNROLL
           for (int k = 0; k < 3; ++k) {
             if (k == a) {
               c[k] = s[k] > 0 ? bb[k] + dim : bb[k] - 1;
@@ -699,6 +707,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
           const int nb[3] = {l0 * 16, l1 * 16, l2 * 16};  // first cell of the node per axis
           int lo_c[3], hi_c[3];
           float te[3];
+          VDBLOC_UNROLL
           for (int k = 0; k < 3; ++k) {
             lo_c[k] = C[k] - (D - 1) < nb[k] ? nb[k] : C[k] - (D - 1);
             hi_c[k] = C[k] + (D - 1) > nb[k] + 15 ? nb[k] + 15 : C[k] + (D - 1);
@@ -707,6 +716,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
           a = (te[0] < te[1] && te[0] < te[2]) ? 0 : (te[1] < te[2] ? 1 : 2);
           t = a == 0 ? te[0] : (a == 1 ? te[1] : te[2]);
           if (!(t <= t1)) return false;
+          VDBLOC_UNROLL
           for (int k = 0; k < 3; ++k) {
             if (k == a) {
               C[k] = s[k] > 0 ? hi_c[k] + 1 : lo_c[k] - 1;
@@ -860,8 +870,10 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void sensorHit(const float* dir_s, const nanovdb::V
   const float ts = t / sl;
   out.hit = 1;
   out.range = t;
+  VDBLOC_UNROLL
   for (int a = 0; a < 3; ++a) out.p_sensor[a] = dir_s[a] * ts;
   const float dl = d.length();
+  VDBLOC_UNROLL
   for (int a = 0; a < 3; ++a) out.p_map[a] = o[a] + d[a] * (t / dl);
   out.n_map[0] = n[0];
   out.n_map[1] = n[1];
