@@ -173,15 +173,17 @@ __device__ __forceinline__ bool setupWaveRay(const WaveArgs& A, std::uint64_t i,
   return kern::setupRay(A.P, o, d, A.max_r, S, st);
 }
 
-/// Appends e to queue q (counter *n) for the lanes with push set: one atomic per warp.
-__device__ __forceinline__ void pushWave(bool push, const kern::ParkedRay& e, kern::ParkedRay* q, unsigned* n) {
-  const unsigned m = __ballot_sync(0xffffffffu, push);
+/// Appends e to queue q (counter *n) for the lanes with push set: one atomic per warp (lanes: the
+/// lanes that call it together, the whole warp unless the kernel is persistent).
+__device__ __forceinline__ void pushWave(bool push, const kern::ParkedRay& e, kern::ParkedRay* q, unsigned* n,
+                                         unsigned lanes = 0xffffffffu) {
+  const unsigned m = __ballot_sync(lanes, push);
   if (!m) return;
   const unsigned lane = threadIdx.x & 31u;
   const int leader = __ffs(m) - 1;
   unsigned base = 0;
   if (int(lane) == leader) base = atomicAdd(n, unsigned(__popc(m)));
-  base = __shfl_sync(0xffffffffu, base, leader);
+  base = __shfl_sync(lanes, base, leader);
   if (push) q[base + __popc(m & ((1u << lane) - 1u))] = e;
 }
 
@@ -201,14 +203,15 @@ __device__ __forceinline__ void storeEnd(const WaveArgs& A, const AccT& acc, std
 
 /// March pass: Fresh = every ray from its origin (count of them), else the parked rays of in
 /// (they step past their resolved candidate). A candidate parks the ray in out; a miss is stored.
-template <bool Fresh, int MinBlocks>
-__global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveMarchKernel(WaveArgs A, std::uint64_t count,
-                                                                const kern::ParkedRay* in, kern::ParkedRay* out,
-                                                                unsigned* n_out) {
-  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+/// One ray per thread, or (next non-null: VDBLOC_CUDA_RAYCAST wfetch=1) persistent threads whose
+/// lanes take the next rays from the counter *next as they finish theirs, as the fused kernel's do
+/// (a lane whose ray ends early does not idle until the longest march of its warp is done).
+template <bool Fresh>
+__device__ __forceinline__ void marchWaveRay(const WaveArgs& A, bool valid, std::uint64_t j, const kern::ParkedRay* in,
+                                             kern::ParkedRay* out, unsigned* n_out, unsigned lanes) {
   bool park = false;
   kern::ParkedRay e;
-  if (j < count) {
+  if (valid) {
     const std::uint64_t i = Fresh ? j : std::uint64_t(in[j].ray);
     float ds[3];
     nanovdb::Vec3f o, d;
@@ -222,7 +225,30 @@ __global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveMarchKernel(WaveA
     }
     if (!park) storeRay(A.o, i, kern::RayOut());
   }
-  pushWave(park, e, out, n_out);
+  pushWave(park, e, out, n_out, lanes);
+}
+
+template <bool Fresh, int MinBlocks>
+__global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveMarchKernel(WaveArgs A, std::uint64_t count,
+                                                                const kern::ParkedRay* in, kern::ParkedRay* out,
+                                                                unsigned* n_out, unsigned long long* next) {
+  if (!next) {
+    const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+    marchWaveRay<Fresh>(A, j < count, j, in, out, n_out, 0xffffffffu);
+    return;
+  }
+  const unsigned lane = threadIdx.x & 31u;
+  while (true) {
+    const unsigned m = __activemask();
+    const int leader = __ffs(m) - 1;
+    unsigned long long base = 0;
+    if (int(lane) == leader) base = atomicAdd(next, (unsigned long long)__popc(m));
+    base = __shfl_sync(m, base, leader);
+    const std::uint64_t j = base + __popc(m & ((1u << lane) - 1u));
+    const unsigned busy = __ballot_sync(m, j < count);  // the lanes that go on (they push together)
+    if (j >= count) break;
+    marchWaveRay<Fresh>(A, true, j, in, out, n_out, busy);
+  }
 }
 
 /// Refinement pass over the parked candidates of in: a surface is stored (a hit inside the range
@@ -311,6 +337,7 @@ struct Tuning {
   bool clock = false;      ///< clock=1: the fused persistent kernel times every ray and thread (stderr summary)
   bool dist = true;        ///< dist=0: the march without the cell distances (kern::MarchMasks::lower_dist)
   bool ileaf = true;       ///< ileaf=0: map points by the index grid's accessor (not MarchMasks::index_first_leaf)
+  bool wfetch = false;     ///< wfetch=1: wavefront march passes with persistent threads (lanes fetch rays)
 };
 Tuning readTuning() {
   Tuning t;
@@ -339,6 +366,7 @@ Tuning readTuning() {
   flag("clock=", t.clock);
   flag("dist=", t.dist);
   flag("ileaf=", t.ileaf);
+  flag("wfetch=", t.wfetch);
   t.tail = tail;
   bool found = false;
   for (std::size_t k = 0; k < kNumShapes; ++k)
@@ -454,7 +482,16 @@ public:
     // march passes: registers unbounded (80-86 on sm_90: 6 blocks per SM) or capped for 8 blocks (march_blocks=8)
     const auto march_fresh = tuning_.march_blocks == 8 ? waveMarchKernel<true, 8> : waveMarchKernel<true, 1>;
     const auto march_again = tuning_.march_blocks == 8 ? waveMarchKernel<false, 8> : waveMarchKernel<false, 1>;
-    march_fresh<<<blocks(n), kWaveThreads>>>(A, n, nullptr, to_refine, cnt);
+    // wfetch=1: as many blocks as are resident at once, the lanes taking rays from next_
+    auto marchBlocks = [&](decltype(march_fresh) fn, std::uint64_t k) -> unsigned {
+      if (!tuning_.wfetch) return blocks(k);
+      int per_sm = 0;
+      check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, fn, kWaveThreads, 0), "occupancy");
+      check(cudaMemsetAsync(next_.ptr, 0, sizeof(unsigned long long)), "cudaMemset");
+      return unsigned(std::min<std::uint64_t>(blocks(k), std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_)));
+    };
+    unsigned long long* next = tuning_.wfetch ? next_.as<unsigned long long>() : nullptr;
+    march_fresh<<<marchBlocks(march_fresh, n), kWaveThreads>>>(A, n, nullptr, to_refine, cnt, next);
     check(cudaGetLastError(), "waveMarchKernel launch");
     mark("march");
     for (int round = 0;; ++round) {
@@ -476,7 +513,7 @@ public:
         break;
       }
       check(cudaMemsetAsync(cnt, 0, sizeof(unsigned)), "cudaMemset");
-      march_again<<<blocks(nm), kWaveThreads>>>(A, nm, to_march, to_refine, cnt);
+      march_again<<<marchBlocks(march_again, nm), kWaveThreads>>>(A, nm, to_march, to_refine, cnt, next);
       check(cudaGetLastError(), "waveMarchKernel launch");
       mark("march");
     }

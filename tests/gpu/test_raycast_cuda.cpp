@@ -84,7 +84,7 @@ TEST(RaycastCuda, ResidentDirectionTableFollowsTheCalls) {
 
 // The wavefront cast (march and refinement as separate passes; the default from 2^22 rays up,
 // VDBLOC_CUDA_RAYCAST=wave=1 forces it) and the fused kernel (wave=0) run the same per-ray
-// functions in the same order: the same hits.
+// functions in the same order: the same hits (also with the persistent march passes, wfetch=1).
 // Both are compiled by nvcc, but inlined into different kernels, so a contraction into FMAs may
 // differ between them; the tolerance is for that and far below the CPU parity's.
 TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
@@ -94,10 +94,12 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
   const char* old = std::getenv("VDBLOC_CUDA_RAYCAST");
   const std::string saved = old ? old : "";
   for (const LevelSetMap* m : maps) {
-    for (bool refine : {true, false}) {
+    for (int variant = 0; variant < 3; ++variant) {
+      const bool refine = variant != 1;
       RaycastSettings rs;
       rs.refine = refine;
-      ::setenv("VDBLOC_CUDA_RAYCAST", "wave=1,tail=0", 1);  // tail=0: every round as passes
+      // tail=0: every round as passes; wfetch=1: march passes with persistent threads
+      ::setenv("VDBLOC_CUDA_RAYCAST", variant == 2 ? "wave=1,tail=0,wfetch=1" : "wave=1,tail=0", 1);
       VirtualScanner wave(*m, SensorModel::preset("os0-128"), Backend::Cuda, rs);
       ::setenv("VDBLOC_CUDA_RAYCAST", "wave=0", 1);
       VirtualScanner fused(*m, SensorModel::preset("os0-128"), Backend::Cuda, rs);
@@ -117,8 +119,8 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
         out += std::abs(a.range_m[i] - b.range_m[i]) > 1e-5f || (a.normal_map[i] - b.normal_map[i]).norm() > 1e-4f;
         mp += a.map_point[i] != b.map_point[i];
       }
-      std::printf("%s refine=%d: %zu rays, %zu hits, %zu flag diffs, %zu range/normal diffs, %zu map-point diffs\n",
-                  m->info().source.c_str(), int(refine), a.size(), hits, flag, out, mp);
+      std::printf("%s refine=%d%s: %zu rays, %zu hits, %zu flag diffs, %zu range/normal diffs, %zu map-point diffs\n",
+                  m->info().source.c_str(), int(refine), variant == 2 ? " wfetch=1" : "", a.size(), hits, flag, out, mp);
       EXPECT_GT(hits, a.size() / 10);
       EXPECT_LE(double(flag), 1e-4 * double(a.size()));
       EXPECT_LE(double(out + mp), 1e-4 * double(hits));
