@@ -479,7 +479,8 @@ public:
     };
     mark("start");
     check(cudaMemsetAsync(cnt, 0, 2 * sizeof(unsigned)), "cudaMemset");
-    // march passes: registers unbounded (80-86 on sm_90: 6 blocks per SM) or capped for 8 blocks (march_blocks=8)
+    // march passes: registers unbounded (89-92 on sm_90 since the flat march: 5 blocks per SM) or capped for 8
+    // blocks (march_blocks=8)
     const auto march_fresh = tuning_.march_blocks == 8 ? waveMarchKernel<true, 8> : waveMarchKernel<true, 1>;
     const auto march_again = tuning_.march_blocks == 8 ? waveMarchKernel<false, 8> : waveMarchKernel<false, 1>;
     // wfetch=1: as many blocks as are resident at once, the lanes taking rays from next_
