@@ -77,6 +77,20 @@ __device__ __forceinline__ void countHits(const KernelOut& o, bool hit) {
   if ((threadIdx.x & 31) == 0 && m) atomicAdd(o.hits, (unsigned long long)__popc(m));
 }
 
+/// Persistent threads: the lanes that are free together take consecutive rays from the counter
+/// *next with one atomic. Returns this lane's ray (past the end when none is left); *lanes: the
+/// lanes that took part.
+__device__ __forceinline__ std::uint64_t nextRay(unsigned long long* next, unsigned* lanes = nullptr) {
+  const unsigned lane = threadIdx.x & 31u;
+  const unsigned m = __activemask();
+  const int leader = __ffs(m) - 1;
+  unsigned long long base = 0;
+  if (int(lane) == leader) base = atomicAdd(next, (unsigned long long)__popc(m));
+  base = __shfl_sync(m, base, leader);
+  if (lanes) *lanes = m;
+  return base + __popc(m & ((1u << lane) - 1u));
+}
+
 /// One ray (flat index i over poses x rays); returns 1 on a hit.
 template <int Mode>
 __device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid,
@@ -109,17 +123,10 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
     countHits(o, hits != 0);
     return;
   }
-  // persistent: the lanes that are free together take consecutive rays with one atomic
-  const unsigned lane = threadIdx.x & 31u;
   unsigned long long t_start = 0;
   if (o.lane_ns) asm volatile("mov.u64 %0, %%globaltimer;" : "=l"(t_start));
   while (true) {
-    const unsigned m = __activemask();
-    const int leader = __ffs(m) - 1;
-    unsigned long long base = 0;
-    if (int(lane) == leader) base = atomicAdd(next, (unsigned long long)__popc(m));
-    base = __shfl_sync(m, base, leader);
-    const std::uint64_t i = base + __popc(m & ((1u << lane) - 1u));
+    const std::uint64_t i = nextRay(next);
     if (i >= n_total) break;
     const long long c0 = o.ray_clk ? clock64() : 0;
     hits += castOne<Mode>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
@@ -237,15 +244,10 @@ __global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveMarchKernel(WaveA
     marchWaveRay<Fresh>(A, j < count, j, in, out, n_out, 0xffffffffu);
     return;
   }
-  const unsigned lane = threadIdx.x & 31u;
   while (true) {
-    const unsigned m = __activemask();
-    const int leader = __ffs(m) - 1;
-    unsigned long long base = 0;
-    if (int(lane) == leader) base = atomicAdd(next, (unsigned long long)__popc(m));
-    base = __shfl_sync(m, base, leader);
-    const std::uint64_t j = base + __popc(m & ((1u << lane) - 1u));
-    const unsigned busy = __ballot_sync(m, j < count);  // the lanes that go on (they push together)
+    unsigned lanes;
+    const std::uint64_t j = nextRay(next, &lanes);
+    const unsigned busy = __ballot_sync(lanes, j < count);  // the lanes that go on (they push together)
     if (j >= count) break;
     marchWaveRay<Fresh>(A, true, j, in, out, n_out, busy);
   }
