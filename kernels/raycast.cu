@@ -210,7 +210,7 @@ __device__ __forceinline__ void storeEnd(const WaveArgs& A, const AccT& acc, std
 
 /// March pass: Fresh = every ray from its origin (count of them), else the parked rays of in
 /// (they step past their resolved candidate). A candidate parks the ray in out; a miss is stored.
-/// One ray per thread, or (next non-null: VDBLOC_CUDA_RAYCAST wfetch=1) persistent threads whose
+/// One ray per thread, or (Persistent: VDBLOC_CUDA_RAYCAST wfetch=1) persistent threads whose
 /// lanes take the next rays from the counter *next as they finish theirs, as the fused kernel's do
 /// (a lane whose ray ends early does not idle until the longest march of its warp is done).
 template <bool Fresh>
@@ -235,11 +235,11 @@ __device__ __forceinline__ void marchWaveRay(const WaveArgs& A, bool valid, std:
   pushWave(park, e, out, n_out, lanes);
 }
 
-template <bool Fresh, int MinBlocks>
+template <bool Fresh, int MinBlocks, bool Persistent>
 __global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveMarchKernel(WaveArgs A, std::uint64_t count,
                                                                 const kern::ParkedRay* in, kern::ParkedRay* out,
                                                                 unsigned* n_out, unsigned long long* next) {
-  if (!next) {
+  if (!Persistent) {  // an instance of its own: the persistent loop would cost it registers
     const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
     marchWaveRay<Fresh>(A, j < count, j, in, out, n_out, 0xffffffffu);
     return;
@@ -483,8 +483,11 @@ public:
     check(cudaMemsetAsync(cnt, 0, 2 * sizeof(unsigned)), "cudaMemset");
     // march passes: registers unbounded (89-92 on sm_90 since the flat march: 5 blocks per SM) or capped for 8
     // blocks (march_blocks=8)
-    const auto march_fresh = tuning_.march_blocks == 8 ? waveMarchKernel<true, 8> : waveMarchKernel<true, 1>;
-    const auto march_again = tuning_.march_blocks == 8 ? waveMarchKernel<false, 8> : waveMarchKernel<false, 1>;
+    const bool mb8 = tuning_.march_blocks == 8, pm = tuning_.wfetch;
+    const auto march_fresh = mb8 ? (pm ? waveMarchKernel<true, 8, true> : waveMarchKernel<true, 8, false>)
+                                 : (pm ? waveMarchKernel<true, 1, true> : waveMarchKernel<true, 1, false>);
+    const auto march_again = mb8 ? (pm ? waveMarchKernel<false, 8, true> : waveMarchKernel<false, 8, false>)
+                                 : (pm ? waveMarchKernel<false, 1, true> : waveMarchKernel<false, 1, false>);
     // wfetch=1: as many blocks as are resident at once, the lanes taking rays from next_
     auto marchBlocks = [&](decltype(march_fresh) fn, std::uint64_t k) -> unsigned {
       if (!tuning_.wfetch) return blocks(k);
