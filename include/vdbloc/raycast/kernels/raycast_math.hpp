@@ -489,8 +489,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::V
 
 /// The march's loop structure (the steps and their order are the same either way): on a GPU one
 /// step per iteration of a single loop, whatever the level, so the lanes of a warp at different
-/// levels step together; on the CPU a level's steps run in a loop of their own (fewer mispredicted
-/// level switches: ~6 % faster on hdl_map).
+/// levels step together; on the CPU a level's steps run in a loop of their own (one thread over
+/// hdl_map OS0-128 x 4 took ~6 % longer with the single loop).
 #if defined(__CUDA_ARCH__)
 constexpr bool kFlatMarch = true;
 #else
