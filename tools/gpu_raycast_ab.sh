@@ -23,7 +23,7 @@ B() {  # B SECONDS FILTER: one benchmark group, lines of results only
 }
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv
 echo "== CUDA tests"
-timeout 90 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|^\[==========\]' | head -30
+timeout 60 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|^\[==========\]' | head -30
 R='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/(refined|naive)|BM_Submap/.*cuda'
 B 45 "$R"
 [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 45 "$R"
@@ -44,5 +44,5 @@ echo "== Vulkan raycast tests"
 timeout 60 "$BIN/vdbloc_tests" --gtest_filter='RaycastVulkan.*' 2>&1 | grep -E '^\[  (FAILED|PASSED) |^\[==========\]' | head -5
 B 60 'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined'
 echo "== balm (map built from 9 balm_seq scans, its first 64 poses)"
-VDBLOC_BENCH_MAPS=balm B 90 'BM_Raycast/balm/(os0-128|vlp16)/poses:(1|64)/(cuda|vulkan)/(refined|naive)|BM_Submap/balm.*cuda'
+VDBLOC_BENCH_MAPS=balm B 70 'BM_Raycast/balm/(os0-128|vlp16)/poses:(1|64)/(cuda|vulkan)/(refined|naive)|BM_Submap/balm.*cuda'
 date
