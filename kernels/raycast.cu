@@ -395,7 +395,7 @@ public:
     if (tuning_.masks) {
       // the march masks (host/raycast/virtual_scanner.cpp), with node pointers rebased to the device grid
       MarchMaskStore ms;
-      buildMarchMasks(grid, ms, tuning_.ileaf ? igrid : nullptr);
+      buildMarchMasks(grid, ms, tuning_.ileaf ? igrid : nullptr, tuning_.dist);
       if (ms.masks.leaf_neg) {
         leaf_neg_.alloc(ms.leaf_neg.size() * 8);
         lower_neg_.alloc(ms.lower_neg.size() * 8);

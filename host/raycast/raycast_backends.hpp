@@ -48,8 +48,10 @@ struct MarchMaskStore {
   kern::MarchMasks masks;
 };
 /// index_grid (optional, an Int32Grid): sets masks.index_first_leaf when its leaves are the float
-/// grid's (same count and origins in the same order).
-void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid = nullptr);
+/// grid's (same count and origins in the same order). distances = false leaves lower_dist empty and
+/// masks.lower_dist null (a march that does not use them: the GLSL twin, CUDA with dist=0).
+void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid = nullptr,
+                     bool distances = true);
 
 /// The direction table a device holds: a host copy and the owner's key (RayBatch::dirs_key).
 struct ResidentDirections {

@@ -28,13 +28,13 @@ constexpr std::size_t kMaxRaysPerCall = std::size_t(1) << 31;
 }  // namespace
 
 namespace detail {
-void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid) {
+void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid, bool distances) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(float_grid);
   const auto& tree = grid->tree();
   const std::size_t n_leaf = tree.nodeCount(0), n_lower = tree.nodeCount(1);
   out.leaf_neg.assign(8 * n_leaf, 0);
   out.lower_neg.assign(64 * n_lower, 0);
-  out.lower_dist.assign(4096 * n_lower, 255);
+  out.lower_dist.assign(distances ? 4096 * n_lower : 0, 255);
   out.masks = kern::MarchMasks();
   if (n_leaf == 0 || n_lower == 0) return;
   const auto* leaf0 = tree.getFirstLeaf();
@@ -63,7 +63,7 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
         cur[r] = std::uint16_t(w[r >> 2] >> ((r & 3) * 16));
         any = any || cur[r] != 0;
       }
-      if (!any) continue;
+      if (!any || !distances) continue;
       std::uint8_t* dist = &out.lower_dist[4096 * l];
       std::uint16_t seen[256] = {};
       for (int k = 0; k < 16; ++k) {
@@ -88,7 +88,7 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
   });
   out.masks.leaf_neg = out.leaf_neg.data();
   out.masks.lower_neg = out.lower_neg.data();
-  out.masks.lower_dist = out.lower_dist.data();
+  out.masks.lower_dist = distances ? out.lower_dist.data() : nullptr;
   out.masks.first_leaf = leaf0;
   out.masks.first_lower = lower0;
   if (index_grid) {  // the index grid's leaves at the float grid's positions: same count, same origins

@@ -78,7 +78,7 @@ public:
     const char* e = std::getenv("VDBLOC_VK_RAYCAST_MASKS");
     if (e && std::string(e) == "0") return;
     MarchMaskStore ms;
-    buildMarchMasks(grid, ms);
+    buildMarchMasks(grid, ms, nullptr, false);  // the GLSL march has no cell distances
     if (!ms.masks.leaf_neg) return;
     const std::size_t lw = ms.leaf_neg.size() * 8, bytes = lw + ms.lower_neg.size() * 8;
     if (bytes > range || bytes / 4 >= (std::size_t(1) << 32)) return;
