@@ -347,6 +347,31 @@ VDBLOC_HOSTDEV VDBLOC_INLINE float crossAt(const nanovdb::Vec3f& o, const float*
   return (float(b) - o[a]) * inv[a];
 }
 
+/// The step of the march out of the box of voxels [lo, hi] (inclusive per axis) the ray is in:
+/// false when it leaves after t1; else t = the exit time, a = the exit axis (HDDA's tie order) and c
+/// = the voxel it enters, exact on the exit axis and from the position on the others (kept inside
+/// the box's slab). Node-sized steps and the cell DDA's cube jumps are such steps.
+VDBLOC_HOSTDEV VDBLOC_INLINE bool leaveBox(const nanovdb::Vec3f& o, const nanovdb::Vec3f& d, const float* inv,
+                                           const int* s, const int* lo, const int* hi, float t1, float& t, int& a,
+                                           int* c) {
+  float te[3];
+  VDBLOC_UNROLL
+  for (int k = 0; k < 3; ++k) te[k] = crossAt(o, inv, k, s[k] > 0 ? hi[k] + 1 : lo[k]);
+  a = (te[0] < te[1] && te[0] < te[2]) ? 0 : (te[1] < te[2] ? 1 : 2);
+  t = a == 0 ? te[0] : (a == 1 ? te[1] : te[2]);
+  if (!(t <= t1)) return false;
+  VDBLOC_UNROLL
+  for (int k = 0; k < 3; ++k) {
+    if (k == a) {
+      c[k] = s[k] > 0 ? hi[k] + 1 : lo[k] - 1;
+    } else {
+      const int q = floorToInt(o[k] + d[k] * t);
+      c[k] = q < lo[k] ? lo[k] : (q > hi[k] ? hi[k] : q);
+    }
+  }
+  return true;
+}
+
 /// Optional bit masks over the float grid that let the march test voxels and leaves without
 /// reading leaf headers or voxel values (the march is memory-bound on large maps: those reads were
 /// ~45 % of its time on balm). Built by the host (host/raycast/virtual_scanner.cpp, CPU backend);
@@ -607,20 +632,11 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
           // a node-sized cell (empty or non-negative lower node, upper node, background): step over it
           // to the neighbour across the face the ray leaves by, then restart the cell DDA there
           const int bb[3] = {(C[0] * 8) & ~(dim - 1), (C[1] * 8) & ~(dim - 1), (C[2] * 8) & ~(dim - 1)};
-          const float te0 = crossAt(o, inv, 0, bb[0] + (s[0] > 0 ? dim : 0));
-          const float te1 = crossAt(o, inv, 1, bb[1] + (s[1] > 0 ? dim : 0));
-          const float te2 = crossAt(o, inv, 2, bb[2] + (s[2] > 0 ? dim : 0));
-          const int a = (te0 < te1 && te0 < te2) ? 0 : (te1 < te2 ? 1 : 2);
-          t = a == 0 ? te0 : (a == 1 ? te1 : te2);
-          if (!(t <= t1)) return false;
+          const int be[3] = {bb[0] + dim - 1, bb[1] + dim - 1, bb[2] + dim - 1};
+          int a;
+          if (!leaveBox(o, d, inv, s, bb, be, t1, t, a, c)) return false;
           VDBLOC_UNROLL
           for (int k = 0; k < 3; ++k) {
-            if (k == a) {
-              c[k] = s[k] > 0 ? bb[k] + dim : bb[k] - 1;
-            } else {  // the entry voxel on the other axes, kept inside this cell's slab
-              const int q = floorToInt(o[k] + d[k] * t);
-              c[k] = q < bb[k] ? bb[k] : (q > bb[k] + dim - 1 ? bb[k] + dim - 1 : q);
-            }
             C[k] = c[k] >> 3;
             tc[k] = crossAt(o, inv, k, (C[k] + (s[k] > 0 ? 1 : 0)) * 8);
           }
@@ -705,25 +721,17 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
           });
         } else {
           const int nb[3] = {l0 * 16, l1 * 16, l2 * 16};  // first cell of the node per axis
-          int lo_c[3], hi_c[3];
-          float te[3];
+          int lo_v[3], hi_v[3];  // the empty cube of cells within D - 1, clipped to the node, in voxels
           VDBLOC_UNROLL
           for (int k = 0; k < 3; ++k) {
-            lo_c[k] = C[k] - (D - 1) < nb[k] ? nb[k] : C[k] - (D - 1);
-            hi_c[k] = C[k] + (D - 1) > nb[k] + 15 ? nb[k] + 15 : C[k] + (D - 1);
-            te[k] = crossAt(o, inv, k, s[k] > 0 ? (hi_c[k] + 1) * 8 : lo_c[k] * 8);
+            lo_v[k] = (C[k] - (D - 1) < nb[k] ? nb[k] : C[k] - (D - 1)) * 8;
+            hi_v[k] = (C[k] + (D - 1) > nb[k] + 15 ? nb[k] + 15 : C[k] + (D - 1)) * 8 + 7;
           }
-          a = (te[0] < te[1] && te[0] < te[2]) ? 0 : (te[1] < te[2] ? 1 : 2);
-          t = a == 0 ? te[0] : (a == 1 ? te[1] : te[2]);
-          if (!(t <= t1)) return false;
+          // c: the voxel entered (not kept: voxel_known stays false, the probe finds it again)
+          if (!leaveBox(o, d, inv, s, lo_v, hi_v, t1, t, a, c)) return false;
           VDBLOC_UNROLL
           for (int k = 0; k < 3; ++k) {
-            if (k == a) {
-              C[k] = s[k] > 0 ? hi_c[k] + 1 : lo_c[k] - 1;
-            } else {
-              const int q = floorToInt(o[k] + d[k] * t) >> 3;
-              C[k] = q < lo_c[k] ? lo_c[k] : (q > hi_c[k] ? hi_c[k] : q);
-            }
+            C[k] = c[k] >> 3;
             tc[k] = crossAt(o, inv, k, (C[k] + (s[k] > 0 ? 1 : 0)) * 8);
           }
           left = (C[a] >> 4) != (a == 0 ? l0 : (a == 1 ? l1 : l2));
