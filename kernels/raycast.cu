@@ -405,7 +405,7 @@ public:
         char* db = grid_.as<char>();
         mm_.leaf_neg = leaf_neg_.as<const std::uint64_t>();
         mm_.lower_neg = lower_neg_.as<const std::uint64_t>();
-        if (tuning_.dist && !ms.lower_dist.empty()) {
+        if (ms.masks.lower_dist) {  // built only with dist=1
           lower_dist_.alloc(ms.lower_dist.size());
           check(cudaMemcpy(lower_dist_.ptr, ms.lower_dist.data(), ms.lower_dist.size(), cudaMemcpyHostToDevice),
                 "upload masks");

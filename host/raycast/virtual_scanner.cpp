@@ -55,6 +55,7 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
         const auto* leaf = lower.probeChild(lower.offsetToGlobalCoord(n));
         if (leaf && leaf->minimum() < 0.0f) w[n >> 6] |= std::uint64_t(1) << (n & 63);
       }
+      if (!distances) continue;
       // Chebyshev distance (in leaf cells) to the nearest slot with the bit set, by repeated
       // 3x3x3 dilation of the slot bits: rows of 16 slots along z (slot n = x << 8 | y << 4 | z)
       std::uint16_t cur[256], grown[256], tmp[256];
@@ -63,7 +64,7 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
         cur[r] = std::uint16_t(w[r >> 2] >> ((r & 3) * 16));
         any = any || cur[r] != 0;
       }
-      if (!any || !distances) continue;
+      if (!any) continue;
       std::uint8_t* dist = &out.lower_dist[4096 * l];
       std::uint16_t seen[256] = {};
       for (int k = 0; k < 16; ++k) {
@@ -88,7 +89,7 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
   });
   out.masks.leaf_neg = out.leaf_neg.data();
   out.masks.lower_neg = out.lower_neg.data();
-  out.masks.lower_dist = distances ? out.lower_dist.data() : nullptr;
+  out.masks.lower_dist = out.lower_dist.empty() ? nullptr : out.lower_dist.data();
   out.masks.first_leaf = leaf0;
   out.masks.first_lower = lower0;
   if (index_grid) {  // the index grid's leaves at the float grid's positions: same count, same origins
