@@ -591,6 +591,13 @@ __global__ void __launch_bounds__(kFallbackBlock) knnFallbackKernel(const float4
 
 // ---- host side -------------------------------------------------------------------------------
 
+/// Unit vectors as float4 (w = 0), the device layout of normals.
+std::vector<Eigen::Vector4f> packNormals(const std::vector<Eigen::Vector3d>& n) {
+  std::vector<Eigen::Vector4f> o(n.size());
+  for (std::size_t i = 0; i < n.size(); ++i) o[i] << n[i].cast<float>(), 0.f;
+  return o;
+}
+
 std::vector<float> packCovs(const std::vector<Eigen::Matrix3d>& c) {
   std::vector<float> o(6 * c.size());
   for (std::size_t i = 0; i < c.size(); ++i) {
@@ -894,9 +901,7 @@ private:
             for (int q = 0; q < 3; ++q) id[9 * g + 3 * r + q] = L.icov[g](r, q);
         c.means.upload(md, stream_);
         c.icov.upload(id, stream_);
-        std::vector<Eigen::Vector4f> nn(L.normal.size());
-        for (std::size_t i = 0; i < nn.size(); ++i) nn[i] << L.normal[i].cast<float>(), 0.f;
-        c.normals.upload(nn, stream_);
+        c.normals.upload(packNormals(L.normal), stream_);
         c.keys.upload(L.cell_table.keys, stream_);
         c.vals.upload(L.cell_table.values, stream_);
         c.start.upload(L.cell_start, stream_);
@@ -917,9 +922,7 @@ private:
       tgt_.upload(*d.points, stream_);
       buildGrid(d.max_correspondence_distance_m);
       if (d.normals) {
-        std::vector<Eigen::Vector4f> nn(d.normals->size());
-        for (std::size_t i = 0; i < nn.size(); ++i) nn[i] << (*d.normals)[i].cast<float>(), 0.f;
-        tgt_normal_.upload(nn, stream_);
+        tgt_normal_.upload(packNormals(*d.normals), stream_);
         has_normals_ = true;
       }
       if (d.covs) {
