@@ -542,6 +542,78 @@ void expectFlatMarchMatchesNested(const LevelSetMap& m, const SensorModel& s, co
 }
 }  // namespace
 
+// A march in slices (kern::marchSlice: at most N loop iterations per call, paused and resumed from
+// the state it leaves, as the CUDA sliced kernel runs it) visits the same candidates as the whole
+// march: every candidate of every ray, for slices of 1, 2 and 7 iterations, flat and nested, with a
+// fresh tree cursor at every resume (the pause must keep all the march needs), with the masks and
+// cell distances, the masks alone, and reading the grid.
+namespace {
+void expectSlicedMarchMatchesWhole(const LevelSetMap& m, const SensorModel& s, const Pose3& T, std::size_t ray_step) {
+  const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
+  detail::MarchMaskStore store;
+  detail::buildMarchMasks(m.gridData(), store);
+  kern::MarchMasks no_dist = store.masks;
+  no_dist.lower_dist = nullptr;
+  const kern::CastParams p = detail::castParamsOf(m);
+  const kern::Rigid3f R = toRigid3f(T);
+  auto acc = grid->getAccessor();
+  using AccT = decltype(acc);
+  const auto& dirs = s.directions();
+  const kern::MarchMasks* variants[] = {&store.masks, &no_dist, nullptr};
+  struct Slicing {
+    int steps;
+    bool flat;
+  };
+  const Slicing slicings[] = {{1, true}, {2, true}, {7, true}, {1, false}};
+  for (const kern::MarchMasks* mm : variants) {
+    for (const Slicing& sl : slicings) {
+      std::size_t candidates = 0, pauses = 0, differ = 0;
+      for (std::size_t i = 0; i < dirs.size(); i += ray_step) {
+        const float dir[3] = {dirs[i].x(), dirs[i].y(), dirs[i].z()};
+        nanovdb::Vec3f o, d;
+        kern::sensorRay(R, dir, o, d);
+        kern::RaySetup S;
+        kern::MarchState a, b;
+        if (!kern::setupRay(p, o, d, s.max_range_m, S, a)) continue;
+        b = a;
+        kern::MarchCursor<AccT> ca(&acc.root(), mm);
+        for (int k = 0; k < 100000; ++k) {
+          const bool ra = kern::marchRay<AccT, false>(acc, S, a, ca);
+          int rb;
+          do {
+            kern::MarchCursor<AccT> cb(&acc.root(), mm);
+            rb = sl.flat ? kern::marchSlice<AccT, true>(acc, S, b, cb, sl.steps)
+                         : kern::marchSlice<AccT, false>(acc, S, b, cb, sl.steps);
+            pauses += rb == kern::kMarchPaused ? 1 : 0;
+          } while (rb == kern::kMarchPaused);
+          const bool same = ra == (rb == kern::kMarchCandidate) &&
+                            (!ra || (a.c[0] == b.c[0] && a.c[1] == b.c[1] && a.c[2] == b.c[2] && a.t == b.t &&
+                                     a.armed == b.armed && b.entry == -1));
+          if (!same && differ++ < 5)
+            ADD_FAILURE() << "ray " << i << ", candidate " << k << ", slices of " << sl.steps
+                          << (sl.flat ? " (flat)" : " (nested)") << ": the sliced march differs";
+          if (!ra || !same) break;
+          ++candidates;
+          a.resume = b.resume = 1;  // step past the candidate, as after a brush
+        }
+      }
+      EXPECT_EQ(differ, 0u);
+      EXPECT_GT(candidates, dirs.size() / ray_step / 4) << (mm ? "masks" : "grid reads");
+      EXPECT_GT(pauses, dirs.size() / ray_step / 4) << "slices of " << sl.steps << ": the march should pause";
+    }
+  }
+}
+}  // namespace
+
+TEST(RaycastCpu, SlicedMarchMatchesWholeMarchOnTheSphere) {
+  expectSlicedMarchMatchesWhole(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1), 1);
+}
+
+TEST(RaycastCpu, SlicedMarchMatchesWholeMarchOnTheRealMap) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  expectSlicedMarchMatchesWhole(test::hdlTestMap(), SensorModel::preset("os0-128"), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), 7);
+}
+
 TEST(RaycastCpu, FlatMarchMatchesNestedMarchOnTheSphere) {
   expectFlatMarchMatchesNested(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1));
 }
