@@ -8,6 +8,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <iostream>
 #include <random>
@@ -57,7 +59,25 @@ void setup(CLI::App& app) {
   cmd->callback([a] {
     using namespace vdbloc;
     using Clock = std::chrono::steady_clock;
+    // Options are checked before any scan is read: a bad one must not cost the map build.
+    if (a->trials < 1) throw InvalidInput("balm-eval: --trials must be >= 1, got " + std::to_string(a->trials));
+    if (!(a->success_m >= 0) || !std::isfinite(a->success_m) || !(a->success_deg >= 0) || !std::isfinite(a->success_deg))
+      throw InvalidInput("balm-eval: --success-m and --success-deg must be finite and >= 0");
+    std::vector<std::pair<double, double>> offsets;
+    for (const auto& lv : a->offsets) {
+      const auto c = lv.find(':');
+      const std::string ms = c == std::string::npos ? "" : lv.substr(0, c), ds = c == std::string::npos ? "" : lv.substr(c + 1);
+      char *me = nullptr, *de = nullptr;
+      const double om = std::strtod(ms.c_str(), &me), od = std::strtod(ds.c_str(), &de);
+      if (ms.empty() || ds.empty() || *me != '\0' || *de != '\0' || !std::isfinite(om) || !std::isfinite(od) || om < 0 ||
+          od < 0)
+        throw InvalidInput("balm-eval: --offsets wants METRES:DEGREES (finite, >= 0), got '" + lv + "'");
+      offsets.emplace_back(om, od);
+    }
     const auto files = cli::listScans(a->scans);
+    if (files.size() < 2)
+      throw InvalidInput(a->scans + ": balm-eval needs at least 2 scans (every other one builds the map), found " +
+                         std::to_string(files.size()));
     std::string poses_path = a->poses.empty() ? (fs::path(a->scans) / "poses.txt").string() : a->poses;
     const auto ref = readTrajectory(poses_path);
     if (ref.size() < files.size())
@@ -92,10 +112,7 @@ void setup(CLI::App& app) {
     nlohmann::json levels = nlohmann::json::array();
     std::cout << "| start offset (up to) | scans x trials | median [m] | mean [m] | p90 [m] | median rot [deg] | success | ms/scan |\n"
                  "|---|---|---|---|---|---|---|---|\n";
-    for (const auto& lv : a->offsets) {
-      const auto c = lv.find(':');
-      if (c == std::string::npos) throw InvalidInput("balm-eval: --offsets wants METRES:DEGREES, got '" + lv + "'");
-      const double om = std::stod(lv.substr(0, c)), od = std::stod(lv.substr(c + 1));
+    for (const auto& [om, od] : offsets) {
       std::vector<double> et, er, ms;
       int success = 0;
       for (std::size_t k = 1; k < files.size(); k += 2) {
