@@ -137,6 +137,11 @@ TEST(MapLevelSet, CorruptForeignTruncatedFilesAreIoErrors) {
   const std::string missing = (dir / "missing.nvdb").string();
   expectIoError([&] { LevelSetMap::load(missing); }, missing, "cannot open");
 
+  // a folder given as the map file (was std::bad_alloc, no file name)
+  const std::string folder = (dir / "folder.nvdb").string();
+  std::filesystem::create_directories(folder);
+  expectIoError([&] { LevelSetMap::load(folder); }, folder, "directory");
+
   // a plain NanoVDB grid file is recognised and refused with a hint
   const std::string plain = (dir / "plain.nvdb").string();
   writeAll(plain, bytes.substr(40 + std::size_t(*reinterpret_cast<const std::uint32_t*>(bytes.data() + 12))));
