@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <sstream>
 
 #include "vdbloc/core/errors.hpp"
@@ -79,8 +80,14 @@ void SensorModel::validate() const {
     if (columns <= 0) bad("columns must be > 0");
     for (float e : elevations_rad)
       if (!std::isfinite(e) || std::abs(e) > kPi / 2) bad("beam elevation out of [-90, 90] deg");
-    if (!(azimuth_max_rad > azimuth_min_rad)) bad("azimuth_max must exceed azimuth_min");
+    if (!std::isfinite(azimuth_min_rad) || !std::isfinite(azimuth_max_rad) || !(azimuth_max_rad > azimuth_min_rad))
+      bad("azimuth_max must exceed azimuth_min (both finite)");
   }
+  // A typo'd count (columns: 2000000000) would otherwise end in std::bad_alloc when the rays are
+  // laid out; the largest presets cast about 10^5 rays per scan.
+  if (numRays() > kMaxRays)
+    bad(std::to_string(beams()) + " x " + std::to_string(cols()) + " rays per scan exceeds the limit of " +
+        std::to_string(kMaxRays));
 }
 
 SensorModel SensorModel::preset(std::string_view n) {
@@ -150,13 +157,32 @@ SensorModel SensorModel::preset(std::string_view n) {
 std::vector<std::string> SensorModel::presetNames() { return {"vlp16", "os0-128", "os1-64", "utm30lx", "rplidar", "kinect"}; }
 
 SensorModel SensorModel::fromYaml(const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw IoError(path, "is a directory, not a sensor YAML file");
+  std::ifstream f(path);
+  if (!f) throw IoError(path, "cannot open sensor YAML");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return fromYamlText(ss.str(), path);
+}
+
+SensorModel SensorModel::fromYamlText(const std::string& text, const std::string& path) {
   YAML::Node y;
   try {
-    y = YAML::LoadFile(path);
+    y = YAML::Load(text);
   } catch (const std::exception& e) {
     throw ConfigError(path + ": cannot parse sensor YAML: " + e.what());
   }
   try {
+    static const char* const kKeys[] = {"preset", "name", "kind", "elevations_deg", "columns", "azimuth_min_deg",
+                                        "azimuth_max_deg", "width", "height", "fx", "fy", "cx", "cy", "min_range_m",
+                                        "max_range_m", "range_noise_sigma_m", "dropout_prob", "rate_hz"};
+    if (y.IsMap())
+      for (const auto& kv : y) {
+        const std::string k = kv.first.as<std::string>();
+        if (std::find(std::begin(kKeys), std::end(kKeys), k) == std::end(kKeys))
+          throw ConfigError(path + ": unknown key '" + k + "' in sensor YAML");
+      }
     SensorModel m;
     if (y["preset"]) m = preset(y["preset"].as<std::string>());
     if (y["name"]) m.name = y["name"].as<std::string>();

@@ -36,6 +36,8 @@ struct SensorModel {
   std::size_t beams() const noexcept { return kind == SensorKind::DepthCamera ? static_cast<std::size_t>(height) : elevations_rad.size(); }
   std::size_t cols() const noexcept { return kind == SensorKind::DepthCamera ? static_cast<std::size_t>(width) : static_cast<std::size_t>(columns); }
   std::size_t numRays() const noexcept { return beams() * cols(); }
+  /// validate() refuses models with more rays per scan than this.
+  static constexpr std::size_t kMaxRays = std::size_t(1) << 24;
   /// Azimuth of a column [rad].
   float azimuth(int column) const noexcept;
   /// Unit direction of ray `i` in the sensor frame (camera: normalised pixel ray, z > 0).
@@ -51,8 +53,10 @@ struct SensorModel {
   static std::vector<std::string> presetNames();
   /// YAML with the field names above (elevations in degrees as `elevations_deg`, azimuths as
   /// `azimuth_min_deg` / `azimuth_max_deg`), or `preset: NAME` plus overrides. Throws ConfigError
-  /// naming the file and the key.
+  /// naming the file and the key (unknown keys are errors); IoError for a missing file or a folder.
   static SensorModel fromYaml(const std::string& path);
+  /// As fromYaml() on YAML text; messages name `source` (a file, or "FILE: key 'sensor'").
+  static SensorModel fromYamlText(const std::string& text, const std::string& source);
   /// Accepts a preset name or a YAML path.
   static SensorModel fromNameOrFile(const std::string& name_or_path);
   std::string toYaml() const;
