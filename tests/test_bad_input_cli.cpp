@@ -54,3 +54,45 @@ TEST(BadInputCli, BalmEvalZeroTrialsAndOneScan) {
   EXPECT_FALSE(std::filesystem::exists(dir / "out"));
   std::filesystem::remove_all(dir);
 }
+
+namespace {
+/// A tiny `vdbloc sim` dataset (3 scans, coarse survey) in `dir`/ds.
+std::filesystem::path tinyDataset(const std::filesystem::path& dir) {
+  const auto ds = dir / "ds";
+  const auto r = runCli("sim --out " + ds.string() + " --scans 3 --map-voxel 0.3 --survey-step 2 --no-progress", dir);
+  EXPECT_EQ(r.rc, 0) << r.err;
+  return ds;
+}
+std::string readText(const std::filesystem::path& p) {
+  std::ifstream f(p);
+  return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+}
+}  // namespace
+
+// Old: an error in rig.yaml's `sensor:` mapping named a temporary file (/tmp/vdbloc_rig_sensor_PID.yaml)
+// instead of rig.yaml; a misspelt key was ignored; a folder given as --rig, or a NaN T_base_lidar,
+// gave no file name.
+TEST(BadInputCli, RigErrorsNameTheRigFile) {
+  const auto dir = vdbloc::test::scratchDir("bad_rig");
+  const auto ds = tinyDataset(dir);
+  const std::string rig = readText(ds / "rig.yaml");
+  auto variant = [&](const std::string& name, const std::string& from, const std::string& to) {
+    std::string t = rig;
+    const auto at = t.find(from);
+    EXPECT_NE(at, std::string::npos) << from;
+    if (at != std::string::npos) t.replace(at, from.size(), to);
+    const auto p = dir / name;
+    std::ofstream(p) << t;
+    return p.string();
+  };
+  const std::string base = "localize --dataset " + ds.string() + " --out " + (dir / "out").string() + " --no-progress --rig ";
+  const auto typo = variant("typo.yaml", "columns:", "colums:");
+  expectOneLineError(runCli(base + typo, dir), typo + ": key 'sensor': unknown key 'colums'");
+  const auto bad = variant("bad.yaml", "columns: 1800", "columns: abc");
+  expectOneLineError(runCli(base + bad, dir), bad + ": key 'sensor'");
+  const auto nan = variant("nan.yaml", "matrix_row_major: [1,", "matrix_row_major: [.nan,");
+  expectOneLineError(runCli(base + nan + " --odom-frame base", dir), nan + ": T_base_lidar has non-finite entries");
+  expectOneLineError(runCli(base + dir.string(), dir), dir.string() + ": is a directory");
+  EXPECT_FALSE(std::filesystem::exists(dir / "out"));
+  std::filesystem::remove_all(dir);
+}

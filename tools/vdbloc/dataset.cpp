@@ -81,10 +81,11 @@ Pose3 poseFromNode(const YAML::Node& n, const std::string& path) {
 
 Rig readRig(const std::string& path) {
   if (!fs::exists(path)) throw IoError(path, "rig file not found");
+  if (fs::is_directory(path)) throw IoError(path, "is a directory, not a rig file");
   YAML::Node y;
   try {
     y = YAML::LoadFile(path);
-  } catch (const YAML::Exception& e) {
+  } catch (const std::exception& e) {
     throw ConfigError(path + ": cannot parse YAML: " + e.what());
   }
   Rig rig;
@@ -94,23 +95,16 @@ Rig readRig(const std::string& path) {
       if (s.IsScalar()) {
         rig.sensor = SensorModel::fromNameOrFile(s.as<std::string>());
       } else {
-        // Hand the mapping to the sensor model's own YAML reader.
-        const auto tmp = (fs::temp_directory_path() / ("vdbloc_rig_sensor_" + std::to_string(::getpid()) + ".yaml")).string();
-        {
-          YAML::Emitter e;
-          e << s;
-          std::ofstream(tmp) << e.c_str() << "\n";
-        }
-        try {
-          rig.sensor = SensorModel::fromYaml(tmp);
-        } catch (...) {
-          fs::remove(tmp);
-          throw;
-        }
-        fs::remove(tmp);
+        // Hand the mapping to the sensor model's own YAML reader; its messages name the rig file.
+        YAML::Emitter e;
+        e << s;
+        rig.sensor = SensorModel::fromYamlText(e.c_str(), path + ": key 'sensor'");
       }
     }
-    if (const auto t = y["T_base_lidar"]) rig.T_base_lidar = poseFromNode(t, path);
+    if (const auto t = y["T_base_lidar"]) {
+      rig.T_base_lidar = poseFromNode(t, path);
+      if (!rig.T_base_lidar.matrix().allFinite()) throw ConfigError(path + ": T_base_lidar has non-finite entries");
+    }
   } catch (const YAML::Exception& e) {
     throw ConfigError(path + ": bad value: " + e.what());
   } catch (const InvalidInput& e) {
