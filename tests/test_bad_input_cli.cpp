@@ -96,3 +96,19 @@ TEST(BadInputCli, RigErrorsNameTheRigFile) {
   EXPECT_FALSE(std::filesystem::exists(dir / "out"));
   std::filesystem::remove_all(dir);
 }
+
+// Old: `localize --ply OUT` with an unknown extension (or a folder) failed only after the run, with
+// trajectory.tum and per_scan.csv already written (no summary.json): partial output.
+TEST(BadInputCli, LocalizeBadPlyPathLeavesNoOutput) {
+  const auto dir = vdbloc::test::scratchDir("bad_ply");
+  const auto ds = tinyDataset(dir);
+  const auto out = dir / "out";
+  const std::string base = "localize --dataset " + ds.string() + " --out " + out.string() + " --no-progress --ply ";
+  expectOneLineError(runCli(base + (dir / "aligned").string(), dir), "unknown point-cloud extension");
+  EXPECT_FALSE(std::filesystem::exists(out / "trajectory.tum"));
+  EXPECT_FALSE(std::filesystem::exists(out / "per_scan.csv"));
+  expectOneLineError(runCli(base + dir.string(), dir), "is a directory");
+  expectOneLineError(runCli(base + (dir / "no/such/a.ply").string(), dir), "does not exist");
+  EXPECT_FALSE(std::filesystem::exists(out / "trajectory.tum"));
+  std::filesystem::remove_all(dir);
+}

@@ -152,6 +152,14 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
   if (o.scans.empty()) throw InvalidInput("localize: --scans is required");
   if (o.loop < 1) throw InvalidInput("localize: --loop must be >= 1");
   if (o.odom_frame != "lidar" && o.odom_frame != "base") throw InvalidInput("localize: --odom-frame must be lidar or base");
+  if (!o.ply.empty()) {
+    // Checked now, not after the run: a bad --ply path must not fail the run after its outputs exist.
+    if (fs::is_directory(o.ply)) throw IoError(o.ply, "--ply: is a directory");
+    if (cloudFormatFromPath(o.ply) == CloudFormat::Auto)
+      throw IoError(o.ply, "--ply: unknown point-cloud extension (known: .pcd .ply .bin .csv .xyz .txt)");
+    const fs::path parent = fs::path(o.ply).parent_path();
+    if (!parent.empty() && !fs::is_directory(parent)) throw IoError(o.ply, "--ply: folder " + parent.string() + " does not exist");
+  }
   auto files = listScans(o.scans);
   const std::size_t n_all = files.size();  // stamps and per-scan poses are matched over the whole folder
   if (o.max_scans > 0 && files.size() > o.max_scans) files.resize(o.max_scans);
@@ -339,12 +347,13 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
     }
   }
   if (tty) std::fprintf(stderr, "\n");
-  tum.commit();
-  csv.commit();
+  // The PLY first: if it fails, the uncommitted trajectory and per-scan files are removed too.
   if (!o.ply.empty()) {
     if (aligned.empty()) throw InvalidInput("localize: --ply: no aligned scan points");
     writePointCloud(o.ply, voxelDownsample(aligned, 0.1));
   }
+  tum.commit();
+  csv.commit();
 
   nlohmann::json j;
   j["label"] = o.label;
