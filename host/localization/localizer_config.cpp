@@ -189,6 +189,7 @@ void validate(const LocalizerConfig& c, const std::string& where) {
 
 LocalizerConfig loadLocalizerConfig(const std::string& path, const LocalizerConfig& defaults) {
   if (!std::filesystem::exists(path)) throw IoError(path, "config file not found");
+  if (std::filesystem::is_directory(path)) throw IoError(path, "is a directory, not a config file");
   YAML::Node root;
   try {
     root = YAML::LoadFile(path);

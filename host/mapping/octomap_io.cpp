@@ -1,6 +1,7 @@
 #include "vdbloc/mapping/octomap_io.hpp"
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <vector>
@@ -76,6 +77,8 @@ struct Reader {
 }  // namespace
 
 PointCloud readOctomapBinary(const std::string& path, bool expand_pruned, OctomapInfo* info_out) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw IoError(path, "is a directory, not an OctoMap file");
   std::ifstream f(path, std::ios::binary);
   if (!f) throw IoError(path, "cannot open");
   std::string line;

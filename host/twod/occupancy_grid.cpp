@@ -78,6 +78,8 @@ struct Pgm {
 };
 
 Pgm readPgm(const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw IoError(path, "is a directory, not a PGM image");
   std::ifstream f(path, std::ios::binary);
   if (!f) throw IoError(path, "cannot open PGM image");
   std::string data((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
