@@ -96,6 +96,9 @@ TEST(FusionGpsPf, BadInputThrows) {
   GpsSimSettings sim;
   sim.dt_s = 0;
   EXPECT_THROW(simulateGpsDrive(sim), InvalidInput);
+  sim = GpsSimSettings{};
+  sim.duration_s = 1e12;  // was std::bad_alloc (vdbloc gpspf --duration 1e12)
+  EXPECT_THROW(simulateGpsDrive(sim), InvalidInput);
 }
 
 TEST(FusionGpsPf, CliJson) {

@@ -226,6 +226,11 @@ GpsSimData simulateGpsDrive(const GpsSimSettings& s) {
   std::mt19937_64 rng(s.seed);
   std::normal_distribution<double> n01(0.0, 1.0);
   std::uniform_real_distribution<double> u01(0.0, 1.0);
+  // Bounded before the per-step arrays are allocated (--duration 1e9 ended in std::bad_alloc).
+  constexpr double kMaxSteps = 1e7;
+  if (!(s.duration_s / s.dt_s <= kMaxSteps))
+    throw InvalidInput("GpsSimSettings: duration_s / dt_s = " + std::to_string(s.duration_s / s.dt_s) +
+                       " steps exceeds the limit of 1e7");
   const std::size_t steps = static_cast<std::size_t>(std::llround(s.duration_s / s.dt_s));
   GpsSimData d;
   d.stamps.resize(steps + 1);
