@@ -237,6 +237,12 @@ TEST(MappingPlanes, BadInputThrows) {
   EXPECT_THROW(extractPlanes(far, s), InvalidInput);
   // a single point: no plane, no crash
   EXPECT_TRUE(extractPlanes(c).patches.empty());
+  // a synthetic scene far too dense to sample (spacing 1e-4 m ran for hours; 1e-9 m overflowed the
+  // per-rectangle counts and returned one point per plane)
+  std::vector<PlaneRectangle> truth;
+  PlaneSceneSettings ps;
+  ps.point_spacing_m = 1e-9;
+  EXPECT_THROW(makePlaneScene(ps, truth), InvalidInput);
 }
 
 TEST(MappingPlanes, RealMapsGivePlausiblePatches) {

@@ -938,6 +938,15 @@ PointCloud makePlaneScene(const PlaneSceneSettings& s, std::vector<PlaneRectangl
     const Eigen::Vector3d bu = nb.cross(Z).normalized(), bv = nb.cross(bu);
     rect({16, 3, 1.2}, 1.2 * bu, 0.8 * bv);  // leaning board, arbitrary orientation
   }
+  // Counted before sampling: a tiny spacing (planes --synthetic --spacing 1e-4) ran for hours, and
+  // below ~1e-9 m the per-rectangle counts overflowed int.
+  double total = 0;
+  for (const auto& t : truth) total += std::ceil(2 * t.half_u.norm() / s.point_spacing_m) * std::ceil(2 * t.half_v.norm() / s.point_spacing_m);
+  total *= 1.0 + s.clutter_ratio;
+  constexpr double kMaxPoints = 5e7;
+  if (!(total <= kMaxPoints))
+    throw InvalidInput("PlaneSceneSettings: point_spacing_m " + std::to_string(s.point_spacing_m) + " gives " +
+                       std::to_string(total) + " points, more than the limit of 5e7");
   std::mt19937_64 rng(s.seed);
   std::normal_distribution<double> n01(0, 1);
   std::uniform_real_distribution<double> u01(0, 1);
