@@ -131,6 +131,13 @@ TEST(EvalTrajectory, BadInputsThrow) {
   TrajectoryMetricsSettings s;
   s.rpe_delta = 0;
   EXPECT_THROW(evaluateTrajectory(gt, gt, s), InvalidInput);
+  // eval --success-m nan / -1 reported a 0 % success rate instead of an error
+  s = TrajectoryMetricsSettings{};
+  s.success_trans_m = std::nan("");
+  EXPECT_THROW(evaluateTrajectory(gt, gt, s), InvalidInput);
+  s = TrajectoryMetricsSettings{};
+  s.success_rot_deg = -1;
+  EXPECT_THROW(evaluateTrajectory(gt, gt, s), InvalidInput);
   Trajectory nan = gt;
   nan[1].stamp = std::nan("");
   EXPECT_THROW(associateByStamp(nan, gt, 0.01), InvalidInput);

@@ -114,6 +114,8 @@ double wrapAngle(double a) {
 
 TrajectoryMetrics evaluateTrajectory(const Trajectory& est, const Trajectory& gt, const TrajectoryMetricsSettings& s) {
   if (s.rpe_delta < 1) throw InvalidInput("evaluateTrajectory: rpe_delta must be >= 1");
+  if (!(s.success_trans_m >= 0) || !(s.success_rot_deg >= 0))
+    throw InvalidInput("evaluateTrajectory: success_trans_m and success_rot_deg must be >= 0 (not NaN)");
   if (est.empty()) throw InvalidInput("evaluateTrajectory: the estimate is empty");
   if (gt.empty()) throw InvalidInput("evaluateTrajectory: the ground truth is empty");
   TrajectoryMetrics m;
