@@ -94,4 +94,25 @@ TEST(TwodKnn, BadInput) {
   KnnLocalizer empty;
   EXPECT_THROW(empty.localize(a, KnnMetric::Euclidean), InvalidInput);
   EXPECT_THROW(knnMetricFromString("cosine"), InvalidInput);
+  // knn log with a nonsense --spacing / --max-range / --max-samples (exited 0 before)
+  CarmenLog log;
+  log.path = "tiny.log";
+  LaserScan2D s;
+  s.ranges.assign(180, 2.f);
+  s.has_pose = true;
+  log.scans = {s, s};
+  log.scans[1].laser_pose.x = 0.3;
+  for (double spacing : {0.0, -1.0, std::nan("")}) {
+    KnnLogSetup su;
+    su.spacing_m = spacing;
+    EXPECT_THROW(runKnnLogExperiment(log, su, KnnSettings{}), InvalidInput) << spacing;
+  }
+  KnnLogSetup su;
+  su.max_samples = -1;
+  EXPECT_THROW(runKnnLogExperiment(log, su, KnnSettings{}), InvalidInput);
+  for (double r : {0.0, -5.0, std::nan("")}) {
+    KnnSettings st;
+    st.max_range_m = r;
+    EXPECT_THROW(runKnnLogExperiment(log, KnnLogSetup{}, st), InvalidInput) << r;
+  }
 }

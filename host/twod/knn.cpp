@@ -544,6 +544,12 @@ RangeScan toRangeScan(const LaserScan2D& s, double max_range_m) {
 }
 
 KnnExperiment runKnnLogExperiment(const CarmenLog& log, const KnnLogSetup& su, const KnnSettings& st) {
+  // knn log --spacing 0/nan, --max-range 0/-5/nan and --max-samples -1 ran to exit 0 with
+  // meaningless tables (every scan a node, every beam invalid, no samples).
+  if (!(su.spacing_m > 0) || !std::isfinite(su.spacing_m)) throw InvalidInput("runKnnLogExperiment: spacing_m must be > 0 (finite)");
+  if (su.max_samples < 1) throw InvalidInput("runKnnLogExperiment: max_samples must be >= 1");
+  if (!(st.min_range_m >= 0) || !(st.max_range_m > st.min_range_m))
+    throw InvalidInput("runKnnLogExperiment: need 0 <= min_range_m < max_range_m");
   if (log.scans.empty()) throw InvalidInput(log.path + ": no scans");
   const double htol = su.heading_tol_deg * M_PI / 180.0;
   auto compatible = [&](const Pose2& a, const Pose2& b) { return std::abs(normalizeAngle(a.theta - b.theta)) <= htol; };
