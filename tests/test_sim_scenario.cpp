@@ -344,7 +344,10 @@ TEST(SimCli, HelpErrorsAndJson) {
   // bad input: one line on stderr, exit 1
   for (const std::string& bad : {std::string("sim --out ") + (dir / "x").string() + " --sensor nosuch",
                                  std::string("sim --out ") + (dir / "x").string() + " --scans 99999999",
-                                 std::string("sim --out ") + (dir / "x").string() + " --scans -3"}) {
+                                 std::string("sim --out ") + (dir / "x").string() + " --scans -3",
+                                 // were silently replaced by the defaults
+                                 std::string("sim --out ") + (dir / "x").string() + " --scans 2 --map-voxel -1",
+                                 std::string("sim --out ") + (dir / "x").string() + " --scans 2 --survey-step nan"}) {
     r = runCli(bad + " --no-progress", dir);
     EXPECT_NE(r.rc, 0) << bad;
     EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << bad << ": " << r.err;

@@ -59,8 +59,10 @@ void setup(CLI::App& app) {
     if (a->changes) s.changes = true;
     if (a->distortion) s.scan.motion_distortion = true;
     if (a->force) s.overwrite = true;
-    if (a->map_voxel >= 0) s.survey.voxel_m = a->map_voxel;
-    if (a->survey_step >= 0) s.survey.azimuth_step_deg = s.survey.elevation_step_deg = a->survey_step;
+    // Given values always reach the survey's checks: a negative or NaN one was silently replaced
+    // by the default before.
+    if (cmd->count("--map-voxel") > 0) s.survey.voxel_m = a->map_voxel;
+    if (cmd->count("--survey-step") > 0) s.survey.azimuth_step_deg = s.survey.elevation_step_deg = a->survey_step;
     cli::ProgressBar bar("survey", a->no_progress ? 0 : -1);
     const sim::ScenarioSummary r =
         sim::generateScenario(a->out, s, [&](const std::string& stage, double f) { bar.update(f, stage); });
