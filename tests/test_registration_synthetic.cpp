@@ -454,5 +454,12 @@ TEST(RegistrationSettingsYaml, KeysAreFieldNamesAndUnknownKeysFail) {
   }
   EXPECT_THROW(loadRegistrationSettings((dir / "bad.yaml").string()), ConfigError);
   EXPECT_THROW(loadRegistrationSettings((dir / "missing.yaml").string()), IoError);
+  // NaN / negative values were accepted and registration then reported "NOT converged"
+  for (const char* v : {"max_correspondence_distance_m: .nan", "max_correspondence_distance_m: -1", "robust_scale: 0",
+                        "ndt_outlier_ratio: 1.5", "direct_max_distance_m: .nan", "ndt_resolutions_m: [2, -1]",
+                        "num_neighbors: 0", "translation_eps_m: .nan"}) {
+    std::ofstream(dir / "nan.yaml") << v << "\n";
+    EXPECT_THROW(loadRegistrationSettings((dir / "nan.yaml").string()), ConfigError) << v;
+  }
   std::filesystem::remove_all(dir);
 }

@@ -1,6 +1,7 @@
 // YAML settings of the registration module: keys equal the field names of RegistrationSettings.
 #include <yaml-cpp/yaml.h>
 
+#include <cmath>
 #include <fstream>
 
 #include "vdbloc/core/errors.hpp"
@@ -79,6 +80,24 @@ RegistrationSettings loadRegistrationSettings(const std::string& path, const Reg
   if (s.max_iterations < 1) throw ConfigError(path + ": max_iterations must be >= 1");
   if (!(s.ndt_resolution_m > 0)) throw ConfigError(path + ": ndt_resolution_m must be > 0");
   if (s.dof.count() == 0) throw ConfigError(path + ": dof locks every degree of freedom");
+  // NaN or negative distances and tolerances used to pass and end in "NOT converged, inliers 0 %".
+  auto need = [&](bool ok, const char* what) {
+    if (!ok) throw ConfigError(path + ": " + what);
+  };
+  need(s.max_correspondence_distance_m > 0, "max_correspondence_distance_m must be > 0");
+  need(s.translation_eps_m >= 0 && s.rotation_eps_rad >= 0, "translation_eps_m and rotation_eps_rad must be >= 0");
+  need(s.lm_initial_lambda >= 0 && std::isfinite(s.lm_initial_lambda), "lm_initial_lambda must be finite and >= 0");
+  need(s.lm_max_inner_iterations >= 1, "lm_max_inner_iterations must be >= 1");
+  need(s.num_neighbors >= 3, "num_neighbors must be >= 3");
+  need(s.gicp_plane_epsilon > 0 && s.gicp_plane_epsilon <= 1, "gicp_plane_epsilon must lie in (0, 1]");
+  need(s.robust_scale > 0, "robust_scale must be > 0");
+  for (double r : s.ndt_resolutions_m) need(r > 0 && std::isfinite(r), "ndt_resolutions_m entries must be finite and > 0");
+  need(s.ndt_outlier_ratio >= 0 && s.ndt_outlier_ratio < 1, "ndt_outlier_ratio must lie in [0, 1)");
+  need(s.ndt_min_points_per_voxel >= 1, "ndt_min_points_per_voxel must be >= 1");
+  need(s.ndt_covariance_min_eigen_ratio >= 0 && s.ndt_covariance_min_eigen_ratio <= 1,
+       "ndt_covariance_min_eigen_ratio must lie in [0, 1]");
+  need(s.direct_max_distance_m > 0, "direct_max_distance_m must be > 0");
+  need(s.degeneracy_ratio >= 0 && s.degeneracy_ratio < 1, "degeneracy_ratio must lie in [0, 1)");
   return s;
 }
 
