@@ -91,6 +91,16 @@ TEST(FusionCloud, BadInputAndCli) {
   EXPECT_NE(std::system(bad.c_str()), 0);
   const std::string bad2 = vdbloc::test::cliPath() + " fuse --methods sift 2>/dev/null";
   EXPECT_NE(std::system(bad2.c_str()), 0);
+  // fuse --gap 1e9 simulated 1e9 s (no end); --gap nan|-1 and --max-corr 0|nan exited 0
+  s = FusionSimSettings{};
+  s.duration_s = 1e9;
+  EXPECT_THROW(simulateFusion(SensorRig::exampleRobot(), s), InvalidInput);
+  for (const char* args : {" fuse --methods icp --gap nan", " fuse --methods icp --gap -1", " fuse --methods icp --max-corr 0",
+                           " fuse --methods icp --max-corr nan"}) {
+    const std::string cmd = vdbloc::test::cliPath() + args + " >/dev/null 2>&1";
+    const int st = std::system(cmd.c_str());
+    EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 1) << args;
+  }
 }
 
 TEST(FusionCloud, RealRoomScansMergeWithGicp) {

@@ -54,6 +54,10 @@ FusionSimResult simulateFusion(const SensorRig& rig, const FusionSimSettings& s)
   if (!(s.duration_s > 0) || !(s.speed_mps >= 0) || s.camera_stride < 1 || !(s.lidar_resolution_deg > 0) || !(s.lidar_fov_deg > 0) ||
       !(s.camera_drop_prob >= 0 && s.camera_drop_prob < 1) || !(s.lidar_drop_prob >= 0 && s.lidar_drop_prob < 1))
     throw InvalidInput("FusionSimSettings: duration > 0, speed >= 0, stride >= 1, drop probabilities in [0, 1)");
+  // fuse --gap 1e9 simulated 1e9 s of camera and lidar frames (ran past any timeout).
+  if (!(s.duration_s <= kMaxFusionSimSeconds))
+    throw InvalidInput("FusionSimSettings: duration_s " + std::to_string(s.duration_s) + " exceeds the limit of " +
+                       std::to_string(kMaxFusionSimSeconds) + " s");
   const Pose3 T_bc = rig.T_base("camera"), T_bl = rig.T_base("lidar");
   const double cam_hz = rig.sensor("camera").rate_hz > 0 ? rig.sensor("camera").rate_hz : 30.0;
   const double lid_hz = rig.sensor("lidar").rate_hz > 0 ? rig.sensor("lidar").rate_hz : 40.0;
@@ -137,6 +141,8 @@ std::vector<MergeResult> mergeClouds(const PointCloud& reference, const PointClo
                                      const MergeSettings& s, const Pose3* truth, MergeResult* baseline) {
   if (reference.empty() || source.empty()) throw InvalidInput("mergeClouds: empty cloud");
   if (!(s.voxel_m >= 0) || !(s.overlap_radius_m > 0)) throw InvalidInput("mergeClouds: voxel_m >= 0 and overlap_radius_m > 0");
+  if (!(s.max_correspondence_m > 0) || !(s.ndt_resolution_m > 0) || s.max_iterations < 1)
+    throw InvalidInput("mergeClouds: max_correspondence_m > 0, ndt_resolution_m > 0 and max_iterations >= 1");
   const PointCloud ref = s.voxel_m > 0 ? voxelDownsample(removeNonFinite(reference), s.voxel_m) : removeNonFinite(reference);
   const PointCloud src = s.voxel_m > 0 ? voxelDownsample(removeNonFinite(source), s.voxel_m) : removeNonFinite(source);
   if (ref.empty() || src.empty()) throw InvalidInput("mergeClouds: no finite point");

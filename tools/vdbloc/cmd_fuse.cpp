@@ -5,6 +5,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -80,6 +81,8 @@ void setup(CLI::App& app) {
       j["source"] = o->source;
     } else {
       const SensorRig rig = o->rig.empty() ? SensorRig::exampleRobot() : SensorRig::fromYaml(o->rig);
+      // NaN or <= 0 made the frame search pick the last frame without a word.
+      if (!(o->gap > 0) || !std::isfinite(o->gap)) throw InvalidInput("fuse: --gap must be > 0 and finite [s]");
       FusionSimSettings fs;
       fs.seed = o->seed;
       fs.duration_s = std::max(3.0, o->gap + 0.5);

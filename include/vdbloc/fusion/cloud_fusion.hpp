@@ -65,8 +65,12 @@ struct FusionSimResult {
   Trajectory truth;  ///< T_world_base at 100 Hz (used for the motion compensation)
 };
 
+/// Longest FusionSimSettings::duration_s simulateFusion() accepts [s].
+constexpr double kMaxFusionSimSeconds = 600.0;
+
 /// Simulates the rig's two streams, pairs them and fuses each pair into base_link.
-/// Throws InvalidInput for bad settings or a rig without sensors named "camera" and "lidar".
+/// Throws InvalidInput for bad settings (duration beyond kMaxFusionSimSeconds included) or a rig
+/// without sensors named "camera" and "lidar".
 FusionSimResult simulateFusion(const SensorRig& rig, const FusionSimSettings& settings = {});
 
 /// Settings of mergeClouds().
