@@ -94,6 +94,23 @@ TEST(TwodKnn, BadInput) {
   KnnLocalizer empty;
   EXPECT_THROW(empty.localize(a, KnnMetric::Euclidean), InvalidInput);
   EXPECT_THROW(knnMetricFromString("cosine"), InvalidInput);
+  // knn room with nonsense counts or noise (exited 0, or ran for hours with --nodes 100000)
+  const SensorModel rp = SensorModel::preset("rplidar");
+  KnnRoomSetup small;
+  small.nodes = 2;
+  small.reference_scans = small.reference_tests = small.nonref_tests = 1;
+  KnnRoomSetup room = small;
+  room.nodes = 13;  // 12 m of centre line: the last node would stand in the end wall
+  EXPECT_THROW(runKnnRoomExperiment(room, KnnSettings{}, rp, ScanNoise{}), InvalidInput);
+  room = small;
+  room.nonref_tests = -1;
+  EXPECT_THROW(runKnnRoomExperiment(room, KnnSettings{}, rp, ScanNoise{}), InvalidInput);
+  for (double sr : {-1.0, std::nan("")}) {
+    ScanNoise nz;
+    nz.sigma_rel = sr;
+    EXPECT_THROW(runKnnRoomExperiment(small, KnnSettings{}, rp, nz), InvalidInput) << sr;
+  }
+  EXPECT_NO_THROW(runKnnRoomExperiment(small, KnnSettings{}, rp, ScanNoise{}));
   // knn log with a nonsense --spacing / --max-range / --max-samples (exited 0 before)
   CarmenLog log;
   log.path = "tiny.log";

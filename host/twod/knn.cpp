@@ -484,6 +484,15 @@ std::vector<KnnTableRow> evaluateKnn(const KnnLocalizer& loc, const std::vector<
 KnnExperiment runKnnRoomExperiment(const KnnRoomSetup& su, const KnnSettings& settings, const SensorModel& sensor,
                                    const ScanNoise& noise) {
   if (su.nodes < 1 || su.reference_scans < 1) throw InvalidInput("runKnnRoomExperiment: need nodes and reference scans");
+  // knn room --tests -1|0 and --sigma-rel -1|nan exited 0 (empty test sets, NaN or sign-flipped
+  // noise); --nodes 100000 placed nodes kilometres outside the 12 m room and ran for hours.
+  if (su.reference_tests < 1 || su.nonref_tests < 1) throw InvalidInput("runKnnRoomExperiment: test counts must be >= 1");
+  if (!(noise.sigma0_m >= 0) || !(noise.sigma_rel >= 0) || !(noise.angle_jitter_deg >= 0) || !std::isfinite(noise.sigma0_m) ||
+      !std::isfinite(noise.sigma_rel) || !std::isfinite(noise.angle_jitter_deg) || !(noise.dropout_prob >= 0 && noise.dropout_prob < 1))
+    throw InvalidInput("runKnnRoomExperiment: noise sigmas must be finite and >= 0, dropout_prob in [0, 1)");
+  if (!(su.node_spacing_m > 0) || !(double(su.nodes - 1) * su.node_spacing_m < 12.0))
+    throw InvalidInput("runKnnRoomExperiment: " + std::to_string(su.nodes) + " nodes " + std::to_string(su.node_spacing_m) +
+                       " m apart do not fit on the centre line of the 12 m room");
   const World2 world = World2::knnRoom();
   std::mt19937_64 rng(su.seed);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
