@@ -112,3 +112,24 @@ TEST(BadInputCli, LocalizeBadPlyPathLeavesNoOutput) {
   EXPECT_FALSE(std::filesystem::exists(out / "trajectory.tum"));
   std::filesystem::remove_all(dir);
 }
+
+// Old: `convert traj.tum out.pcd` wrote TUM text into out.pcd (exit 0); `--min-range nan` was
+// silently ignored (CLI11's NonNegativeNumber passes NaN).
+TEST(BadInputCli, ConvertTrajectoryToCloudNameAndNanRange) {
+  const auto dir = vdbloc::test::scratchDir("bad_convert");
+  {
+    std::ofstream t(dir / "t.tum");
+    t << "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n";
+  }
+  writeScan(dir / "c.pcd");
+  for (const char* ext : {"pcd", "ply", "bin", "nvdb"}) {
+    const auto out = dir / (std::string("out.") + ext);
+    expectOneLineError(runCli("convert " + (dir / "t.tum").string() + " " + out.string(), dir), "is a trajectory");
+    EXPECT_FALSE(std::filesystem::exists(out)) << ext;
+  }
+  EXPECT_EQ(runCli("convert " + (dir / "t.tum").string() + " " + (dir / "out.kitti").string(), dir).rc, 0);
+  expectOneLineError(runCli("convert " + (dir / "c.pcd").string() + " " + (dir / "o.ply").string() + " --min-range nan", dir),
+                     "NaN");
+  EXPECT_FALSE(std::filesystem::exists(dir / "o.ply"));
+  std::filesystem::remove_all(dir);
+}

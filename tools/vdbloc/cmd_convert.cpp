@@ -3,6 +3,7 @@
 // BALM poses.txt in). Output is written atomically.
 #include <fmt/format.h>
 
+#include <cmath>
 #include <iostream>
 #include <limits>
 #include <memory>
@@ -34,7 +35,15 @@ CloudEncoding parseEncoding(const std::string& s) {
 }
 
 void run(const Opts& o) {
+  // CLI11's NonNegativeNumber lets NaN through; a NaN range or voxel was silently skipped.
+  if (std::isnan(o.voxel_m) || std::isnan(o.min_range_m) || std::isnan(o.max_range_m))
+    throw InvalidInput("convert: --voxel, --min-range and --max-range must be numbers (got NaN)");
   if (cli::looksLikeTrajectory(o.in)) {
+    // A trajectory written as TUM text under a point-cloud or map name (OUT.pcd) was a file that
+    // every reader of that extension rejects.
+    const std::string e = cli::lowerExt(o.out);
+    if (e == ".pcd" || e == ".ply" || e == ".bin" || e == ".xyz" || e == ".nvdb")
+      throw InvalidInput(o.out + ": " + o.in + " is a trajectory; write it as .tum, .kitti or .txt, not '" + e + "'");
     TrajectoryReadOptions ro;
     ro.allow_empty = o.allow_empty;
     const Trajectory t = readTrajectory(o.in, ro);
