@@ -133,3 +133,33 @@ TEST(BadInputCli, ConvertTrajectoryToCloudNameAndNanRange) {
   EXPECT_FALSE(std::filesystem::exists(dir / "o.ply"));
   std::filesystem::remove_all(dir);
 }
+
+// Old: a run that failed after creating its output folder (a truncated scan half-way through
+// localize; a map without free cells in amcl) left the empty folder behind.
+TEST(BadInputCli, FailedRunsLeaveNoOutputFolder) {
+  const auto dir = vdbloc::test::scratchDir("bad_outdir");
+  const auto ds = tinyDataset(dir);
+  {
+    const auto scan = ds / "scans/000001.pcd";
+    const std::string bytes = readText(scan);
+    std::ofstream(scan, std::ios::binary | std::ios::trunc) << bytes.substr(0, bytes.size() / 2);
+  }
+  const auto out = dir / "out";
+  expectOneLineError(runCli("localize --dataset " + ds.string() + " --out " + out.string() + " --no-progress", dir),
+                     "000001.pcd: truncated");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  // amcl on a 1 x 1 map (no free cell) with a one-scan log
+  std::ofstream(dir / "one.pgm", std::ios::binary) << std::string("P5\n1 1\n255\n") + std::string(1, '\0');
+  std::ofstream(dir / "one.yaml") << "image: one.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n"
+                                     "occupied_thresh: 0.65\nfree_thresh: 0.196\n";
+  {
+    std::ofstream log(dir / "one.clf");
+    log << "FLASER 3 1.0 1.0 1.0 0 0 0 0 0 0 1.0 host 1.0\n";
+  }
+  const auto r = runCli("amcl --map " + (dir / "one.yaml").string() + " --log " + (dir / "one.clf").string() + " --out " +
+                            out.string(),
+                        dir);
+  EXPECT_EQ(r.rc, 1) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+  std::filesystem::remove_all(dir);
+}

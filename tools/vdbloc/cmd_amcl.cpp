@@ -40,7 +40,21 @@ nlohmann::json errJson(const RelationErrors& e, const std::string& prefix) {
           {prefix + "n_relations", e.n}};
 }
 
+void runIn(const Opts& o);
+
 void run(const Opts& o) {
+  // A failed run (a map without free cells, a bad log) must not leave the output folder it created.
+  std::error_code ec;
+  const bool existed = std::filesystem::exists(o.out, ec);
+  try {
+    runIn(o);
+  } catch (...) {
+    if (!existed) std::filesystem::remove(o.out, ec);  // only if still empty
+    throw;
+  }
+}
+
+void runIn(const Opts& o) {
   AmclSettings s;
   if (!o.config.empty()) s = AmclSettings::fromYaml(o.config);
   for (const auto& kv : o.set) {

@@ -144,9 +144,24 @@ void progressBar(std::size_t done, std::size_t total, double ms_per_scan, const 
   std::fflush(stderr);
 }
 
+nlohmann::json runLocalizationIn(const LocalizeRunOptions& o);
+
 }  // namespace
 
 nlohmann::json runLocalization(const LocalizeRunOptions& o) {
+  // A failed run (a truncated scan half-way) must not leave the output folder it created behind.
+  std::error_code ec;
+  const bool existed = fs::exists(o.out, ec);
+  try {
+    return runLocalizationIn(o);
+  } catch (...) {
+    if (!existed && !o.out.empty()) fs::remove(o.out, ec);  // only if still empty
+    throw;
+  }
+}
+
+namespace {
+nlohmann::json runLocalizationIn(const LocalizeRunOptions& o) {
   const auto wall0 = Clock::now();
   if (o.out.empty()) throw InvalidInput("localize: --out is required");
   if (o.scans.empty()) throw InvalidInput("localize: --scans is required");
@@ -408,5 +423,6 @@ nlohmann::json runLocalization(const LocalizeRunOptions& o) {
   writeTextAtomic(o.out + "/summary.json", j.dump(2) + "\n");
   return j;
 }
+}  // namespace
 
 }  // namespace vdbloc::cli
