@@ -1,8 +1,11 @@
 // LevelSetMap: build validation, file round trip, and corrupt / foreign / truncated files.
 #include <gtest/gtest.h>
 
+#include <cstddef>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
+#include <nanovdb/NanoVDB.h>
 #include <nlohmann/json.hpp>
 
 #include "raycast_shapes.hpp"
@@ -25,6 +28,22 @@ std::string readAll(const std::string& p) {
   return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
 }
 void writeAll(const std::string& p, const std::string& s) { std::ofstream(p, std::ios::binary) << s; }
+
+/// CRC-32 (zlib's polynomial), as the map file's trailing checksum.
+std::uint32_t crc32(const std::string& s, std::size_t n) {
+  std::uint32_t c = 0xFFFFFFFFu;
+  for (std::size_t i = 0; i < n; ++i) {
+    c ^= static_cast<unsigned char>(s[i]);
+    for (int k = 0; k < 8; ++k) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+  }
+  return ~c;
+}
+/// Recomputes the trailing checksum after an edit (a corrupt grid that passes the file check).
+std::string withChecksum(std::string b) {
+  const std::uint32_t c = crc32(b, b.size() - 4);
+  std::memcpy(&b[b.size() - 4], &c, 4);
+  return b;
+}
 
 template <typename F>
 void expectIoError(F&& f, const std::string& path, const std::string& what) {
@@ -136,6 +155,47 @@ TEST(MapLevelSet, CorruptForeignTruncatedFilesAreIoErrors) {
 
   const std::string missing = (dir / "missing.nvdb").string();
   expectIoError([&] { LevelSetMap::load(missing); }, missing, "cannot open");
+
+  // A corrupt NanoVDB tree behind a valid file checksum: the raycast's walks over the announced
+  // node arrays and child links read far outside the grid (SIGSEGV); now refused at load.
+  {
+    std::uint32_t H = 0;
+    std::memcpy(&H, bytes.data() + 12, 4);
+    const std::size_t grid = 40 + H;  // the distance grid's section
+    const std::size_t tree = grid + sizeof(nanovdb::GridData);
+    using TreeData = nanovdb::NanoTree<float>::DataType;
+    const std::string counts = (dir / "counts.nvdb").string();
+    b = bytes;
+    const std::uint32_t many = 0x7fffffff;  // leaf count
+    std::memcpy(&b[tree + offsetof(TreeData, mNodeCount)], &many, 4);
+    writeAll(counts, withChecksum(b));
+    expectIoError([&] { LevelSetMap::load(counts); }, counts, "corrupt NanoVDB tree");
+
+    const std::string link = (dir / "link.nvdb").string();
+    b = bytes;
+    std::uint64_t upper_off = 0;
+    std::memcpy(&upper_off, &b[tree + offsetof(TreeData, mNodeOffset) + 2 * 8], 8);
+    using UpperData = nanovdb::NanoUpper<float>::DataType;
+    const std::size_t upper = tree + upper_off;
+    const auto* mask = reinterpret_cast<const std::uint64_t*>(&b[upper + offsetof(UpperData, mChildMask)]);
+    std::size_t n = 0;
+    while (n < 32768 && !((mask[n / 64] >> (n % 64)) & 1u)) ++n;
+    ASSERT_LT(n, 32768u);
+    std::int64_t child = 0;
+    const std::size_t at = upper + offsetof(UpperData, mTable) + 8 * n;
+    std::memcpy(&child, &b[at], 8);
+    child += 1 << 30;  // a link 1 GiB past its lower node
+    std::memcpy(&b[at], &child, 8);
+    writeAll(link, withChecksum(b));
+    expectIoError([&] { LevelSetMap::load(link); }, link, "child link");
+
+    const std::string index = (dir / "index.nvdb").string();
+    b = bytes;
+    const std::uint32_t one = 1;  // grid index 1 of 1 grid: GridHandle walked past the buffer
+    std::memcpy(&b[grid + offsetof(nanovdb::GridData, mGridIndex)], &one, 4);
+    writeAll(index, withChecksum(b));
+    expectIoError([&] { LevelSetMap::load(index); }, index, "corrupt NanoVDB grid header");
+  }
 
   // a folder given as the map file (was std::bad_alloc, no file name)
   const std::string folder = (dir / "folder.nvdb").string();

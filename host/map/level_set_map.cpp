@@ -20,6 +20,7 @@
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <type_traits>
 #include <nlohmann/json.hpp>
 #include <unistd.h>
 
@@ -109,7 +110,14 @@ std::uint32_t crc(const char* data, std::size_t n) {
 template <typename BuildT>
 std::string checkGrid(const nanovdb::GridHandle<nanovdb::HostBuffer>& h, std::size_t bytes, const char* what, double voxel) {
   const auto* meta = h.gridMetaData();
-  if (!meta || !meta->isValid()) return std::string(what) + ": not a NanoVDB grid (bad magic)";
+  if (bytes < sizeof(nanovdb::GridData) || !meta || !meta->isValid())
+    return std::string(what) + ": not a NanoVDB grid (bad magic)";
+  // One grid per section: a corrupt count or index made GridHandle::grid() walk past the buffer,
+  // and toStr() indexes a table with the type.
+  const auto* gd = reinterpret_cast<const nanovdb::GridData*>(h.data());
+  if (gd->mGridCount != 1 || gd->mGridIndex != 0 || gd->mGridSize != bytes)
+    return std::string(what) + ": corrupt NanoVDB grid header (grid count, index or size)";
+  if (!(meta->gridType() < nanovdb::GridType::End)) return std::string(what) + ": corrupt NanoVDB grid type";
   const auto* g = h.template grid<BuildT>();
   if (!g) return std::string(what) + ": unexpected NanoVDB grid type " + nanovdb::toStr(meta->gridType());
   if (g->gridSize() != bytes) return std::string(what) + ": NanoVDB grid size " + std::to_string(g->gridSize()) +
@@ -119,6 +127,59 @@ std::string checkGrid(const nanovdb::GridHandle<nanovdb::HostBuffer>& h, std::si
     return std::string(what) + ": voxel size differs from the metadata";
   const nanovdb::Vec3d o = g->indexToWorld(nanovdb::Vec3d(0.0));
   if (std::abs(o[0]) + std::abs(o[1]) + std::abs(o[2]) > 1e-9) return std::string(what) + ": grid origin is not at 0";
+  return "";
+}
+
+/// Every link in the tree stays inside the grid's buffer: the node arrays the tree header announces,
+/// the root's tile table, and each child link, which must point at a node of the next level's
+/// array. The file checksum catches accidental damage; this catches a file whose checksum was
+/// recomputed over a corrupt grid, which the raycast's node-array walks would read out of bounds.
+/// Addresses are compared as integers: no pointer is formed from an unchecked offset.
+template <typename BuildT>
+std::string checkGridLinks(const nanovdb::NanoGrid<BuildT>& g, std::size_t bytes, const char* what) {
+  using TreeT = nanovdb::NanoTree<BuildT>;
+  using RootT = nanovdb::NanoRoot<BuildT>;
+  using UpperT = nanovdb::NanoUpper<BuildT>;
+  using LowerT = nanovdb::NanoLower<BuildT>;
+  using LeafT = nanovdb::NanoLeaf<BuildT>;
+  using Tile = typename RootT::DataType::Tile;
+  const std::uintptr_t base = reinterpret_cast<std::uintptr_t>(&g), end = base + bytes;
+  auto inside = [&](std::uintptr_t p, std::uint64_t n) { return p >= base && p <= end && n <= end - p; };
+  const std::string bad = std::string(what) + ": corrupt NanoVDB tree (";
+  const std::uintptr_t tree = reinterpret_cast<std::uintptr_t>(&g.tree());
+  if (!inside(tree, sizeof(TreeT))) return bad + "tree outside the grid)";
+  const auto& td = *reinterpret_cast<const typename TreeT::DataType*>(tree);
+  struct Arr {
+    std::uintptr_t first;
+    std::uint64_t count, size;
+    bool holds(std::uintptr_t p) const { return p >= first && p - first < count * size && (p - first) % size == 0; }
+  };
+  const Arr arr[3] = {{tree + td.mNodeOffset[0], td.mNodeCount[0], sizeof(LeafT)},
+                      {tree + td.mNodeOffset[1], td.mNodeCount[1], sizeof(LowerT)},
+                      {tree + td.mNodeOffset[2], td.mNodeCount[2], sizeof(UpperT)}};
+  for (int l = 0; l < 3; ++l)
+    if (arr[l].count > 0 && (arr[l].count > bytes / arr[l].size || !inside(arr[l].first, arr[l].count * arr[l].size)))
+      return bad + "level-" + std::to_string(l) + " node array outside the grid)";
+  const std::uintptr_t root = tree + td.mNodeOffset[3];
+  if (!inside(root, sizeof(RootT))) return bad + "root outside the grid)";
+  const auto& rd = *reinterpret_cast<const typename RootT::DataType*>(root);
+  if (rd.mTableSize > bytes / sizeof(Tile) || !inside(root, sizeof(RootT) + std::uint64_t(rd.mTableSize) * sizeof(Tile)))
+    return bad + "root tile table outside the grid)";
+  const auto* tiles = reinterpret_cast<const Tile*>(root + sizeof(RootT));
+  for (std::uint32_t i = 0; i < rd.mTableSize; ++i)
+    if (tiles[i].child != 0 && !arr[2].holds(root + std::uintptr_t(tiles[i].child))) return bad + "root child link)";
+  auto checkChildren = [&](const Arr& nodes, const Arr& children, auto* tag) -> bool {
+    using NodeT = std::remove_pointer_t<decltype(tag)>;
+    for (std::uint64_t k = 0; k < nodes.count; ++k) {
+      const std::uintptr_t node = nodes.first + k * nodes.size;
+      const auto& d = *reinterpret_cast<const typename NodeT::DataType*>(node);
+      for (auto it = d.mChildMask.beginOn(); it; ++it)
+        if (!children.holds(node + std::uintptr_t(d.mTable[*it].child))) return false;
+    }
+    return true;
+  };
+  if (!checkChildren(arr[2], arr[1], static_cast<const UpperT*>(nullptr))) return bad + "upper-node child link)";
+  if (!checkChildren(arr[1], arr[0], static_cast<const LowerT*>(nullptr))) return bad + "lower-node child link)";
   return "";
 }
 
@@ -298,6 +359,8 @@ LevelSetMap LevelSetMap::load(const std::string& path) {
   impl->index_grid = grid(I);
   std::string why = checkGrid<float>(impl->grid, G, "distance grid", impl->info.voxel_m);
   if (why.empty()) why = checkGrid<int32_t>(impl->index_grid, I, "index grid", impl->info.voxel_m);
+  if (why.empty()) why = checkGridLinks(*impl->floatGrid(), G, "distance grid");
+  if (why.empty()) why = checkGridLinks(*impl->index_grid.grid<int32_t>(), I, "index grid");
   if (why.empty() && impl->floatGrid()->gridClass() != nanovdb::GridClass::LevelSet) why = "distance grid: not a level set";
   if (!why.empty()) throw IoError(path, why);
   PointCloud& P = impl->points;
