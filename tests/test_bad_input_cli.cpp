@@ -163,3 +163,18 @@ TEST(BadInputCli, FailedRunsLeaveNoOutputFolder) {
   EXPECT_FALSE(std::filesystem::exists(out));
   std::filesystem::remove_all(dir);
 }
+
+// Old: `depth2cloud --rig RIG` with no sensor of the --sensor name said "SensorRig: no sensor named
+// 'camera'" without naming the rig file.
+TEST(BadInputCli, Depth2CloudRigWithoutTheCamera) {
+  VDBLOC_REQUIRE_DATA("rgbd");
+  const auto dir = vdbloc::test::scratchDir("bad_d2c_rig");
+  std::ofstream(dir / "rig.yaml") << "sensors:\n  - name: lidar\n    xyz: [0, 0, 0.5]\n";
+  const auto out = dir / "c.pcd";
+  expectOneLineError(runCli("depth2cloud " + (vdbloc::test::dataDir() / "rgbd/TUM_depth.png").string() +
+                                " --tum-fr1 --stride 16 --rig " + (dir / "rig.yaml").string() + " -o " + out.string(),
+                            dir),
+                     (dir / "rig.yaml").string() + ": SensorRig: no sensor named 'camera'");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  std::filesystem::remove_all(dir);
+}

@@ -44,7 +44,13 @@ void setup(CLI::App& app) {
     if (c.empty()) throw InvalidInput(o->depth + ": no depth pixel within [" + std::to_string(o->s.min_depth_m) + ", " + std::to_string(o->s.max_depth_m) + "] m");
     if (!o->rig.empty()) {
       const SensorRig rig = SensorRig::fromYaml(o->rig);
-      c = transformCloud(c, rig.T_base(o->sensor));
+      Pose3 T_base_camera;
+      try {
+        T_base_camera = rig.T_base(o->sensor);
+      } catch (const InvalidInput& e) {  // "no sensor named ..." without the rig file's name
+        throw InvalidInput(o->rig + ": " + e.what());
+      }
+      c = transformCloud(c, T_base_camera);
       c.frame_id = rig.baseFrame();
     }
     writePointCloud(o->out, c);
