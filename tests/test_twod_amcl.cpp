@@ -203,6 +203,13 @@ TEST(TwodAmcl, SettingsYaml) {
   EXPECT_THROW(AmclSettings::fromYaml((dir / "c.yaml").string()), ConfigError);
   std::ofstream(dir / "d.yaml") << "alpha1: abc\n";
   EXPECT_THROW(AmclSettings::fromYaml((dir / "d.yaml").string()), ConfigError);
+  // amcl --set global_particles=1000000000 was std::bad_alloc at the allocation
+  AmclSettings big;
+  big.global_particles = 1000000000;
+  EXPECT_THROW(big.validate(), ConfigError);
+  big = AmclSettings{};
+  big.max_particles = kMaxAmclParticles + 1;
+  EXPECT_THROW(big.validate(), ConfigError);
   // round trip of every field
   const auto r = AmclSettings::fromYamlText(s.toYaml(), "rt", AmclSettings{});
   EXPECT_EQ(r.toYaml(), s.toYaml());

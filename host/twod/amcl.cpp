@@ -164,6 +164,9 @@ void AmclSettings::validate() const {
   };
   req(min_particles >= 1 && max_particles >= min_particles, "need 1 <= min_particles <= max_particles");
   req(global_particles >= 1, "global_particles must be >= 1");
+  // --set global_particles=1000000000 ended in std::bad_alloc when the particles were allocated.
+  req(max_particles <= kMaxAmclParticles && global_particles <= kMaxAmclParticles,
+      "max_particles and global_particles must be <= 10000000");
   req(kld_err > 0 && kld_z > 0, "kld_err and kld_z must be > 0");
   req(kld_bin_xy_m > 0 && kld_bin_theta_deg > 0, "KLD bins must be > 0");
   req(update_min_d >= 0 && update_min_a_deg >= 0, "update thresholds must be >= 0");

@@ -32,6 +32,9 @@ namespace vdbloc::twod {
 
 enum class LaserModel { LikelihoodField, Beam };
 
+/// AmclSettings::validate() refuses more particles than this (max_particles, global_particles).
+constexpr int kMaxAmclParticles = 10000000;
+
 struct AmclSettings {
   // --- filter
   int min_particles = 500;               ///< KLD lower bound
