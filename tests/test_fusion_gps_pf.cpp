@@ -85,6 +85,9 @@ TEST(FusionGpsPf, BadInputThrows) {
   s = GpsPfSettings{};
   s.gps_sigma_m = -1;
   EXPECT_THROW(GpsParticleFilter{s}, InvalidInput);
+  s = GpsPfSettings{};
+  s.num_particles = 2000000000;  // gpspf --particles 2000000000: std::bad_alloc before
+  EXPECT_THROW(GpsParticleFilter{s}, InvalidInput);
   GpsParticleFilter f;
   EXPECT_THROW(f.predict(OdometryStep{0.1, 1.0, 0.0}), InvalidInput);
   EXPECT_THROW(f.update(GpsFix{0.0, 1.0, 1.0}), InvalidInput);

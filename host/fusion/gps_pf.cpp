@@ -21,6 +21,8 @@ double wrapAngle(double a) {
 void checkSettings(const GpsPfSettings& s) {
   auto bad = [](const char* what) { throw InvalidInput(std::string("GpsPfSettings: ") + what); };
   if (s.num_particles < 1) bad("num_particles must be >= 1");
+  // gpspf --particles 100000000 ended in std::bad_alloc (particles and their path tree).
+  if (s.num_particles > 1000000) bad("num_particles must be <= 1000000");
   if (!(s.gps_sigma_m > 0)) bad("gps_sigma_m must be > 0");
   if (!(s.gps_outlier_prob >= 0 && s.gps_outlier_prob < 1)) bad("gps_outlier_prob must be in [0, 1)");
   if (!(s.gps_outlier_scale_m > 0)) bad("gps_outlier_scale_m must be > 0");
