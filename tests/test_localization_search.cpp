@@ -6,6 +6,7 @@
 
 #include "localization/search.hpp"
 #include "localization_scene.hpp"
+#include "vdbloc/core/errors.hpp"
 #include "vdbloc/localization/localizer.hpp"
 #include "vdbloc/map/level_set_map.hpp"
 #include "vdbloc/raycast/virtual_scanner.hpp"
@@ -128,4 +129,21 @@ TEST(LocalizationSearch, SlopeCandidatesLevelAPitchedGuessOnFlatGround) {
   }
   const std::vector<Pose3> flat{poseFromXYZRPY(7, 7, kClearance_m, 0, 0, 0.4)};
   EXPECT_TRUE(search::slopeCandidates(vs, flat, kClearance_m, 1.5, 0.0).empty());
+}
+
+// global_search_step_m: 1e-6 (or a 1e-6 deg yaw step) asked for billions of candidates: std::bad_alloc;
+// a huge radius overflowed the int grid steps and gave no candidates at all.
+TEST(LocalizationSearch, CandidateCountIsBounded) {
+  search::GridSpec g;
+  g.step_m = 0.1;
+  g.yaw_step_rad = 0.1;
+  g.yaw_range_rad = M_PI;
+  // 200 x 100 positions x 63 yaws = 1.26e6 > 1e6
+  EXPECT_THROW(search::boxCandidates({0, 0, 0}, {20, 10, 0}, 1.0, g), InvalidInput);
+  g.step_m = 1.0;
+  EXPECT_EQ(search::boxCandidates({0, 0, 0}, {20, 10, 0}, 1.0, g).size(), 200u * 63u);
+  search::GridSpec r;
+  r.radius_m = 1e12;
+  r.step_m = 1.0;
+  EXPECT_THROW(search::gridCandidates({Pose3::Identity()}, r), InvalidInput);
 }

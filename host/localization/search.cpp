@@ -24,6 +24,20 @@ ScanRays sampleRays(const PointCloud& scan, std::size_t n) {
 }
 
 namespace {
+/// Candidates are counted before they are made: a tiny step (global_search_step_m: 1e-6) asked
+/// for billions of poses and ended in std::bad_alloc, and a huge radius overflowed the int steps.
+constexpr double kMaxCandidates = 1e6;
+void checkCount(double positions, double yaws, const char* who) {
+  const double n = positions * yaws;
+  if (!(n <= kMaxCandidates))
+    throw InvalidInput(std::string(who) + ": " + std::to_string(n) +
+                       " candidate poses exceed the limit of 1e6 (raise the position or yaw step)");
+}
+double yawCount(const GridSpec& s) {
+  return s.yaw_range_rad >= M_PI - 1e-9 ? std::max(1.0, std::round(2 * M_PI / s.yaw_step_rad))
+                                        : 2 * std::floor(s.yaw_range_rad / s.yaw_step_rad + 1e-9) + 1;
+}
+
 std::vector<double> yawOffsets(const GridSpec& s) {
   std::vector<double> y;
   if (s.yaw_range_rad >= M_PI - 1e-9) {
@@ -39,6 +53,8 @@ std::vector<double> yawOffsets(const GridSpec& s) {
 
 std::vector<Pose3> gridCandidates(const std::vector<Pose3>& centers, const GridSpec& s) {
   if (!(s.step_m > 0) || !(s.yaw_step_rad > 0)) throw InvalidInput("gridCandidates: steps must be positive");
+  const double side = 2 * std::floor(s.radius_m / s.step_m + 1e-9) + 1;
+  checkCount(double(centers.size()) * side * side, yawCount(s), "gridCandidates");
   std::vector<Pose3> out;
   const int n = int(std::floor(s.radius_m / s.step_m + 1e-9));
   const auto yaws = yawOffsets(s);
@@ -62,6 +78,8 @@ std::vector<Pose3> boxCandidates(const Eigen::Vector3d& lo, const Eigen::Vector3
   std::vector<Pose3> out;
   GridSpec full = s;
   full.yaw_range_rad = M_PI;
+  checkCount(std::max(0.0, std::ceil((hi.x() - lo.x()) / s.step_m)) * std::max(0.0, std::ceil((hi.y() - lo.y()) / s.step_m)),
+             yawCount(full), "boxCandidates");
   const auto yaws = yawOffsets(full);
   for (double x = lo.x() + 0.5 * s.step_m; x < hi.x(); x += s.step_m)
     for (double y = lo.y() + 0.5 * s.step_m; y < hi.y(); y += s.step_m)
