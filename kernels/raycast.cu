@@ -142,77 +142,6 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
   }
 }
 
-// ---- sliced cast (VDBLOC_CUDA_RAYCAST slice=K): the fused cast as one loop of short steps ----
-// In the fused kernel a lane casts its ray to the end before it takes the next, and the lanes of a
-// warp wait for each other where their rays' loops end: per-ray cost is skewed (the slowest rays
-// of a scan cost ~100x the median), and Nsight Compute measured 5.0 of 32 threads active per
-// issued instruction (H200, run 4). Here every lane runs one loop whose iterations are short and
-// alike: a slice of at most K march steps (kern::marchSlice, paused and resumed exactly), or the
-// resolution of a candidate, or taking the next ray when its ray is done. A lane whose ray ends
-// takes a new one at the next iteration instead of idling. Same per-ray functions in the same
-// order: the results are the fused kernel's (tests/gpu RaycastCuda.WavefrontMatchesFusedKernel, slice=K;
-// the pause and resume: RaycastCpu.SlicedMarchMatchesWholeMarch*).
-template <int Threads, int MinBlocks>
-__global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
-    sliceKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid, kern::CastParams P,
-                const kern::Rigid3f* poses, const float4* dirs, std::uint64_t n_rays, std::uint64_t n_total,
-                float min_r, float max_r, kern::MarchMasks mm, KernelOut o, unsigned long long* next, int slice) {
-  auto acc = grid->getAccessor();
-  using AccT = decltype(acc);
-  const kern::MarchMasks* mmp = mm.leaf_neg ? &mm : nullptr;
-  kern::MarchCursor<AccT> cur(&acc.root(), mmp);  // a cache: any state gives the same result
-  const bool want_mp = o.map_point != nullptr || o.flags != nullptr;
-  kern::RaySetup S;
-  kern::MarchState st;
-  nanovdb::Vec3f org(0.f), dir(0.f);
-  float ds[3] = {0.f, 0.f, 0.f};
-  std::uint64_t i = 0;
-  int phase = 0;  // 0: take a ray, 1: march it, 2: resolve its candidate
-  unsigned long long hits = 0;
-  while (true) {
-    if (phase == 0) {
-      i = nextRay(next);
-      if (i >= n_total) break;
-      const std::uint64_t p = i / n_rays, k = i - p * n_rays;
-      const float4 dk = dirs[k];
-      ds[0] = dk.x;
-      ds[1] = dk.y;
-      ds[2] = dk.z;
-      kern::sensorRay(poses[p], ds, org, dir);
-      if (!kern::setupRay(P, org, dir, max_r, S, st)) {
-        storeRay(o, i, kern::RayOut());
-        continue;
-      }
-      phase = 1;
-    }
-    if (phase == 1) {
-      const int r = kern::marchSlice(acc, S, st, cur, slice);
-      if (r == kern::kMarchCandidate) {
-        phase = 2;
-      } else if (r == kern::kMarchMiss) {
-        storeRay(o, i, kern::RayOut());
-        phase = 0;
-      }
-    } else {
-      float t = 0.f;
-      nanovdb::Vec3f n(0.f);
-      if (kern::resolveCandidate(acc, P, S, st, t, n)) {
-        kern::RayOut r;
-        if (t >= min_r && t <= max_r) {
-          auto iacc = igrid->getAccessor();
-          kern::sensorHit(acc, want_mp ? &iacc : nullptr, mmp, P, ds, org, dir, t, n, r);
-          ++hits;
-        }
-        storeRay(o, i, r);
-        phase = 0;
-      } else {
-        phase = 1;  // a brush of the shell: march on past it
-      }
-    }
-  }
-  if (o.hits && hits) atomicAdd(o.hits, hits);
-}
-
 // ---- wavefront cast: the march and the refinement as separate passes over queues of rays ----
 // In the fused kernel the lanes of a warp that refine (~3 cell loads, regula falsi, the exit
 // search of grazing rays) hold up the lanes that march, and the kernel carries the registers of
@@ -390,13 +319,6 @@ template <int Mode, bool Persistent, std::size_t... I>
 constexpr std::array<CastKernelFn, sizeof...(I)> castKernels(std::index_sequence<I...>) {
   return {&castKernel<kShapes[I].threads, kShapes[I].min_blocks, Mode, Persistent>...};
 }
-using SliceKernelFn = void (*)(const nanovdb::FloatGrid*, const nanovdb::Int32Grid*, kern::CastParams,
-                               const kern::Rigid3f*, const float4*, std::uint64_t, std::uint64_t, float, float,
-                               kern::MarchMasks, KernelOut, unsigned long long*, int);
-template <std::size_t... I>
-constexpr std::array<SliceKernelFn, sizeof...(I)> sliceKernels(std::index_sequence<I...>) {
-  return {&sliceKernel<kShapes[I].threads, kShapes[I].min_blocks>...};
-}
 constexpr std::size_t kNumShapes = sizeof(kShapes) / sizeof(kShapes[0]);
 
 /// Parses VDBLOC_CUDA_RAYCAST; unknown shapes fall back to the default with a warning.
@@ -418,7 +340,6 @@ struct Tuning {
   bool dist = true;        ///< dist=0: the march without the cell distances (kern::MarchMasks::lower_dist)
   bool ileaf = true;       ///< ileaf=0: map points by the index grid's accessor (not MarchMasks::index_first_leaf)
   bool wfetch = false;     ///< wfetch=1: wavefront march passes with persistent threads (lanes fetch rays)
-  int slice = 0;           ///< slice=K (> 0): the fused cast as the sliced kernel, K march steps per slice
 };
 Tuning readTuning() {
   Tuning t;
@@ -448,7 +369,6 @@ Tuning readTuning() {
   flag("dist=", t.dist);
   flag("ileaf=", t.ileaf);
   flag("wfetch=", t.wfetch);
-  num("slice=", t.slice);
   t.tail = tail;
   bool found = false;
   for (std::size_t k = 0; k < kNumShapes; ++k)
@@ -623,8 +543,7 @@ public:
     KernelOut o = out;
     if (tuning_.brushes >= 0) b.params.max_brushes = tuning_.brushes;
     const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
-    // slice=K: the sliced kernel for every batch size unless wave=1 asks for the wavefront
-    const bool wave = tuning_.wave > 0 || (tuning_.wave < 0 && tuning_.slice <= 0 && n >= kWaveMinRays);
+    const bool wave = tuning_.wave > 0 || (tuning_.wave < 0 && n >= kWaveMinRays);
     if (b.mode != kern::kCastNaive && wave && n < (std::uint64_t(1) << 32)) return launchWavefront(b, o);
     // the naive baseline runs as plain NanoVDB code would: one ray per thread (castSensorRay's
     // naive mode reads the grid, never the masks)
@@ -632,24 +551,9 @@ public:
     static const auto shell_p = castKernels<kern::kCastShell, true>(std::make_index_sequence<kNumShapes>());
     static const auto naive = castKernels<kern::kCastNaive, false>(std::make_index_sequence<kNumShapes>());
     const bool naive_mode = b.mode == kern::kCastNaive, persist = tuning_.persist && !naive_mode;
+    const CastKernelFn fn = (naive_mode ? naive : (persist ? shell_p : shell))[tuning_.shape];
     const int threads = kShapes[tuning_.shape].threads;
     std::uint64_t blocks = (n + threads - 1) / threads;
-    if (!naive_mode && tuning_.slice > 0) {  // persistent threads by construction
-      static const auto sliced = sliceKernels(std::make_index_sequence<kNumShapes>());
-      const SliceKernelFn sfn = sliced[tuning_.shape];
-      int per_sm = 0;
-      check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, sfn, threads, 0), "occupancy");
-      blocks = std::min<std::uint64_t>(blocks, std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_));
-      check(cudaMemsetAsync(next_.ptr, 0, sizeof(unsigned long long)), "cudaMemset");
-      sfn<<<unsigned(blocks), unsigned(threads)>>>(grid_.as<const nanovdb::FloatGrid>(),
-                                                   igrid_.as<const nanovdb::Int32Grid>(), b.params,
-                                                   poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(), b.n_rays,
-                                                   n, b.min_range, b.max_range, mm_, o, next_.as<unsigned long long>(),
-                                                   tuning_.slice);
-      check(cudaGetLastError(), "sliceKernel launch");
-      return;
-    }
-    const CastKernelFn fn = (naive_mode ? naive : (persist ? shell_p : shell))[tuning_.shape];
     if (persist) {
       int per_sm = 0;
       check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, fn, threads, 0), "occupancy");

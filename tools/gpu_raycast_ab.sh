@@ -3,10 +3,8 @@
 # for tools/gpu_run.sh): the raycast and localization-step rows of this build against those of an
 # older libvdbloc.so.0 in the same call, then this build's variants and diagnostics:
 #   dist=0   (no cell-distance jumps in the march), ileaf=0 (map points by the index tree),
-#   slice=8|32 (the sliced kernel: march slices of K steps interleaved with the refinement, a new ray
-#   per lane as soon as its ray ends), wfetch=1 (persistent wavefront march passes), the wavefront's
-#   pass times (stats=1), the fused kernel's per-ray clock (clock=1) and, where ncu is installed, the
-#   threads active per instruction.
+#   brushes=2, wfetch=1 (persistent wavefront march passes), the wavefront's pass times (stats=1), the fused
+#   kernel's per-ray clock (clock=1) and, where ncu is installed, the threads active per instruction.
 # Usage there:  bash tools/gpu_raycast_ab.sh [OLD_LIB_DIR]   (a folder holding an older libvdbloc.so.0;
 # without one only this build runs). Everything also lands in $OUT/all.txt. The public API the
 # bench uses (VirtualScanner, Localizer) must be the same in both libraries.
@@ -30,9 +28,6 @@ timeout 60 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) 
 R='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/(refined|naive)|BM_Submap/.*cuda'
 B 45 "$R"
 [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 45 "$R"
-for v in slice=8 slice=32; do
-  VDBLOC_CUDA_RAYCAST=$v B 30 'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/refined|BM_Submap/hdl.*cuda'
-done
 for f in 'BM_Raycast/hdl/os0-128/poses:1/cuda/refined' 'BM_Submap/hdl/os0-128/raycast/cuda'; do
   echo "== clock $f"
   VDBLOC_CUDA_RAYCAST=clock=1 timeout 20 "$BIN/vdbloc_bench" --benchmark_filter="$f" --benchmark_min_time=0.01 2>&1 |
@@ -43,7 +38,7 @@ B 25 'BM_LocStepOs0/.*cuda'
 echo "== wavefront passes"
 VDBLOC_CUDA_RAYCAST=wave=1,stats=1 timeout 20 "$BIN/vdbloc_bench" --benchmark_filter='BM_Raycast/(hdl|sphere)/os0-128/poses:64/cuda/refined' \
   --benchmark_min_time=0.01 2>&1 | grep wavefront | tail -2 | cut -c1-600
-for v in wfetch=1 dist=0; do
+for v in wfetch=1 dist=0 ileaf=0 brushes=2; do
   VDBLOC_CUDA_RAYCAST=$v B 30 'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/refined|BM_Submap/hdl.*cuda'
 done
 echo "== Vulkan raycast tests"
@@ -54,13 +49,11 @@ NCU=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu /usr/local/cuda/bin/
 M=smsp__thread_inst_executed_per_inst_executed.ratio,sm__warps_active.avg.pct_of_peak_sustained_active,gpu__time_duration.sum
 if [ -n "$NCU" ]; then
   for L in "$PWD/gpu/lib" ${OLD:+"$OLD"}; do
-    for kf in 'castKernel BM_Raycast/hdl/os0-128/poses:1/cuda/refined default' 'waveMarchKernel BM_Raycast/hdl/os0-128/poses:64/cuda/refined default' \
-              'sliceKernel BM_Raycast/hdl/os0-128/poses:1/cuda/refined slice=16'; do
+    for kf in 'castKernel BM_Raycast/hdl/os0-128/poses:1/cuda/refined' 'waveMarchKernel BM_Raycast/hdl/os0-128/poses:64/cuda/refined'; do
       set -- $kf
-      [ "$L" != "$PWD/gpu/lib" ] && [ "$3" != default ] && continue  # the old library has no sliced kernel
-      echo "-- $1 $2 $3 (${L%%:*})"
-      VDBLOC_CUDA_RAYCAST=$3 LD_LIBRARY_PATH=$L timeout 45 "$NCU" --clock-control none -k regex:$1 -s 1 -c 1 --metrics $M \
-        "$BIN/vdbloc_bench" --benchmark_filter="$2" --benchmark_min_time=0.01 2>&1 | grep -E 'thread_inst|warps_active|duration' | head -3
+      echo "-- $1 $2 (${L%%:*})"
+      LD_LIBRARY_PATH=$L timeout 60 "$NCU" --clock-control none -k regex:$1 -s 1 -c 1 --metrics $M "$BIN/vdbloc_bench" \
+        --benchmark_filter="$2" --benchmark_min_time=0.01 2>&1 | grep -E 'thread_inst|warps_active|duration' | head -3
     done
   done
 else

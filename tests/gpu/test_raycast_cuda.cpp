@@ -84,8 +84,7 @@ TEST(RaycastCuda, ResidentDirectionTableFollowsTheCalls) {
 
 // The wavefront cast (march and refinement as separate passes; the default from 2^22 rays up,
 // VDBLOC_CUDA_RAYCAST=wave=1 forces it) and the fused kernel (wave=0) run the same per-ray
-// functions in the same order: the same hits (also with the persistent march passes, wfetch=1, and
-// the sliced kernel, slice=K: the march in slices of K steps interleaved with the refinement).
+// functions in the same order: the same hits (also with the persistent march passes, wfetch=1).
 // Both are compiled by nvcc, but inlined into different kernels, so a contraction into FMAs may
 // differ between them; the tolerance is for that and far below the CPU parity's.
 TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
@@ -95,26 +94,19 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
   const char* old = std::getenv("VDBLOC_CUDA_RAYCAST");
   const std::string saved = old ? old : "";
   for (const LevelSetMap* m : maps) {
-    struct Variant {
-      const char* env;
-      bool refine;
-    };
-    // tail=0: every round as passes; wfetch=1: march passes with persistent threads; slice=K: the
-    // sliced kernel (K = 1: a pause after every step)
-    const Variant variants[] = {{"wave=1,tail=0", true},        {"wave=1,tail=0", false}, {"wave=1,tail=0,wfetch=1", true},
-                                {"wave=0,slice=16", true},      {"wave=0,slice=1", true}, {"wave=0,slice=4", false}};
-    for (const Variant& v : variants) {
-      const bool refine = v.refine;
+    for (int variant = 0; variant < 3; ++variant) {
+      const bool refine = variant != 1;
       RaycastSettings rs;
       rs.refine = refine;
-      ::setenv("VDBLOC_CUDA_RAYCAST", v.env, 1);
-      VirtualScanner other(*m, SensorModel::preset("os0-128"), Backend::Cuda, rs);
+      // tail=0: every round as passes; wfetch=1: march passes with persistent threads
+      ::setenv("VDBLOC_CUDA_RAYCAST", variant == 2 ? "wave=1,tail=0,wfetch=1" : "wave=1,tail=0", 1);
+      VirtualScanner wave(*m, SensorModel::preset("os0-128"), Backend::Cuda, rs);
       ::setenv("VDBLOC_CUDA_RAYCAST", "wave=0", 1);
       VirtualScanner fused(*m, SensorModel::preset("os0-128"), Backend::Cuda, rs);
       if (old) ::setenv("VDBLOC_CUDA_RAYCAST", saved.c_str(), 1);
       else ::unsetenv("VDBLOC_CUDA_RAYCAST");
       const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4)};
-      const ScanResult a = other.castBatch(poses), b = fused.castBatch(poses);
+      const ScanResult a = wave.castBatch(poses), b = fused.castBatch(poses);
       ASSERT_EQ(a.size(), b.size());
       std::size_t flag = 0, out = 0, mp = 0, hits = 0;
       for (std::size_t i = 0; i < a.size(); ++i) {
@@ -127,12 +119,12 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
         out += std::abs(a.range_m[i] - b.range_m[i]) > 1e-5f || (a.normal_map[i] - b.normal_map[i]).norm() > 1e-4f;
         mp += a.map_point[i] != b.map_point[i];
       }
-      std::printf("%s refine=%d %s: %zu rays, %zu hits, %zu flag diffs, %zu range/normal diffs, %zu map-point diffs\n",
-                  m->info().source.c_str(), int(refine), v.env, a.size(), hits, flag, out, mp);
+      std::printf("%s refine=%d%s: %zu rays, %zu hits, %zu flag diffs, %zu range/normal diffs, %zu map-point diffs\n",
+                  m->info().source.c_str(), int(refine), variant == 2 ? " wfetch=1" : "", a.size(), hits, flag, out, mp);
       EXPECT_GT(hits, a.size() / 10);
       EXPECT_LE(double(flag), 1e-4 * double(a.size()));
       EXPECT_LE(double(out + mp), 1e-4 * double(hits));
-      const Submap sa = other.extractSubmap(poses[1]), sb = fused.extractSubmap(poses[1]);
+      const Submap sa = wave.extractSubmap(poses[1]), sb = fused.extractSubmap(poses[1]);
       EXPECT_NEAR(double(sa.hits), double(sb.hits), 1e-4 * double(sa.rays));
       EXPECT_NEAR(double(sa.indices.size()), double(sb.indices.size()), 1e-3 * double(sb.indices.size()) + 1);
     }

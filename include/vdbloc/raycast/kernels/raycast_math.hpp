@@ -478,8 +478,6 @@ struct MarchState {
   int armed;      ///< a non-negative voxel (or a coarse step) was passed: a negative voxel is a candidate
   int resume;     ///< 1: voxel c was examined already (a candidate that was no surface): step on first
   int brushes;    ///< brushes of the shell so far (kMaxBrushes ends the ray)
-  int entry;      ///< -1: c is the voxel the ray is in; else a march paused in the leaf-sized cell c >> 3,
-                  ///< entered across this axis at time t (the march finds the voxel when it goes on)
 };
 
 /// Sets up the ray o_w + t d_w (d_w normalised here; zero/NaN/inf directions and NaN origins never
@@ -511,7 +509,6 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::V
   st.armed = t0 > t_first + 1e-4f ? 1 : 0;  // entered the box from outside: nothing behind us
   st.resume = 0;
   st.brushes = 0;
-  st.entry = -1;
   return true;
 }
 
@@ -537,23 +534,16 @@ constexpr bool kFlatMarch = false;
 /// GLSL twin's march).
 /// cur: the tree cursor (a cache of the nodes the ray is in; any state gives the same result), kept
 /// by a caller that marches one ray in several calls.
-///
-/// Sliced: the march stops after max_steps iterations of its loop (one step each with Flat) and
-/// returns kMarchPaused with st where it stood; the next call goes on from there with the same
-/// steps (a voxel, or a leaf-sized cell and its entry axis, st.entry, which is all the rest of the
-/// march state is derived from). The CUDA sliced kernel interleaves slices of the march with the
-/// refinement and takes a new ray into a lane as soon as its ray ends.
-enum MarchOutcome : int { kMarchMiss = 0, kMarchCandidate = 1, kMarchPaused = 2 };
-
-template <typename AccT, bool Flat, bool Sliced>
-VDBLOC_HOSTDEV VDBLOC_INLINE int marchSteps(const RaySetup& S, MarchState& st, MarchCursor<AccT>& cur, int max_steps) {
+template <typename AccT, bool Flat = kFlatMarch>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, const RaySetup& S, MarchState& st,
+                                           MarchCursor<AccT>& cur) {
   const MarchMasks* mm = cur.mm;
   const nanovdb::Vec3f& o = S.R.o;
   const nanovdb::Vec3f& d = S.R.d;
   const float* inv = S.inv;
   const int* s = S.R.s;
   const float t1 = S.t1;
-  if (!(st.t_skip <= t1)) return kMarchMiss;  // no candidate can be taken any more (kMaxBrushes, or past the window)
+  if (!(st.t_skip <= t1)) return false;  // no candidate can be taken any more (kMaxBrushes, or past the window)
   int c[3] = {st.c[0], st.c[1], st.c[2]};
   // Two DDAs share the boundary times: leaf-sized cells C (8^3 voxels: empty lower-node slots and
   // leaves with no negative value are one step each, no float-to-int per step) and voxels inside
@@ -565,8 +555,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int marchSteps(const RaySetup& S, MarchState& st, M
     C[a] = c[a] >> 3;
     tc[a] = crossAt(o, inv, a, (C[a] + (s[a] > 0 ? 1 : 0)) * 8);
   }
-  bool voxel_known = st.entry < 0;  // c is the voxel the ray is in (else: entered C across axis entry_axis)
-  int entry_axis = voxel_known ? 0 : st.entry;
+  bool voxel_known = true;  // c is the voxel the ray is in (else: entered C across axis entry_axis)
+  int entry_axis = 0;
   bool armed = st.armed != 0;
   bool skip_first = st.resume != 0;  // voxel c was examined before the ray stopped there
   const float t_skip = st.t_skip;
@@ -606,25 +596,6 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int marchSteps(const RaySetup& S, MarchState& st, M
     return next && next->minimum() < 0.0f ? 0 : 1;
   };
   for (int guard = 0; guard < (1 << 20); ++guard) {
-    if (Sliced && guard >= max_steps) {
-      // pause: in a leaf's voxels or at a known voxel the voxel itself; in the cell DDA (or after it,
-      // before the probe) the cell and the axis it was entered across (c is not kept there)
-      if (mode == kVoxel || (mode == kProbe && voxel_known)) {
-        st.entry = -1;
-        st.c[0] = c[0];
-        st.c[1] = c[1];
-        st.c[2] = c[2];
-      } else {
-        st.entry = entry_axis;
-        st.c[0] = C[0] * 8;
-        st.c[1] = C[1] * 8;
-        st.c[2] = C[2] * 8;
-      }
-      st.t = t;
-      st.armed = armed ? 1 : 0;
-      st.resume = skip_first ? 1 : 0;
-      return kMarchPaused;
-    }
     if (mode == kProbe) {
       int dim;
       leaf = cur.find(nanovdb::Coord(C[0] * 8, C[1] * 8, C[2] * 8), dim);
@@ -663,7 +634,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int marchSteps(const RaySetup& S, MarchState& st, M
           const int bb[3] = {(C[0] * 8) & ~(dim - 1), (C[1] * 8) & ~(dim - 1), (C[2] * 8) & ~(dim - 1)};
           const int be[3] = {bb[0] + dim - 1, bb[1] + dim - 1, bb[2] + dim - 1};
           int a;
-          if (!leaveBox(o, d, inv, s, bb, be, t1, t, a, c)) return kMarchMiss;
+          if (!leaveBox(o, d, inv, s, bb, be, t1, t, a, c)) return false;
           VDBLOC_UNROLL
           for (int k = 0; k < 3; ++k) {
             C[k] = c[k] >> 3;
@@ -698,8 +669,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int marchSteps(const RaySetup& S, MarchState& st, M
               st.c[2] = z;
               st.t = t;
               st.armed = 1;
-              st.entry = -1;
-              return kMarchCandidate;
+              return true;
             }
           } else {
             armed = true;
@@ -723,7 +693,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int marchSteps(const RaySetup& S, MarchState& st, M
           z += s[2];
           tm2 = crossAt(o, inv, 2, z + (s[2] > 0 ? 1 : 0));
         }
-        if (!(t <= t1)) return kMarchMiss;
+        if (!(t <= t1)) return false;
         const int q = a == 0 ? x : (a == 1 ? y : z);
         withAxis(a, [&](auto A) {
           if ((q >> 3) != C[A]) {
@@ -743,7 +713,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int marchSteps(const RaySetup& S, MarchState& st, M
         if (D <= 1) {
           a = (tc[0] < tc[1] && tc[0] < tc[2]) ? 0 : (tc[1] < tc[2] ? 1 : 2);
           t = a == 0 ? tc[0] : (a == 1 ? tc[1] : tc[2]);
-          if (!(t <= t1)) return kMarchMiss;
+          if (!(t <= t1)) return false;
           withAxis(a, [&](auto A) {
             C[A] += s[A];
             tc[A] = crossAt(o, inv, A, (C[A] + (s[A] > 0 ? 1 : 0)) * 8);
@@ -758,7 +728,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int marchSteps(const RaySetup& S, MarchState& st, M
             hi_v[k] = (C[k] + (D - 1) > nb[k] + 15 ? nb[k] + 15 : C[k] + (D - 1)) * 8 + 7;
           }
           // c: the voxel entered (not kept: voxel_known stays false, the probe finds it again)
-          if (!leaveBox(o, d, inv, s, lo_v, hi_v, t1, t, a, c)) return kMarchMiss;
+          if (!leaveBox(o, d, inv, s, lo_v, hi_v, t1, t, a, c)) return false;
           VDBLOC_UNROLL
           for (int k = 0; k < 3; ++k) {
             C[k] = c[k] >> 3;
@@ -775,21 +745,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int marchSteps(const RaySetup& S, MarchState& st, M
       } while (!Flat && mode == kCell);
     }
   }
-  return kMarchMiss;
-}
-
-/// The whole march to the next candidate (true) or the end of the window (false).
-template <typename AccT, bool Flat = kFlatMarch>
-VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, const RaySetup& S, MarchState& st,
-                                           MarchCursor<AccT>& cur) {
-  return marchSteps<AccT, Flat, false>(S, st, cur, 0) == kMarchCandidate;
-}
-
-/// At most max_steps (>= 1) iterations of the march: kMarchCandidate, kMarchMiss or kMarchPaused.
-template <typename AccT, bool Flat = kFlatMarch>
-VDBLOC_HOSTDEV VDBLOC_INLINE int marchSlice(const AccT& /*acc: cur reads it*/, const RaySetup& S, MarchState& st,
-                                            MarchCursor<AccT>& cur, int max_steps) {
-  return marchSteps<AccT, Flat, true>(S, st, cur, max_steps < 1 ? 1 : max_steps);
+  return false;
 }
 
 /// marchRay with a cursor of its own (one call per ray segment, as the CUDA passes do).
@@ -873,7 +829,6 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void unparkRay(const ParkedRay& e, bool examined, M
   st.brushes = e.brushes;
   st.armed = 1;
   st.resume = examined ? 1 : 0;
-  st.entry = -1;
 }
 
 /// The naive baseline: plain nanovdb::ZeroCrossing (voxel-quantised, no normal) on the same grid.
