@@ -72,6 +72,10 @@ TEST(TwodCarmen, MalformedLinesNameFileAndLine) {
   expectErr("FLASER 2 1 -2 0 0 0 0 0 0 1 h 1\n", "negative range");
   expectErr("ODOM 1 2 nan 0 0 0 1 h 1\n", "not finite");
   expectErr("ODOM 1 2\n", "missing field");
+  // finite but absurd positions (1e300 m) overflowed AMCL's integer cell / KLD-bin indices (UBSan)
+  expectErr("FLASER 2 1 2 1e300 0 0 0 0 0 1 h 1\n", "beyond 1e9 m");
+  expectErr("FLASER 2 1 2 0 0 0 0 -1e300 0 1 h 1\n", "beyond 1e9 m");
+  expectErr("ODOM 1 1e300 0 0 0 0 1 h 1\n", "beyond 1e9 m");
   // non-strict: counted and skipped
   CarmenOptions o;
   o.strict = false;

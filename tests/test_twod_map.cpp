@@ -102,7 +102,10 @@ TEST(TwodMap, CorruptFilesThrowNamingFileAndProblem) {
   expectIo(yamlFor("missing.pgm"), tinyPgm(), "cannot open PGM");
   expectIo("image: c.pgm\norigin: [0,0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n", tinyPgm(), "missing key 'resolution'");
   expectIo(yamlFor("c.pgm", "bogus: 1\n"), tinyPgm(), "unknown key 'bogus'");
-  expectIo("image: c.pgm\nresolution: -1\norigin: [0,0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n", tinyPgm(), "resolution must be > 0");
+  expectIo("image: c.pgm\nresolution: -1\norigin: [0,0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n", tinyPgm(), "resolution must be in (0, 1000] m");
+  // resolution 1e30 / origin 1e300 passed; AMCL then overflowed its integer cell and bin indices (UBSan)
+  expectIo("image: c.pgm\nresolution: 1e30\norigin: [0,0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n", tinyPgm(), "resolution must be in (0, 1000] m");
+  expectIo("image: c.pgm\nresolution: 0.1\norigin: [1e300,0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n", tinyPgm(), "within 1e9 m");
   expectIo("image: c.pgm\nresolution: 0.1\norigin: [0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\n", tinyPgm(), "origin");
   expectIo("image: c.pgm\nresolution: 0.1\norigin: [0,0,0]\noccupied_thresh: 0.1\nfree_thresh: 0.2\n", tinyPgm(), "free_thresh must be below");
   expectIo("image: c.pgm\nresolution: 0.1\norigin: [0,0,0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\nnegate: 3\n", tinyPgm(), "negate");

@@ -148,6 +148,14 @@ double num(const Tokens& t, std::size_t i, const char* what) {
   return v;
 }
 
+/// A position [m]: finite and within 1e9 m. A pose of 1e300 m passed as finite and the AMCL's
+/// cell and KLD-bin indices (floor(x / bin) as integers) then overflowed.
+double coord(const Tokens& t, std::size_t i, const char* what) {
+  const double v = num(t, i, what);
+  if (!(std::abs(v) <= 1e9)) throw LineError{std::string("field '") + what + "' is beyond 1e9 m: " + t.str(i)};
+  return v;
+}
+
 int count(const Tokens& t, std::size_t i, const char* what, int maxv) {
   const double v = num(t, i, what);
   if (v < 0 || v > maxv || v != std::floor(v)) throw LineError{std::string("bad count '") + what + "': " + t.str(i)};
@@ -205,8 +213,8 @@ CarmenLog parseCarmenText(const std::string& text, const std::string& name, cons
         const int n = count(t, i++, "num_readings", 100000);
         if (n == 0) throw LineError{"scan with 0 readings"};
         readRanges(t, i, n, s.ranges);
-        s.laser_pose = {num(t, i, "x"), num(t, i + 1, "y"), normalizeAngle(num(t, i + 2, "theta"))};
-        s.odom = {num(t, i + 3, "odom_x"), num(t, i + 4, "odom_y"), normalizeAngle(num(t, i + 5, "odom_theta"))};
+        s.laser_pose = {coord(t, i, "x"), coord(t, i + 1, "y"), normalizeAngle(num(t, i + 2, "theta"))};
+        s.odom = {coord(t, i + 3, "odom_x"), coord(t, i + 4, "odom_y"), normalizeAngle(num(t, i + 5, "odom_theta"))};
         s.has_pose = true;
         readStamps(t, i + 6, s.stamp, s.logger_stamp);
         s.angle_min_rad = -opt.flaser_fov_rad / 2.0;
@@ -237,8 +245,8 @@ CarmenLog parseCarmenText(const std::string& text, const std::string& name, cons
         i += static_cast<std::size_t>(m);
         s.angle_increment_rad = res > 0 ? res : (n > 1 ? fov / (n - 1) : 0.0);
         if (robot) {
-          s.laser_pose = {num(t, i, "laser_x"), num(t, i + 1, "laser_y"), normalizeAngle(num(t, i + 2, "laser_theta"))};
-          s.odom = {num(t, i + 3, "robot_x"), num(t, i + 4, "robot_y"), normalizeAngle(num(t, i + 5, "robot_theta"))};
+          s.laser_pose = {coord(t, i, "laser_x"), coord(t, i + 1, "laser_y"), normalizeAngle(num(t, i + 2, "laser_theta"))};
+          s.odom = {coord(t, i + 3, "robot_x"), coord(t, i + 4, "robot_y"), normalizeAngle(num(t, i + 5, "robot_theta"))};
           s.has_pose = true;
           i += 11;  // + tv rv forward_safety side_safety turn_axis
         }
@@ -247,7 +255,7 @@ CarmenLog parseCarmenText(const std::string& text, const std::string& name, cons
       } else if (type == "ODOM") {
         OdometryMsg o;
         o.line = line;
-        o.pose = {num(t, 1, "x"), num(t, 2, "y"), normalizeAngle(num(t, 3, "theta"))};
+        o.pose = {coord(t, 1, "x"), coord(t, 2, "y"), normalizeAngle(num(t, 3, "theta"))};
         o.tv = num(t, 4, "tv");
         o.rv = num(t, 5, "rv");
         num(t, 6, "accel");

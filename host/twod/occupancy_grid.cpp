@@ -31,8 +31,9 @@ OccupancyGrid::OccupancyGrid(int width, int height, double resolution_m, double 
                              CellClass fill)
     : width_(width), height_(height), resolution_(resolution_m), origin_x_(origin_x_m), origin_y_(origin_y_m) {
   if (width <= 0 || height <= 0) throw InvalidInput("OccupancyGrid: size must be positive");
-  if (!(resolution_m > 0.0) || !std::isfinite(resolution_m)) throw InvalidInput("OccupancyGrid: resolution must be > 0");
-  if (!std::isfinite(origin_x_m) || !std::isfinite(origin_y_m)) throw InvalidInput("OccupancyGrid: origin must be finite");
+  if (!(resolution_m > 0.0) || !(resolution_m <= 1e3)) throw InvalidInput("OccupancyGrid: resolution must be in (0, 1000] m");
+  if (!(std::abs(origin_x_m) <= 1e9) || !(std::abs(origin_y_m) <= 1e9))
+    throw InvalidInput("OccupancyGrid: origin must be finite and within 1e9 m");
   cells_.assign(static_cast<std::size_t>(width) * static_cast<std::size_t>(height), static_cast<std::uint8_t>(fill));
 }
 
@@ -202,7 +203,8 @@ OccupancyGrid OccupancyGrid::load(const std::string& yaml_path) {
   if (!y["image"]) throw IoError(yaml_path, "missing key 'image'");
   const auto image = y["image"].as<std::string>();
   const double res = getDouble(y, "resolution", yaml_path);
-  if (!(res > 0.0)) throw IoError(yaml_path, "resolution must be > 0");
+  // resolution: 1e30 passed, and the particles sampled on its cells overflowed integer bins.
+  if (!(res > 0.0) || !(res <= 1e3)) throw IoError(yaml_path, "resolution must be in (0, 1000] m");
   if (!y["origin"] || !y["origin"].IsSequence() || y["origin"].size() != 3)
     throw IoError(yaml_path, "origin must be a list [x, y, yaw]");
   double org[3];
@@ -213,6 +215,7 @@ OccupancyGrid OccupancyGrid::load(const std::string& yaml_path) {
       throw IoError(yaml_path, "origin entries must be numbers");
     }
     if (!std::isfinite(org[i])) throw IoError(yaml_path, "origin must be finite");
+    if (i < 2 && !(std::abs(org[i]) <= 1e9)) throw IoError(yaml_path, "origin must be within 1e9 m");
   }
   int negate = 0;
   if (y["negate"]) {
