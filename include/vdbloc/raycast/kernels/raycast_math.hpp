@@ -259,47 +259,25 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool refineCrossing(const AccT& acc, const IndexRay
   }
 }
 
-/// Shell exit search: samples taken together. The sample times are fixed in advance (t_in + k
-/// step), so on a GPU a batch of them is one memory round trip instead of one each (their loads
-/// are independent); the samples are then tested in order, so the result is that of one sample at
-/// a time (up to kExitBatch - 1 samples past the exit are read for nothing). On the CPU, where
-/// out-of-order execution overlaps the loads anyway, one at a time.
-#if defined(__CUDA_ARCH__)
-constexpr int kExitBatch = 4;
-#else
-constexpr int kExitBatch = 1;
-#endif
-
 /// Finds where the ray leaves the shell after entering it at index time t_in (phi back to >= 0),
 /// sampling ahead in steps of `step` index units for at most kExitSteps, then Illinois on the last
 /// step (samples: the bracket may span cells). Returns false if the ray stays inside.
 template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const IndexRay& R, float t_in, float step, float& t_out) {
+  // One sample at a time, on the GPU too. Batches of 4 samples taken together (one memory round
+  // trip each) made the wavefront refinement pass 1.5x slower on the H100 (hdl_map OS0-128 x 64:
+  // 6.95 against 4.59 ms; the exit is mostly found by the first sample or two).
   float ta = t_in, fa = -1e-6f;  // the entry root itself: inside just past it
   const float t_end = t_in + float(kExitSteps);
   while (ta < t_end) {
-    float tb[kExitBatch], fb[kExitBatch];
-    float t = ta;
-#if defined(__CUDA_ARCH__)
-#pragma unroll
-#endif
-    for (int j = 0; j < kExitBatch; ++j) {
-      t = t + step;
-      tb[j] = t;
-      fb[j] = phiAt(acc, R.o, R.d, t);
+    const float tb = ta + step;
+    const float fb = phiAt(acc, R.o, R.d, tb);
+    if (fb >= 0.0f) {
+      t_out = falsiSampled(acc, R, ta, fa, tb, fb);
+      return true;
     }
-#if defined(__CUDA_ARCH__)
-#pragma unroll
-#endif
-    for (int j = 0; j < kExitBatch; ++j) {
-      if (!(ta < t_end)) return false;
-      if (fb[j] >= 0.0f) {
-        t_out = falsiSampled(acc, R, ta, fa, tb[j], fb[j]);
-        return true;
-      }
-      ta = tb[j];
-      fa = fb[j];
-    }
+    ta = tb;
+    fa = fb;
   }
   return false;
 }
