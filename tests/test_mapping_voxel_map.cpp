@@ -85,6 +85,10 @@ TEST(MappingVoxelMap, AccumulateFolderAndBadInput) {
   std::filesystem::create_directories(dir / "empty");
   EXPECT_THROW(accumulateScans((dir / "empty").string(), poses, o), IoError);
   EXPECT_THROW(accumulateScans((dir / "nope").string(), poses, o), IoError);
+  // a voxel so small that every point leaves the voxel-key range (was: an empty map)
+  AccumulateOptions tiny = o;
+  tiny.map.voxel_m = 1e-9;
+  EXPECT_THROW(accumulateScans(scans.string(), poses, tiny), InvalidInput);
   // a corrupt scan names its file
   std::ofstream((scans / "scan_1.pcd").string()) << "# .PCD v0.7\nFIELDS x y\n";
   try {

@@ -27,6 +27,10 @@ struct VoxelMap::Impl {
 
 VoxelMap::VoxelMap(const VoxelMapSettings& s) : impl_(std::make_unique<Impl>()) {
   if (!(s.voxel_m > 0) || !std::isfinite(s.voxel_m)) throw InvalidInput("VoxelMapSettings: voxel_m must be > 0");
+  // Below this every point of a metre-scale scan falls outside the int32 voxel keys and was
+  // dropped as out of range: `map accumulate --voxel 1e-9` then failed with "refusing to write an
+  // empty point cloud", which names the wrong problem.
+  if (s.voxel_m < 1e-4) throw InvalidInput("VoxelMapSettings: voxel_m must be >= 1e-4 m, got " + std::to_string(s.voxel_m));
   if (s.max_points_per_voxel < 1) throw InvalidInput("VoxelMapSettings: max_points_per_voxel must be >= 1");
   if (!(s.min_point_distance_m >= 0) || !(s.min_range_m >= 0) || !(s.max_range_m > s.min_range_m))
     throw InvalidInput("VoxelMapSettings: need min_point_distance_m >= 0 and 0 <= min_range_m < max_range_m");
