@@ -93,6 +93,10 @@ TEST(IoTrajectory, MalformedLines) {
   expectIoError([&] { readTrajectory(p); }, p, "line 3: stamp 0.500000000 is not after");
   p = writeText(dir / "f.tum", ok + ok);
   expectIoError([&] { readTrajectory(p); }, p, "not after");
+  p = writeText(dir / "c2.tum", ok + "2.0 0 1e300 0 0 0 0 1\n");
+  expectIoError([&] { readTrajectory(p); }, p, "line 2: position beyond 1e9 m");
+  p = writeText(dir / "c3.kitti", "1 0 0 -2e9 0 1 0 0 0 0 1 0\n");
+  expectIoError([&] { readTrajectory(p); }, p, "line 1: position beyond 1e9 m");
   p = writeText(dir / "g.kitti", "1 0 0 0 0 1 0 0 0 0 2 0\n");
   expectIoError([&] { readTrajectory(p); }, p, "line 1: the 3x3 block is not a rotation");
   p = writeText(dir / "h.txt", "1 2 3 4 5\n");

@@ -129,6 +129,10 @@ Trajectory readTrajectory(const std::string& path, const TrajectoryReadOptions& 
                     traj.back().stamp, prev_line);
       throw IoError(path, where + buf);
     }
+    // Finite but absurd positions (1e300 m) were accepted; localize then propagated them into NaN
+    // metrics and failed after writing its outputs ("type must be number, but is null").
+    if (!(sp.T.translation().cwiseAbs().maxCoeff() <= 1e9))
+      throw IoError(path, where + "position beyond 1e9 m (wrong units?)");
     prev_line = ln;
     traj.push_back(sp);
   }
