@@ -178,3 +178,18 @@ TEST(BadInputCli, Depth2CloudRigWithoutTheCamera) {
   EXPECT_FALSE(std::filesystem::exists(out));
   std::filesystem::remove_all(dir);
 }
+
+// Old: `localize --init 1e300 0 0 0 0 0` ran, wrote trajectory.tum / per_scan.csv / summary.json
+// with NaN metrics and then failed with "[json.exception.type_error.302] type must be number, but
+// is null".
+TEST(BadInputCli, LocalizeAbsurdInitialPosition) {
+  const auto dir = vdbloc::test::scratchDir("bad_init");
+  const auto ds = tinyDataset(dir);
+  const auto out = dir / "out";
+  expectOneLineError(runCli("localize --dataset " + ds.string() + " --out " + out.string() +
+                                " --no-progress --init 1e300 0 0 0 0 0",
+                            dir),
+                     "--init: position beyond 1e9 m");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  std::filesystem::remove_all(dir);
+}

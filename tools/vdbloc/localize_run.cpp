@@ -32,6 +32,8 @@ std::array<double, 6> parseInit(const std::vector<double>& v) {
   std::array<double, 6> a{};
   for (int i = 0; i < 6; ++i) {
     if (!std::isfinite(v[std::size_t(i)])) throw InvalidInput("--init: non-finite value");
+    // X Y Z of 1e300 ran to NaN metrics and a json "type must be number, but is null" after the outputs
+    if (i < 3 && !(std::abs(v[std::size_t(i)]) <= 1e9)) throw InvalidInput("--init: position beyond 1e9 m (wrong units?)");
     a[std::size_t(i)] = v[std::size_t(i)];
   }
   return a;
