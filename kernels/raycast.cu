@@ -334,7 +334,10 @@ struct Tuning {
   int wave = -1;
   long long tail = -1;     ///< wavefront: finish in one fused pass at most this many rays (-1: n / 64, >= 2048)
   bool stats = false;      ///< print the rays of each wavefront round to stderr
-  int march_blocks = 0;    ///< wavefront march pass: 8 = registers capped for 8 blocks of 128 per SM
+  /// Wavefront march passes with registers capped for 8 blocks of 128 per SM (8, the default), or
+  /// unbounded (0: 90-92 registers, 5 blocks). H100, hdl_map / sphere OS0-128 x 64: 553-557 / 2,121-2,125
+  /// against 533-537 / 1,999-2,005 M rays/s (and on the H200 in run 4, 447 against 417 on hdl_map).
+  int march_blocks = 8;
   int brushes = -1;        ///< brushes=N: CastParams::max_brushes for experiments (-1: kMaxBrushes)
   bool clock = false;      ///< clock=1: the fused persistent kernel times every ray and thread (stderr summary)
   bool dist = true;        ///< dist=0: the march without the cell distances (kern::MarchMasks::lower_dist)
@@ -481,8 +484,8 @@ public:
     };
     mark("start");
     check(cudaMemsetAsync(cnt, 0, 2 * sizeof(unsigned)), "cudaMemset");
-    // march passes: registers unbounded (89-92 on sm_90 since the flat march: 5 blocks per SM) or capped for 8
-    // blocks (march_blocks=8)
+    // march passes: registers capped for 8 blocks per SM (march_blocks=8, the default) or unbounded
+    // (march_blocks=0: 90-92 on sm_90 since the flat march, 5 blocks per SM)
     const bool mb8 = tuning_.march_blocks == 8, pm = tuning_.wfetch;
     const auto march_fresh = mb8 ? (pm ? waveMarchKernel<true, 8, true> : waveMarchKernel<true, 8, false>)
                                  : (pm ? waveMarchKernel<true, 1, true> : waveMarchKernel<true, 1, false>);

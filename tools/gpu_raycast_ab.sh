@@ -3,7 +3,8 @@
 # for tools/gpu_run.sh): the raycast and localization-step rows of this build against those of an
 # older libvdbloc.so.0 in the same call, then this build's variants and diagnostics:
 #   dist=0   (no cell-distance jumps in the march), ileaf=0 (map points by the index tree),
-#   brushes=2, wfetch=1 (persistent wavefront march passes), the wavefront's pass times (stats=1), the fused
+#   march_blocks=0 (march passes with unbounded registers), wfetch=1 (persistent wavefront march
+#   passes), the wavefront's pass times (stats=1), the fused
 #   kernel's per-ray clock (clock=1) and, where ncu is installed, the threads active per instruction.
 # Usage there:  bash tools/gpu_raycast_ab.sh [OLD_LIB_DIR]   (a folder holding an older libvdbloc.so.0;
 # without one only this build runs). Everything also lands in $OUT/all.txt. The public API the
@@ -36,9 +37,11 @@ done
 B 25 'BM_LocStepOs0/.*cuda'
 [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 25 'BM_LocStepOs0/.*cuda'
 echo "== wavefront passes"
-VDBLOC_CUDA_RAYCAST=wave=1,stats=1 timeout 20 "$BIN/vdbloc_bench" --benchmark_filter='BM_Raycast/(hdl|sphere)/os0-128/poses:64/cuda/refined' \
-  --benchmark_min_time=0.01 2>&1 | grep wavefront | tail -2 | cut -c1-600
-for v in wfetch=1 dist=0 ileaf=0 brushes=2; do
+for m in hdl sphere; do  # one line per map (the last iteration's)
+  VDBLOC_CUDA_RAYCAST=wave=1,stats=1 timeout 20 "$BIN/vdbloc_bench" --benchmark_filter="BM_Raycast/$m/os0-128/poses:64/cuda/refined" \
+    --benchmark_min_time=0.01 2>&1 | grep wavefront | tail -1 | cut -c1-600
+done
+for v in wfetch=1 dist=0 ileaf=0 march_blocks=0; do
   VDBLOC_CUDA_RAYCAST=$v B 30 'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/refined|BM_Submap/hdl.*cuda'
 done
 echo "== Vulkan raycast tests"
