@@ -193,3 +193,18 @@ TEST(BadInputCli, LocalizeAbsurdInitialPosition) {
   EXPECT_FALSE(std::filesystem::exists(out));
   std::filesystem::remove_all(dir);
 }
+
+// Old: `demo --matrix bogus` failed only after simulating, building the map and running the default
+// configuration (outputs left behind); `demo --stride 0` printed three lines (narration, the sim's
+// error, demo's own).
+TEST(BadInputCli, DemoChecksOptionsFirst) {
+  const auto dir = vdbloc::test::scratchDir("bad_demo");
+  const auto ds = tinyDataset(dir);
+  const auto out = dir / "out";
+  expectOneLineError(runCli("demo --dataset " + ds.string() + " --out " + out.string() + " --matrix bogus --no-plots", dir),
+                     "--matrix must be quick, full or none");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  expectOneLineError(runCli("demo --out " + out.string() + " --stride 0 --no-plots", dir), "--stride must be in [1, 1000]");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  std::filesystem::remove_all(dir);
+}

@@ -44,6 +44,12 @@ void setup(CLI::App& app) {
   cmd->callback([a] {
     using namespace vdbloc;
     using namespace vdbloc::cli;
+    // Checked before anything runs: a bad --matrix failed only after the simulation, the map build
+    // and the default run (outputs left behind); a bad --stride printed the sim's error and a second one.
+    if (a->matrix != "quick" && a->matrix != "full" && a->matrix != "none")
+      throw InvalidInput("demo: --matrix must be quick, full or none");
+    if (a->dataset.empty() && (a->stride < 1 || a->stride > 1000))
+      throw InvalidInput("demo: --stride must be in [1, 1000], got " + std::to_string(a->stride));
     const std::string exe = selfExe();
     fs::create_directories(a->out);
     std::string data = a->dataset;
