@@ -205,6 +205,7 @@ TEST(BadInputCli, DemoChecksOptionsFirst) {
                      "--matrix must be quick, full or none");
   EXPECT_FALSE(std::filesystem::exists(out));
   expectOneLineError(runCli("demo --out " + out.string() + " --stride 0 --no-plots", dir), "--stride must be in [1, 1000]");
+  expectOneLineError(runCli("demo --out " + out.string() + " --sensor kinect --no-plots", dir), "not a spinning LiDAR");
   EXPECT_FALSE(std::filesystem::exists(out));
   std::filesystem::remove_all(dir);
 }

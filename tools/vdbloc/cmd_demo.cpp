@@ -14,6 +14,7 @@
 #include "localize_run.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/map/level_set_map.hpp"
+#include "vdbloc/sensor/sensor_model.hpp"
 
 namespace fs = std::filesystem;
 
@@ -50,6 +51,8 @@ void setup(CLI::App& app) {
       throw InvalidInput("demo: --matrix must be quick, full or none");
     if (a->dataset.empty() && (a->stride < 1 || a->stride > 1000))
       throw InvalidInput("demo: --stride must be in [1, 1000], got " + std::to_string(a->stride));
+    if (a->dataset.empty() && SensorModel::fromNameOrFile(a->sensor).kind != SensorKind::SpinningLidar)
+      throw InvalidInput("demo: --sensor '" + a->sensor + "' is not a spinning LiDAR (vlp16, os0-128, os1-64 or a YAML)");
     const std::string exe = selfExe();
     fs::create_directories(a->out);
     std::string data = a->dataset;
