@@ -46,10 +46,11 @@ struct KernelOut {
 
 /// Launch shapes of the cast kernel. Registers bound occupancy (the unbounded refined kernel takes
 /// ~160 registers: 3 blocks of 128 per SM); the masks (kern::MarchMasks, device copies) replace the
-/// march's reads of leaf/lower node headers and leaf values by bit tests; persistent threads take
-/// rays from a global counter until none is left, so a lane whose ray is done does not idle until
-/// the slowest ray of its warp is (per-ray cost is skewed: on hdl_map the refined cast of the
-/// slowest rays is ~100x the median, one such ray per warp held 32 lanes). Which ray a thread
+/// march's reads of leaf/lower node headers and leaf values by bit tests; persistent threads
+/// (persist=1) take rays from a global counter until none is left, so a lane whose ray is done
+/// does not idle until the slowest ray of its warp is (per-ray cost is skewed: on hdl_map the
+/// refined cast of the slowest rays is ~100x the median). That won until session 8; since the
+/// flat march and the single-sample exit search one ray per thread is faster (Tuning::persist). Which ray a thread
 /// casts changes nothing in the result (each ray writes its own slot). Chosen at construction from
 /// VDBLOC_CUDA_RAYCAST ("threads=T,minblocks=B,masks=0|1,persist=0|1"; docs/raycast.md) for
 /// experiments; the default is the fastest measured shape.
@@ -325,7 +326,11 @@ constexpr std::size_t kNumShapes = sizeof(kShapes) / sizeof(kShapes[0]);
 struct Tuning {
   std::size_t shape = 0;
   bool masks = true;
-  bool persist = true;
+  /// Persistent threads in the fused kernel (persist=1; clock=1 needs them) or one ray per thread
+  /// (the default since session 9). H100, one OS0-128 pose, two repetitions: hdl_map 125.7-126.4
+  /// against 122.8-123.2 M rays/s, the sphere 1,031 against 952-953, submap kernel 0.908 against
+  /// 0.925 ms (the fused kernel casts batches below kWaveMinRays; the wavefront takes the rest).
+  bool persist = false;
   /// Refined casts as wavefront passes (1), as the fused kernel (0), or by batch size (-1, the
   /// default): the wavefront from kWaveMinRays rays up. Measured on the H200 (docs/benchmarks.md):
   /// hdl_map OS0-128 x 64 poses (8.4 M rays) 417 against 300 M rays/s kernel, the sphere 1,430
@@ -339,7 +344,7 @@ struct Tuning {
   /// against 533-537 / 1,999-2,005 M rays/s (and on the H200 in run 4, 447 against 417 on hdl_map).
   int march_blocks = 8;
   int brushes = -1;        ///< brushes=N: CastParams::max_brushes for experiments (-1: kMaxBrushes)
-  bool clock = false;      ///< clock=1: the fused persistent kernel times every ray and thread (stderr summary)
+  bool clock = false;      ///< clock=1 (with persist=1): the fused persistent kernel times every ray and thread (stderr summary)
   bool dist = true;        ///< dist=0: the march without the cell distances (kern::MarchMasks::lower_dist)
   bool ileaf = true;       ///< ileaf=0: map points by the index grid's accessor (not MarchMasks::index_first_leaf)
   bool wfetch = false;     ///< wfetch=1: wavefront march passes with persistent threads (lanes fetch rays)

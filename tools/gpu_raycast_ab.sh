@@ -31,7 +31,7 @@ B 45 "$R"
 [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 45 "$R"
 for f in 'BM_Raycast/hdl/os0-128/poses:1/cuda/refined' 'BM_Submap/hdl/os0-128/raycast/cuda'; do
   echo "== clock $f"
-  VDBLOC_CUDA_RAYCAST=clock=1 timeout 20 "$BIN/vdbloc_bench" --benchmark_filter="$f" --benchmark_min_time=0.01 2>&1 |
+  VDBLOC_CUDA_RAYCAST=clock=1,persist=1 timeout 20 "$BIN/vdbloc_bench" --benchmark_filter="$f" --benchmark_min_time=0.01 2>&1 |
     grep -E 'clock|^BM_' | tail -2 | cut -c1-900
 done
 B 25 'BM_LocStepOs0/.*cuda'
