@@ -4,7 +4,9 @@
 #include <fstream>
 
 #include "test_support.hpp"
+#include "vdbloc/core/errors.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
+#include "vdbloc/localization/localizer.hpp"
 
 using vdbloc::test::runCli;
 
@@ -207,5 +209,53 @@ TEST(BadInputCli, DemoChecksOptionsFirst) {
   expectOneLineError(runCli("demo --out " + out.string() + " --stride 0 --no-plots", dir), "--stride must be in [1, 1000]");
   expectOneLineError(runCli("demo --out " + out.string() + " --sensor kinect --no-plots", dir), "not a spinning LiDAR");
   EXPECT_FALSE(std::filesystem::exists(out));
+  std::filesystem::remove_all(dir);
+}
+
+// Old: `map build` of a map in millimetres (a 12 m room written as 12,000 units) built a valid but
+// huge grid (33 s, 2.8 GB on a real map) instead of failing; points beyond 1e6 m were dropped
+// without a word.
+TEST(BadInputCli, MapBuildRefusesAMapInMillimetres) {
+  const auto dir = vdbloc::test::scratchDir("bad_map_mm");
+  vdbloc::PointCloud mm;
+  for (int i = 0; i <= 60; ++i)
+    for (int j = 0; j <= 10; ++j) {
+      mm.push_back(Eigen::Vector3f(200.f * float(i), 0.f, 100.f * float(j)));  // a 12 m wall, in mm
+      mm.push_back(Eigen::Vector3f(200.f * float(i), 3000.f, 100.f * float(j)));
+    }
+  const auto mm_file = dir / "room_mm.pcd";
+  vdbloc::writePointCloud(mm_file.string(), mm);
+  const auto out = dir / "room.nvdb";
+  const std::string build = "map build " + mm_file.string() + " -o " + out.string();
+  auto r = runCli(build, dir);
+  expectOneLineError(r, mm_file.string());
+  EXPECT_NE(r.err.find("millimetres"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("--max-extent-m"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("12000 m"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+  // the named override builds it (a coarse voxel keeps the grid small)
+  r = runCli(build + " --max-extent-m 0 --voxel 50", dir);
+  EXPECT_EQ(r.rc, 0) << r.err;
+  EXPECT_TRUE(std::filesystem::exists(out));
+  std::filesystem::remove(out);
+  expectOneLineError(runCli(build + " --max-extent-m -1", dir), "max_extent_m");
+  // localize-style loading of the cloud names the file too
+  try {
+    (void)vdbloc::LocalizationMap::load(mm_file.string(), true, 0.5);
+    ADD_FAILURE() << "LocalizationMap::load accepted a map in millimetres";
+  } catch (const vdbloc::InvalidInput& e) {
+    EXPECT_EQ(std::string(e.what()).rfind(mm_file.string() + ": the map cloud spans", 0), 0u) << e.what();
+  }
+  // points beyond 1e6 m are dropped with one warning giving the count
+  vdbloc::PointCloud far;
+  for (int i = 0; i < 20; ++i)
+    for (int j = 0; j < 20; ++j) far.push_back(Eigen::Vector3f(0.2f * float(i), 0.2f * float(j), 0.f));
+  far.push_back(Eigen::Vector3f(2e6f, 0.f, 0.f));
+  far.push_back(Eigen::Vector3f(0.f, 0.f, -3e7f));
+  const auto far_file = dir / "far.pcd";
+  vdbloc::writePointCloud(far_file.string(), far);
+  r = runCli("map build " + far_file.string() + " -o " + out.string() + " --voxel 0.2", dir);
+  EXPECT_EQ(r.rc, 0) << r.err;
+  EXPECT_NE(r.err.find("dropped 2 of 402 map points"), std::string::npos) << r.err;
   std::filesystem::remove_all(dir);
 }

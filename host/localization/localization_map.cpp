@@ -40,7 +40,14 @@ LocalizationMap LocalizationMap::load(const std::string& path, bool build_level_
   o.non_finite = NonFinitePolicy::Drop;
   o.read_attributes = false;
   PointCloud pts = readPointCloud(path, o);
-  return fromPoints(std::move(pts), build_level_set, voxel_m);
+  try {
+    return fromPoints(std::move(pts), build_level_set, voxel_m);
+  } catch (const InvalidInput& e) {
+    // the level-set build does not know the file: name it (a cloud in millimetres, no finite points)
+    const std::string m = e.what();
+    const std::string prefix = "LevelSetMap::build";
+    throw InvalidInput(path + ": " + (m.rfind(prefix, 0) == 0 ? m.substr(prefix.size() + 2) : m));
+  }
 }
 
 }  // namespace vdbloc

@@ -10,8 +10,10 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <ctime>
 #include <nanovdb/util/GridBuilder.h>
+#include <spdlog/spdlog.h>
 
 #include "map/level_set_map_impl.hpp"
 #include "vdbloc/core/errors.hpp"
@@ -24,6 +26,7 @@ constexpr int kLeafDim = 1 << kLeafLog2;
 constexpr int kLeafSize = kLeafDim * kLeafDim * kLeafDim;
 constexpr int kKeyBits = 21;
 constexpr std::int64_t kKeyOffset = std::int64_t(1) << (kKeyBits - 1);
+constexpr float kMaxCoordinate = 1e6f;  // points farther out on any axis are dropped (with a warning) [m]
 
 std::uint64_t leafKey(int i, int j, int k) {  // leaf coordinates (index >> 3)
   const std::uint64_t m = (std::uint64_t(1) << kKeyBits) - 1;
@@ -63,6 +66,7 @@ void validateSettings(const LevelSetBuildSettings& s) {
   if (!(s.max_surfel_radius_voxels >= 0.5 && s.max_surfel_radius_voxels <= 16))
     bad("max_surfel_radius_voxels must be in [0.5, 16]");
   if (s.normal_neighbors < 3 || s.normal_neighbors > 100) bad("normal_neighbors must be in [3, 100]");
+  if (!(s.max_extent_m >= 0.0)) bad("max_extent_m must be >= 0 (0: no check), got " + std::to_string(s.max_extent_m));
 }
 
 }  // namespace
@@ -93,10 +97,14 @@ std::shared_ptr<LevelSetMap::Impl> buildImpl(const PointCloud& cloud, const Leve
   pts.frame_id = cloud.frame_id.empty() ? "map" : cloud.frame_id;
   const bool have_normals = cloud.hasNormals() && cloud.normals.size() == cloud.size();
   pts.reserve(cloud.size());
+  std::size_t far_points = 0;
   for (std::size_t i = 0; i < cloud.size(); ++i) {
     const Eigen::Vector4f& p = cloud.points[i];
     if (!std::isfinite(p.x()) || !std::isfinite(p.y()) || !std::isfinite(p.z())) continue;
-    if (std::abs(p.x()) > 1e6f || std::abs(p.y()) > 1e6f || std::abs(p.z()) > 1e6f) continue;
+    if (std::abs(p.x()) > kMaxCoordinate || std::abs(p.y()) > kMaxCoordinate || std::abs(p.z()) > kMaxCoordinate) {
+      ++far_points;
+      continue;
+    }
     pts.points.emplace_back(p.x(), p.y(), p.z(), 1.f);
     Eigen::Vector4f n = Eigen::Vector4f::Zero();
     if (have_normals) {
@@ -107,13 +115,29 @@ std::shared_ptr<LevelSetMap::Impl> buildImpl(const PointCloud& cloud, const Leve
     }
     pts.normals.push_back(n);
   }
+  const std::string what = s.source.empty() ? std::string("LevelSetMap::build") : s.source;
+  if (far_points > 0)
+    spdlog::warn("{}: dropped {} of {} map points with a coordinate beyond {:g} m", what, far_points, cloud.size(),
+                 double(kMaxCoordinate));
   const std::size_t N = pts.size();
-  if (N == 0) throw InvalidInput("LevelSetMap::build: the map cloud has no finite points");
+  if (N == 0)
+    throw InvalidInput(what + ": the map cloud has no finite points" +
+                       (far_points ? " within " + std::to_string(int(kMaxCoordinate)) + " m of the origin" : std::string()));
   if (N >= std::size_t(INT32_MAX)) throw InvalidInput("LevelSetMap::build: too many points");
   const double index_limit = double(kKeyOffset) * kLeafDim * 0.99;
   {
     Eigen::Vector3f lo, hi;
     pts.bounds(lo, hi);
+    const double extent = double((hi - lo).maxCoeff());
+    if (s.max_extent_m > 0.0 && extent > s.max_extent_m) {
+      char buf[512];
+      std::snprintf(buf, sizeof buf,
+                    ": the map cloud spans %.6g m (bounding box [%.6g %.6g %.6g] .. [%.6g %.6g %.6g]), more than "
+                    "max_extent_m = %.6g m; wrong unit (millimetres?): vdbloc maps are in metres. Convert it, or "
+                    "raise the limit (vdbloc map build --max-extent-m M; 0 = no check)",
+                    extent, lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z(), s.max_extent_m);
+      throw InvalidInput(what + buf);
+    }
     if (std::max(lo.cwiseAbs().maxCoeff(), hi.cwiseAbs().maxCoeff()) / v > index_limit)
       throw InvalidInput("LevelSetMap::build: the map extends beyond the index range for voxel " + std::to_string(v) +
                          " m (coordinates up to " + std::to_string(index_limit * v) + " m)");

@@ -63,6 +63,9 @@ void setupBuild(CLI::App& app) {
   sub->add_option("--surfel-radius", o->s.surfel_radius_m, "Fixed surfel radius [m] (0: per point from spacing)")
       ->capture_default_str();
   sub->add_option("--normal-k", o->s.normal_neighbors, "Neighbours for PCA normals")->capture_default_str();
+  sub->add_option("--max-extent-m", o->s.max_extent_m,
+                  "Largest bounding-box edge accepted [m]; larger is refused as a wrong unit (0: no check)")
+      ->capture_default_str();
   sub->add_flag("--json", o->json, "Print one JSON object");
   sub->callback([o] {
     ReadOptions ro;

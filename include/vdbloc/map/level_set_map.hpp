@@ -42,6 +42,9 @@ struct LevelSetBuildSettings {
   double surfel_radius_scale = 1.0;     ///< auto radius = scale * distance to the 4th nearest neighbour
   double max_surfel_radius_voxels = 4;  ///< auto radius is clamped to [0.5, this] voxels
   int normal_neighbors = 12;            ///< k for PCA normals when the cloud has no normals
+  double max_extent_m = 1e4;            ///< largest bounding-box edge of the cloud [m] accepted (10 km): a
+                                        ///< larger one is taken for a wrong unit (millimetres) and refused
+                                        ///< with InvalidInput; 0 = no check
   std::string source;                   ///< recorded in the metadata (e.g. the input file name)
 };
 
