@@ -57,6 +57,32 @@ TEST(BadInputCli, BalmEvalZeroTrialsAndOneScan) {
   std::filesystem::remove_all(dir);
 }
 
+// Old: `balm-eval` with more poses than scans (a subset of the scan files with the full poses.txt)
+// paired the k-th scan with the k-th pose, silently mismatched, and ran to exit 0.
+TEST(BadInputCli, BalmEvalPoseCountMustMatchScans) {
+  const auto dir = vdbloc::test::scratchDir("bad_balm_count");
+  std::filesystem::create_directories(dir / "scans");
+  writeScan(dir / "scans/scan_001.pcd");
+  writeScan(dir / "scans/scan_003.pcd");
+  const auto poses = dir / "poses.tum";
+  {
+    std::ofstream p(poses);
+    p << "0 0 0 0 0 0 0 1\n1 0.1 0 0 0 0 0 1\n2 0.2 0 0 0 0 0 1\n3 0.3 0 0 0 0 0 1\n";
+  }
+  const std::string base = "balm-eval --scans " + (dir / "scans").string() + " --poses " + poses.string() + " --out " +
+                           (dir / "out").string() + " --trials 1 --offsets 0:0";
+  auto r = runCli(base, dir);
+  expectOneLineError(r, poses.string() + ": 4 poses for 2 scans in " + (dir / "scans").string());
+  EXPECT_FALSE(std::filesystem::exists(dir / "out"));
+  {
+    std::ofstream p(poses);
+    p << "0 0 0 0 0 0 0 1\n";
+  }
+  expectOneLineError(runCli(base, dir), ": 1 poses for 2 scans");
+  EXPECT_FALSE(std::filesystem::exists(dir / "out"));
+  std::filesystem::remove_all(dir);
+}
+
 namespace {
 /// A tiny `vdbloc sim` dataset (3 scans, coarse survey) in `dir`/ds.
 std::filesystem::path tinyDataset(const std::filesystem::path& dir) {

@@ -80,8 +80,13 @@ void setup(CLI::App& app) {
                          std::to_string(files.size()));
     std::string poses_path = a->poses.empty() ? (fs::path(a->scans) / "poses.txt").string() : a->poses;
     const auto ref = readTrajectory(poses_path);
-    if (ref.size() < files.size())
-      throw InvalidInput(fmt::format("balm-eval: {} scans but only {} poses in {}", files.size(), ref.size(), poses_path));
+    // Scans and poses are paired by position (the k-th scan file by name, the k-th pose), as in
+    // `mapping accumulate`: more poses than scans (a subset of the scans with the full poses.txt)
+    // used to pair them silently mismatched.
+    if (ref.size() != files.size())
+      throw InvalidInput(fmt::format("{}: {} poses for {} scans in {} (scans and poses are paired by position: give "
+                                     "one pose per scan file, in the same order)",
+                                     poses_path, ref.size(), files.size(), a->scans));
     LocalizerConfig cfg;
     if (!a->config.empty()) cfg = loadLocalizerConfig(a->config);
     if (!a->method.empty()) cfg.registration.method = parseRegistrationMethod(a->method);
