@@ -192,6 +192,20 @@ TEST(BadInputCli, FailedRunsLeaveNoOutputFolder) {
   std::filesystem::remove_all(dir);
 }
 
+// Old: amcl on a map without free cells failed with "Amcl: the map has no free cells", naming no file.
+TEST(BadInputCli, AmclMapWithoutFreeCellsNamesTheMap) {
+  const auto dir = vdbloc::test::scratchDir("bad_amcl_nofree");
+  std::ofstream(dir / "full.pgm", std::ios::binary) << std::string("P5\n2 2\n255\n") + std::string(4, '\0');
+  std::ofstream(dir / "full.yaml") << "image: full.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n"
+                                      "occupied_thresh: 0.65\nfree_thresh: 0.196\n";
+  std::ofstream(dir / "one.clf") << "FLASER 3 1.0 1.0 1.0 0 0 0 0 0 0 1.0 host 1.0\n";
+  const auto map = (dir / "full.yaml").string();
+  expectOneLineError(runCli("amcl --map " + map + " --log " + (dir / "one.clf").string() + " --out " + (dir / "out").string(), dir),
+                     map + ": the map has no free cells");
+  EXPECT_FALSE(std::filesystem::exists(dir / "out"));
+  std::filesystem::remove_all(dir);
+}
+
 // Old: `depth2cloud --rig RIG` with no sensor of the --sensor name said "SensorRig: no sensor named
 // 'camera'" without naming the rig file.
 TEST(BadInputCli, Depth2CloudRigWithoutTheCamera) {

@@ -293,7 +293,8 @@ struct Amcl::Impl {
     for (int iy = 0; iy < map->height(); ++iy)
       for (int ix = 0; ix < map->width(); ++ix)
         if (map->at(ix, iy) == CellClass::Free) free_cells.push_back(static_cast<std::uint32_t>(map->index(ix, iy)));
-    if (free_cells.empty()) throw InvalidInput("Amcl: the map has no free cells");
+    if (free_cells.empty()) throw InvalidInput((map->source().empty() ? std::string("Amcl") : map->source()) +
+                                              ": the map has no free cells (nowhere to place particles)");
   }
 
   bool standable(const Pose2& p) const { return map->classAt(p.x, p.y) != CellClass::SemiOccupied; }

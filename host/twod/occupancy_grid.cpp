@@ -272,6 +272,7 @@ OccupancyGrid OccupancyGrid::load(const std::string& yaml_path) {
       for (int c = 0; c < m.w; ++c)
         if (m.px[static_cast<std::size_t>(r) * m.w + c] * 2 > m.maxval) g.set(c, m.h - 1 - r, CellClass::SemiOccupied);
   }
+  g.setSource(yaml_path);
   return g;
 }
 

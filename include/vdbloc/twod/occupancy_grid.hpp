@@ -24,6 +24,7 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "vdbloc/twod/pose2.hpp"
@@ -70,6 +71,11 @@ public:
   /// Class at a map point (Unknown outside).
   CellClass classAt(double x, double y) const noexcept;
 
+  /// File the grid was loaded from (the YAML; empty for a grid built in memory): errors about the
+  /// map's content (no free cells) name it.
+  const std::string& source() const noexcept { return source_; }
+  void setSource(std::string path) { source_ = std::move(path); }
+
   /// Cells as CellClass bytes, row-major from the bottom row.
   const std::vector<std::uint8_t>& cells() const noexcept { return cells_; }
   std::size_t count(CellClass c) const;
@@ -84,6 +90,7 @@ private:
   int width_ = 0, height_ = 0;
   double resolution_ = 0.05, origin_x_ = 0.0, origin_y_ = 0.0, origin_yaw_ = 0.0;
   std::vector<std::uint8_t> cells_;
+  std::string source_;
 };
 
 /// Exact squared Euclidean distance transform (Felzenszwalb & Huttenlocher 2012), in cells^2:
