@@ -236,6 +236,21 @@ TEST(BadInputCli, LocalizeAbsurdInitialPosition) {
   std::filesystem::remove_all(dir);
 }
 
+// Old: `localize --inject-odom-jumps -1` (or --inject-kidnaps -1) was treated as 0: the run went
+// ahead without injections and exited 0.
+TEST(BadInputCli, LocalizeNegativeInjectionCounts) {
+  const auto dir = vdbloc::test::scratchDir("bad_inject");
+  const auto ds = tinyDataset(dir);
+  const auto out = dir / "out";
+  const std::string base = "localize --dataset " + ds.string() + " --out " + out.string() + " --no-progress ";
+  expectOneLineError(runCli(base + "--inject-odom-jumps -1", dir), "--inject-odom-jumps must be >= 0, got -1");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  expectOneLineError(runCli(base + "--inject-kidnaps -2", dir), "--inject-kidnaps must be >= 0, got -2");
+  expectOneLineError(runCli(base + "--inject-kidnaps 1 --kidnap-skip 0", dir), "--kidnap-skip must be >= 1");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  std::filesystem::remove_all(dir);
+}
+
 // Old: `demo --matrix bogus` failed only after simulating, building the map and running the default
 // configuration (outputs left behind); `demo --stride 0` printed three lines (narration, the sim's
 // error, demo's own).

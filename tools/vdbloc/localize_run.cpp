@@ -168,6 +168,12 @@ nlohmann::json runLocalizationIn(const LocalizeRunOptions& o) {
   if (o.out.empty()) throw InvalidInput("localize: --out is required");
   if (o.scans.empty()) throw InvalidInput("localize: --scans is required");
   if (o.loop < 1) throw InvalidInput("localize: --loop must be >= 1");
+  // A negative count was treated as 0 (no injection, exit 0), hiding a typo.
+  if (o.inject_odom_jumps < 0)
+    throw InvalidInput("localize: --inject-odom-jumps must be >= 0, got " + std::to_string(o.inject_odom_jumps));
+  if (o.inject_kidnaps < 0) throw InvalidInput("localize: --inject-kidnaps must be >= 0, got " + std::to_string(o.inject_kidnaps));
+  if (o.inject_kidnaps > 0 && o.kidnap_skip < 1)
+    throw InvalidInput("localize: --kidnap-skip must be >= 1, got " + std::to_string(o.kidnap_skip));
   if (o.odom_frame != "lidar" && o.odom_frame != "base") throw InvalidInput("localize: --odom-frame must be lidar or base");
   if (!o.ply.empty()) {
     // Checked now, not after the run: a bad --ply path must not fail the run after its outputs exist.
