@@ -18,12 +18,18 @@
 
 namespace vdbloc::io_detail {
 
+/// IoError "is a directory, not KIND" when path names a folder (an ifstream opens one without
+/// error and then reads nothing, or a bogus size). Readers call it before they open the file.
+inline void rejectDirectory(const std::string& path, const char* kind = "a file") {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw IoError(path, std::string("is a directory, not ") + kind);
+}
+
 /// Reads a whole file; IoError for missing files, folders and read failures.
 inline std::string readFileBytes(const std::string& path) {
   std::error_code ec;
-  const auto st = std::filesystem::status(path, ec);
-  if (ec || !std::filesystem::exists(st)) throw IoError(path, "no such file");
-  if (std::filesystem::is_directory(st)) throw IoError(path, "is a directory, not a file");
+  if (!std::filesystem::exists(path, ec)) throw IoError(path, "no such file");
+  rejectDirectory(path);
   std::ifstream f(path, std::ios::binary);
   if (!f) throw IoError(path, "cannot open for reading");
   f.seekg(0, std::ios::end);

@@ -10,6 +10,7 @@
 #include <sstream>
 #include <unistd.h>
 
+#include "io/io_util.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/localization/localizer.hpp"
 
@@ -189,7 +190,7 @@ void validate(const LocalizerConfig& c, const std::string& where) {
 
 LocalizerConfig loadLocalizerConfig(const std::string& path, const LocalizerConfig& defaults) {
   if (!std::filesystem::exists(path)) throw IoError(path, "config file not found");
-  if (std::filesystem::is_directory(path)) throw IoError(path, "is a directory, not a config file");
+  io_detail::rejectDirectory(path, "a config file");
   YAML::Node root;
   try {
     root = YAML::LoadFile(path);

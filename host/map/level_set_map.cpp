@@ -25,6 +25,7 @@
 #include <unistd.h>
 
 #include "map/level_set_map_impl.hpp"
+#include "io/io_util.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/io/atomic_file.hpp"
 #include "vdbloc/map/kernels/level_set_math.hpp"
@@ -309,8 +310,7 @@ void LevelSetMap::save(const std::string& path) const {
 
 LevelSetMap LevelSetMap::load(const std::string& path) {
   // A folder opens like a file here, and its bogus size allocated without bound (std::bad_alloc).
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw IoError(path, "is a directory, not a map file");
+  io_detail::rejectDirectory(path, "a map file");
   std::ifstream f(path, std::ios::binary | std::ios::ate);
   if (!f) throw IoError(path, "cannot open map file");
   const std::streamoff sz = f.tellg();

@@ -1,11 +1,11 @@
 #include "vdbloc/mapping/octomap_io.hpp"
 
 #include <cmath>
-#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <vector>
 
+#include "io/io_util.hpp"
 #include "vdbloc/core/errors.hpp"
 
 namespace vdbloc {
@@ -77,8 +77,7 @@ struct Reader {
 }  // namespace
 
 PointCloud readOctomapBinary(const std::string& path, bool expand_pruned, OctomapInfo* info_out) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw IoError(path, "is a directory, not an OctoMap file");
+  io_detail::rejectDirectory(path, "an OctoMap file");
   std::ifstream f(path, std::ios::binary);
   if (!f) throw IoError(path, "cannot open");
   std::string line;

@@ -8,6 +8,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "io/io_util.hpp"
 #include "vdbloc/core/errors.hpp"
 
 namespace vdbloc {
@@ -157,8 +158,7 @@ SensorModel SensorModel::preset(std::string_view n) {
 std::vector<std::string> SensorModel::presetNames() { return {"vlp16", "os0-128", "os1-64", "utm30lx", "rplidar", "kinect"}; }
 
 SensorModel SensorModel::fromYaml(const std::string& path) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw IoError(path, "is a directory, not a sensor YAML file");
+  io_detail::rejectDirectory(path, "a sensor YAML file");
   std::ifstream f(path);
   if (!f) throw IoError(path, "cannot open sensor YAML");
   std::stringstream ss;

@@ -9,12 +9,12 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
-#include <filesystem>
 #include <fstream>
 #include <numeric>
 #include <sstream>
 #include <unordered_map>
 
+#include "io/io_util.hpp"
 #include "vdbloc/core/errors.hpp"
 
 namespace vdbloc::twod {
@@ -26,8 +26,7 @@ bool endsWith(const std::string& s, const std::string& suf) {
 }
 
 std::string readRaw(const std::string& path) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw IoError(path, "is a directory, not a log file");
+  io_detail::rejectDirectory(path, "a log file");
   std::ifstream f(path, std::ios::binary);
   if (!f) throw IoError(path, "cannot open");
   std::string s((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
@@ -280,8 +279,7 @@ CarmenLog readCarmenLog(const std::string& path, const CarmenOptions& opt) {
 }
 
 std::vector<Relation> readRelations(const std::string& path) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw IoError(path, "is a directory, not a relations file");
+  io_detail::rejectDirectory(path, "a relations file");
   std::ifstream f(path);
   if (!f) throw IoError(path, "cannot open relations file");
   std::vector<Relation> out;

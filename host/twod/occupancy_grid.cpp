@@ -11,6 +11,7 @@
 #include <limits>
 #include <sstream>
 
+#include "io/io_util.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/twod/kernels/amcl_math.hpp"
 
@@ -79,8 +80,7 @@ struct Pgm {
 };
 
 Pgm readPgm(const std::string& path) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw IoError(path, "is a directory, not a PGM image");
+  io_detail::rejectDirectory(path, "a PGM image");
   std::ifstream f(path, std::ios::binary);
   if (!f) throw IoError(path, "cannot open PGM image");
   std::string data((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "io/io_util.hpp"
 #include "vdbloc/core/errors.hpp"
 
 namespace fs = std::filesystem;
@@ -81,7 +82,7 @@ Pose3 poseFromNode(const YAML::Node& n, const std::string& path) {
 
 Rig readRig(const std::string& path) {
   if (!fs::exists(path)) throw IoError(path, "rig file not found");
-  if (fs::is_directory(path)) throw IoError(path, "is a directory, not a rig file");
+  io_detail::rejectDirectory(path, "a rig file");
   YAML::Node y;
   try {
     y = YAML::LoadFile(path);
