@@ -9,12 +9,14 @@
 
 namespace vdbloc {
 
-LocalizationMap LocalizationMap::fromPoints(PointCloud points, bool build_level_set, double voxel_m) {
-  if (points.empty()) throw InvalidInput("LocalizationMap: the map cloud is empty");
+LocalizationMap LocalizationMap::fromPoints(PointCloud points, bool build_level_set, double voxel_m,
+                                            const std::string& source) {
+  if (points.empty()) throw InvalidInput((source.empty() ? "LocalizationMap" : source) + ": the map cloud is empty");
   LocalizationMap m;
   if (build_level_set) {
     LevelSetBuildSettings s;
     s.voxel_m = voxel_m;
+    s.source = source;  // the build's errors about the cloud (a wrong unit, no finite point) name the file
     // Surfels denser than the voxel add build time, not accuracy: thin to the voxel first.
     m.level_set = std::make_shared<const LevelSetMap>(LevelSetMap::build(voxelDownsample(points, voxel_m), s));
   }
@@ -40,14 +42,7 @@ LocalizationMap LocalizationMap::load(const std::string& path, bool build_level_
   o.non_finite = NonFinitePolicy::Drop;
   o.read_attributes = false;
   PointCloud pts = readPointCloud(path, o);
-  try {
-    return fromPoints(std::move(pts), build_level_set, voxel_m);
-  } catch (const InvalidInput& e) {
-    // the level-set build does not know the file: name it (a cloud in millimetres, no finite points)
-    const std::string m = e.what();
-    const std::string prefix = "LevelSetMap::build";
-    throw InvalidInput(path + ": " + (m.rfind(prefix, 0) == 0 ? m.substr(prefix.size() + 2) : m));
-  }
+  return fromPoints(std::move(pts), build_level_set, voxel_m, path);
 }
 
 }  // namespace vdbloc

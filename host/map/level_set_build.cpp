@@ -115,6 +115,7 @@ std::shared_ptr<LevelSetMap::Impl> buildImpl(const PointCloud& cloud, const Leve
     }
     pts.normals.push_back(n);
   }
+  // errors about the cloud name its file when the caller gave one (settings.source)
   const std::string what = s.source.empty() ? std::string("LevelSetMap::build") : s.source;
   if (far_points > 0)
     spdlog::warn("{}: dropped {} of {} map points with a coordinate beyond {:g} m", what, far_points, cloud.size(),
@@ -123,7 +124,7 @@ std::shared_ptr<LevelSetMap::Impl> buildImpl(const PointCloud& cloud, const Leve
   if (N == 0)
     throw InvalidInput(what + ": the map cloud has no finite points" +
                        (far_points ? " within " + std::to_string(int(kMaxCoordinate)) + " m of the origin" : std::string()));
-  if (N >= std::size_t(INT32_MAX)) throw InvalidInput("LevelSetMap::build: too many points");
+  if (N >= std::size_t(INT32_MAX)) throw InvalidInput(what + ": too many points");
   const double index_limit = double(kKeyOffset) * kLeafDim * 0.99;
   {
     Eigen::Vector3f lo, hi;
@@ -139,7 +140,7 @@ std::shared_ptr<LevelSetMap::Impl> buildImpl(const PointCloud& cloud, const Leve
       throw InvalidInput(what + buf);
     }
     if (std::max(lo.cwiseAbs().maxCoeff(), hi.cwiseAbs().maxCoeff()) / v > index_limit)
-      throw InvalidInput("LevelSetMap::build: the map extends beyond the index range for voxel " + std::to_string(v) +
+      throw InvalidInput(what + ": the map extends beyond the index range for voxel " + std::to_string(v) +
                          " m (coordinates up to " + std::to_string(index_limit * v) + " m)");
   }
 

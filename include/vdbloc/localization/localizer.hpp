@@ -236,8 +236,10 @@ struct LocalizationMap {
   /// its points). With `build_level_set` a level set is built from a point cloud at `voxel_m`
   /// (from the points thinned to one per voxel; `points` keeps them all).
   static LocalizationMap load(const std::string& path, bool build_level_set = true, double voxel_m = 0.1);
-  /// Builds from points (level set at voxel_m when build_level_set).
-  static LocalizationMap fromPoints(PointCloud points, bool build_level_set = true, double voxel_m = 0.1);
+  /// Builds from points (level set at voxel_m when build_level_set). source: the file the points
+  /// came from (empty: none), named by the errors about them and recorded in the level set.
+  static LocalizationMap fromPoints(PointCloud points, bool build_level_set = true, double voxel_m = 0.1,
+                                    const std::string& source = {});
 };
 
 /// The localization pipeline (see file comment). Not thread-safe; one instance per sensor stream.
