@@ -33,19 +33,23 @@ void checkCount(double positions, double yaws, const char* who) {
     throw InvalidInput(std::string(who) + ": " + std::to_string(n) +
                        " candidate poses exceed the limit of 1e6 (raise the position or yaw step)");
 }
-double yawCount(const GridSpec& s) {
-  return s.yaw_range_rad >= M_PI - 1e-9 ? std::max(1.0, std::round(2 * M_PI / s.yaw_step_rad))
-                                        : 2 * std::floor(s.yaw_range_rad / s.yaw_step_rad + 1e-9) + 1;
+bool fullCircle(const GridSpec& s) { return s.yaw_range_rad >= M_PI - 1e-9; }
+/// Yaws of the full circle, or half the yaws of a range (one side of 0): a double, so that a tiny
+/// step is counted before anything is made of it.
+double yawSteps(const GridSpec& s) {
+  return fullCircle(s) ? std::max(1.0, std::round(2 * M_PI / s.yaw_step_rad))
+                       : std::floor(s.yaw_range_rad / s.yaw_step_rad + 1e-9);
 }
+double yawCount(const GridSpec& s) { return fullCircle(s) ? yawSteps(s) : 2 * yawSteps(s) + 1; }
 
+/// The yaw offsets (after checkCount has bounded their number).
 std::vector<double> yawOffsets(const GridSpec& s) {
   std::vector<double> y;
-  if (s.yaw_range_rad >= M_PI - 1e-9) {
-    const int n = std::max(1, int(std::lround(2 * M_PI / s.yaw_step_rad)));
+  const int n = int(yawSteps(s));
+  if (fullCircle(s)) {
     for (int i = 0; i < n; ++i) y.push_back(-M_PI + (i + 0.5) * 2 * M_PI / n);
     return y;
   }
-  const int n = int(std::floor(s.yaw_range_rad / s.yaw_step_rad + 1e-9));
   for (int i = -n; i <= n; ++i) y.push_back(i * s.yaw_step_rad);
   return y;
 }
@@ -53,10 +57,10 @@ std::vector<double> yawOffsets(const GridSpec& s) {
 
 std::vector<Pose3> gridCandidates(const std::vector<Pose3>& centers, const GridSpec& s) {
   if (!(s.step_m > 0) || !(s.yaw_step_rad > 0)) throw InvalidInput("gridCandidates: steps must be positive");
-  const double side = 2 * std::floor(s.radius_m / s.step_m + 1e-9) + 1;
-  checkCount(double(centers.size()) * side * side, yawCount(s), "gridCandidates");
+  const double half = std::floor(s.radius_m / s.step_m + 1e-9);  // steps on each side of a centre
+  checkCount(double(centers.size()) * (2 * half + 1) * (2 * half + 1), yawCount(s), "gridCandidates");
   std::vector<Pose3> out;
-  const int n = int(std::floor(s.radius_m / s.step_m + 1e-9));
+  const int n = int(half);
   const auto yaws = yawOffsets(s);
   for (const auto& c : centers)
     for (int i = -n; i <= n; ++i)
