@@ -44,14 +44,7 @@ void runIn(const Opts& o);
 
 void run(const Opts& o) {
   // A failed run (a map without free cells, a bad log) must not leave the output folder it created.
-  std::error_code ec;
-  const bool existed = std::filesystem::exists(o.out, ec);
-  try {
-    runIn(o);
-  } catch (...) {
-    if (!existed) std::filesystem::remove(o.out, ec);  // only if still empty
-    throw;
-  }
+  cli::removeNewEmptyFolderOnFailure(o.out, [&] { runIn(o); });
 }
 
 void runIn(const Opts& o) {

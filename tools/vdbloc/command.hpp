@@ -4,8 +4,10 @@
 
 #include <CLI/CLI.hpp>
 
+#include <filesystem>
 #include <functional>
 #include <string>
+#include <system_error>
 #include <vector>
 
 namespace vdbloc::cli {
@@ -27,6 +29,21 @@ struct Registrar {
 
 /// Writes a text file atomically (temporary file in the same folder, then rename).
 void writeTextAtomic(const std::string& path, const std::string& text);
+
+/// Runs f() and returns its result. If it throws and the output folder `out` did not exist before,
+/// `out` is removed again when it is still empty (a failed run leaves no folder of its own behind);
+/// then the exception goes on.
+template <typename F>
+auto removeNewEmptyFolderOnFailure(const std::string& out, F&& f) -> decltype(f()) {
+  std::error_code ec;
+  const bool existed = out.empty() || std::filesystem::exists(out, ec);
+  try {
+    return f();
+  } catch (...) {
+    if (!existed) std::filesystem::remove(out, ec);  // fails (and is ignored) unless the folder is empty
+    throw;
+  }
+}
 
 }  // namespace vdbloc::cli
 

@@ -152,14 +152,7 @@ nlohmann::json runLocalizationIn(const LocalizeRunOptions& o);
 
 nlohmann::json runLocalization(const LocalizeRunOptions& o) {
   // A failed run (a truncated scan half-way) must not leave the output folder it created behind.
-  std::error_code ec;
-  const bool existed = fs::exists(o.out, ec);
-  try {
-    return runLocalizationIn(o);
-  } catch (...) {
-    if (!existed && !o.out.empty()) fs::remove(o.out, ec);  // only if still empty
-    throw;
-  }
+  return removeNewEmptyFolderOnFailure(o.out, [&] { return runLocalizationIn(o); });
 }
 
 namespace {
