@@ -92,6 +92,22 @@ __device__ __forceinline__ std::uint64_t nextRay(unsigned long long* next, unsig
   return base + __popc(m & ((1u << lane) - 1u));
 }
 
+/// The ray thread (or counter slot) j casts when the rays are interleaved in `groups` groups
+/// (Tuning::order): the n rays are cut into groups of m = ceil(n / groups) consecutive rays and
+/// slot j takes ray j / groups of group j % groups, so the 32 lanes of a warp cast rays m apart
+/// (OS0-128, 32 groups: the same azimuth, every 4th beam) instead of 32 neighbours of one beam.
+/// The costliest rays (grazing the ground along one beam) then no longer fill whole warps. Slots
+/// run to groups * m; the last few map past n and cast nothing. groups <= 1: j itself.
+__device__ __forceinline__ std::uint64_t orderedRay(std::uint64_t j, std::uint64_t n, std::uint32_t groups) {
+  if (groups <= 1) return j;
+  const std::uint64_t m = (n + groups - 1) / groups;
+  const std::uint64_t g = j % groups, r = g * m + j / groups;
+  return r < n ? r : ~std::uint64_t(0);
+}
+__host__ __device__ __forceinline__ std::uint64_t orderedSlots(std::uint64_t n, std::uint32_t groups) {
+  return groups <= 1 ? n : std::uint64_t(groups) * ((n + groups - 1) / groups);
+}
+
 /// One ray (flat index i over poses x rays); returns 1 on a hit.
 template <int Mode>
 __device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid,
@@ -116,10 +132,13 @@ template <int Threads, int MinBlocks, int Mode, bool Persistent>
 __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
     castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid, kern::CastParams P,
                const kern::Rigid3f* poses, const float4* dirs, std::uint64_t n_rays, std::uint64_t n_total,
-               float min_r, float max_r, kern::MarchMasks mm, KernelOut o, unsigned long long* next) {
+               float min_r, float max_r, kern::MarchMasks mm, KernelOut o, unsigned long long* next,
+               std::uint32_t groups) {
   unsigned long long hits = 0;
+  const std::uint64_t n_slots = orderedSlots(n_total, groups);
   if (!Persistent) {
-    const std::uint64_t i = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
+    const std::uint64_t j = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
+    const std::uint64_t i = j < n_slots ? orderedRay(j, n_total, groups) : ~std::uint64_t(0);
     if (i < n_total) hits = castOne<Mode>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
     countHits(o, hits != 0);
     return;
@@ -127,8 +146,10 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
   unsigned long long t_start = 0;
   if (o.lane_ns) asm volatile("mov.u64 %0, %%globaltimer;" : "=l"(t_start));
   while (true) {
-    const std::uint64_t i = nextRay(next);
-    if (i >= n_total) break;
+    const std::uint64_t j = nextRay(next);
+    if (j >= n_slots) break;
+    const std::uint64_t i = orderedRay(j, n_total, groups);
+    if (i >= n_total) continue;
     const long long c0 = o.ray_clk ? clock64() : 0;
     hits += castOne<Mode>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
     if (o.ray_clk) o.ray_clk[i] = unsigned(clock64() - c0);
@@ -315,7 +336,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
 
 using CastKernelFn = void (*)(const nanovdb::FloatGrid*, const nanovdb::Int32Grid*, kern::CastParams,
                               const kern::Rigid3f*, const float4*, std::uint64_t, std::uint64_t, float, float,
-                              kern::MarchMasks, KernelOut, unsigned long long*);
+                              kern::MarchMasks, KernelOut, unsigned long long*, std::uint32_t);
 template <int Mode, bool Persistent, std::size_t... I>
 constexpr std::array<CastKernelFn, sizeof...(I)> castKernels(std::index_sequence<I...>) {
   return {&castKernel<kShapes[I].threads, kShapes[I].min_blocks, Mode, Persistent>...};
@@ -348,6 +369,11 @@ struct Tuning {
   bool dist = true;        ///< dist=0: the march without the cell distances (kern::MarchMasks::lower_dist)
   bool ileaf = true;       ///< ileaf=0: map points by the index grid's accessor (not MarchMasks::index_first_leaf)
   bool wfetch = false;     ///< wfetch=1: wavefront march passes with persistent threads (lanes fetch rays)
+  /// order=G: the fused refined kernel casts the rays interleaved in G groups (orderedRay; 0 or 1:
+  /// in their order). naive_order=1 interleaves the naive baseline's rays the same way (by default
+  /// it casts them in order, as plain NanoVDB code would).
+  int order = 1;
+  bool naive_order = false;
 };
 Tuning readTuning() {
   Tuning t;
@@ -377,6 +403,8 @@ Tuning readTuning() {
   flag("dist=", t.dist);
   flag("ileaf=", t.ileaf);
   flag("wfetch=", t.wfetch);
+  num("order=", t.order);
+  flag("naive_order=", t.naive_order);
   t.tail = tail;
   bool found = false;
   for (std::size_t k = 0; k < kNumShapes; ++k)
@@ -561,7 +589,10 @@ public:
     const bool naive_mode = b.mode == kern::kCastNaive, persist = tuning_.persist && !naive_mode;
     const CastKernelFn fn = (naive_mode ? naive : (persist ? shell_p : shell))[tuning_.shape];
     const int threads = kShapes[tuning_.shape].threads;
-    std::uint64_t blocks = (n + threads - 1) / threads;
+    const std::uint32_t groups =
+        (naive_mode && !tuning_.naive_order) || tuning_.order <= 1 ? 1u : std::uint32_t(tuning_.order);
+    const std::uint64_t slots = orderedSlots(n, groups);
+    std::uint64_t blocks = (slots + threads - 1) / threads;
     if (persist) {
       int per_sm = 0;
       check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, fn, threads, 0), "occupancy");
@@ -579,7 +610,7 @@ public:
     fn<<<unsigned(blocks), unsigned(threads)>>>(grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(),
                                                 b.params, poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
                                                 b.n_rays, n, b.min_range, b.max_range, mm_, o,
-                                                next_.as<unsigned long long>());
+                                                next_.as<unsigned long long>(), groups);
     check(cudaGetLastError(), "castKernel launch");
     if (clocked) printClock(n, std::size_t(blocks) * threads);
   }

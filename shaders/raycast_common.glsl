@@ -15,8 +15,10 @@ layout(std430, set = 0, binding = 7) writeonly buffer Out1 { vec4 out1[]; };  //
 layout(std430, set = 0, binding = 8) writeonly buffer Out2 { vec4 out2[]; };  // normal, map frame
 // March masks (kern::MarchMasks as 32-bit words, read when pc.use_masks != 0): 16 words per leaf
 // (bit n of word 16 l + n / 32: value n of leaf l < 0), then from word pc.lower_base 128 words per
-// lower node (bit n: child leaf n exists with minimum < 0). Node l = (byte offset - first node
-// offset) / node size, the position in the grid's contiguous leaf / lower array.
+// lower node (bit n: child leaf n exists with minimum < 0), then from word pc.dist_base (where not
+// 0) 1024 words per lower node: byte n (little-endian in its word) = kern::MarchMasks::lower_dist.
+// Node l = (byte offset - first node offset) / node size, the position in the grid's contiguous
+// leaf / lower array.
 layout(std430, set = 0, binding = 9) readonly buffer Masks { uint masks[]; };
 
 layout(push_constant) uniform PC {
@@ -38,6 +40,8 @@ layout(push_constant) uniform PC {
   uint first_lower;  // byte offset of its first lower node
   uint lower_base;   // word index of the lower-node masks in masks[]
   uint use_masks;    // 0: read leaf values / minima from the grid (same results)
+  uint order;        // > 1: the slice's rays interleaved in this many groups (invocationRay)
+  uint dist_base;    // word index of the cell distances in masks[] (1024 words per lower node); 0: none
 } pc;
 
 #define PNANOVDB_GLSL
@@ -84,9 +88,17 @@ pnanovdb_readaccessor_t acc;
 
 // ---- the ray of this invocation: slot li in the output slice, origin o and direction d (map
 // frame) from its pose (3 rows of [R | t]) and sensor-frame direction; initialises acc. False past
-// the slice's end.
+// the slice's end. With pc.order = G > 1 the slice's rays are cut into G groups of m = ceil(n / G)
+// consecutive rays and invocation j casts ray j / G of group j % G (the CUDA kernel's orderedRay):
+// the lanes of a subgroup cast rays m apart, not neighbours of one beam (the host dispatches G m
+// invocations).
 bool invocationRay(out uint li, out vec3 o, out vec3 d) {
   li = gl_GlobalInvocationID.x + gl_GlobalInvocationID.y * gl_NumWorkGroups.x * gl_WorkGroupSize.x;
+  if (pc.order > 1u) {
+    const uint m = (pc.n_total + pc.order - 1u) / pc.order;
+    if (li >= m * pc.order) return false;
+    li = (li % pc.order) * m + li / pc.order;
+  }
   if (li >= pc.n_total) return false;
   const uint gi = li + pc.ray_offset;
   const uint p = gi / pc.n_rays, k = gi - p * pc.n_rays;

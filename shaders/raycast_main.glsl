@@ -126,75 +126,6 @@ float cellFalsi(Corners kv, ivec3 x, vec3 o, vec3 d, float ta, float fa, float t
   return (fa * tb - fb * ta) / (fa - fb);
 }
 
-// ---- nanovdb::HDDA (util/HDDA.h), ported operation by operation
-struct Hdda {
-  int dim;
-  float t0, t1;
-  ivec3 voxel, stp;
-  vec3 delta, nxt;
-};
-void hddaInitAxis(float d, float inv, int voxel, float pos, float t0, int dim, out float nxt, out int stp, out float delta) {
-  if (d == 0.0) {
-    nxt = 3.402823466e+38;
-    stp = 0;
-    delta = 0.0;  // never read (the axis is never stepped)
-  } else if (inv > 0.0) {
-    stp = 1;
-    nxt = t0 + (float(voxel + dim) - pos) * inv;
-    delta = inv;
-  } else {
-    stp = -1;
-    nxt = t0 + (float(voxel) - pos) * inv;
-    delta = -inv;
-  }
-}
-void hddaInit(inout Hdda h, vec3 o, vec3 d, vec3 inv, float t0, float t1, int dim) {
-  h.dim = dim;
-  h.t0 = t0;
-  h.t1 = t1;
-  const vec3 pos = o + d * t0;
-  h.voxel = ivec3(floor(pos)) & ivec3(~(dim - 1));
-  hddaInitAxis(d.x, inv.x, h.voxel.x, pos.x, h.t0, dim, h.nxt.x, h.stp.x, h.delta.x);
-  hddaInitAxis(d.y, inv.y, h.voxel.y, pos.y, h.t0, dim, h.nxt.y, h.stp.y, h.delta.y);
-  hddaInitAxis(d.z, inv.z, h.voxel.z, pos.z, h.t0, dim, h.nxt.z, h.stp.z, h.delta.z);
-}
-void hddaUpdateAxis(int stp, int voxel, float pos, float inv, float t0, int dim, inout float nxt) {
-  if (stp == 0) return;
-  nxt = t0 + (float(voxel) - pos) * inv;
-  if (stp > 0) nxt += float(dim) * inv;
-}
-// Unlike nanovdb::HDDA::update, the voxel at the ray position is kept inside the cell the last step
-// entered (h.voxel, aligned to the old dim), as the C++ march keeps its entry voxel inside the cell:
-// on a face the ray crosses while moving down an axis, floor() of the position is the voxel being
-// left, and HDDA's update then put the march back into the previous cell at the same t0. Where two
-// faces meet (a ray through a voxel edge) probes there and back alternated dims forever: a ray from
-// pose (0.5, 1, 0) of the hdl_map needed 9,293 such updates on lavapipe before rounding let it out,
-// and with other rounding (FMA contraction on a GPU) it need not get out at all.
-void hddaUpdate(inout Hdda h, vec3 o, vec3 d, vec3 inv, int dim) {
-  if (h.dim == dim) return;
-  const ivec3 cell = h.voxel;
-  const int old_dim = h.dim;
-  h.dim = dim;
-  const vec3 pos = o + d * h.t0;
-  h.voxel = clamp(ivec3(floor(pos)), cell, cell + ivec3(old_dim - 1)) & ivec3(~(dim - 1));
-  hddaUpdateAxis(h.stp.x, h.voxel.x, pos.x, inv.x, h.t0, dim, h.nxt.x);
-  hddaUpdateAxis(h.stp.y, h.voxel.y, pos.y, inv.y, h.t0, dim, h.nxt.y);
-  hddaUpdateAxis(h.stp.z, h.voxel.z, pos.z, inv.z, h.t0, dim, h.nxt.z);
-}
-bool hddaStep(inout Hdda h) {
-  int axis;
-  if (h.nxt.x < h.nxt.y && h.nxt.x < h.nxt.z) axis = 0;
-  else if (h.nxt.y < h.nxt.z) axis = 1;
-  else axis = 2;
-  // h.nxt[axis] += dim * delta[axis]; h.voxel[axis] += dim * stp[axis], by selects (a runtime
-  // component index would put the vectors in memory)
-  const bvec3 sel = equal(ivec3(axis), ivec3(0, 1, 2));
-  h.t0 = axis == 0 ? h.nxt.x : (axis == 1 ? h.nxt.y : h.nxt.z);
-  h.nxt = mix(h.nxt, h.nxt + float(h.dim) * h.delta, sel);
-  h.voxel += ivec3(sel) * (h.dim * h.stp);
-  return h.t0 <= h.t1;
-}
-
 // ---- raycast_math.hpp
 bool clipAxis(float o, float d, int lo, int hi, inout float t0, inout float t1) {
   const float l = float(lo) - 1.0, h = float(hi) + 2.0;
@@ -374,6 +305,94 @@ int refineMachine(vec3 o, vec3 d, ivec3 cand, float tc, float t_lo, bool refine,
   return 0;
 }
 
+// ---- raycast_math.hpp: MarchCursor (the nodes the ray is in, kept by key), leaveBox, marchRay
+// The tree cursor: MarchCursor::find. The upper and lower node the march is in are kept by key, so
+// a step to the next leaf-sized cell is one child-mask (or march-mask) test.
+struct Cursor {
+  ivec3 up_key, lo_key;
+  bool up_valid, lo_valid, has_up, lo_neg;
+  pnanovdb_upper_handle_t up;
+  pnanovdb_lower_handle_t lo;
+  uint lo_mask;  // masks: first word of lo's lower-node mask
+  uint lo_dist;  // cell distances: first word of lo's 4096 distance bytes (0: none)
+};
+pnanovdb_root_handle_t g_root;
+// The leaf at c (c: a leaf-aligned coordinate) if it may hold a negative voxel (returns 1), else
+// the size of the aligned cell around c the march steps over (8, 128 or 4096).
+int cursorFind(inout Cursor k, ivec3 c, out pnanovdb_leaf_handle_t leaf) {
+  leaf.address.byte_offset = 0u;
+  const ivec3 ku = c & ivec3(~4095);
+  if (!k.up_valid || ku != k.up_key) {
+    const pnanovdb_root_tile_handle_t tile = pnanovdb_root_find_tile(GT, buf, g_root, c);
+    k.has_up = !pnanovdb_address_is_null(tile.address) && !pnanovdb_int64_is_zero(pnanovdb_root_tile_get_child(buf, tile));
+    if (k.has_up) k.up = pnanovdb_root_get_child(GT, buf, g_root, tile);
+    k.up_key = ku;
+    k.up_valid = true;
+    k.lo_valid = false;
+  }
+  if (!k.has_up) return 4096;
+  const ivec3 kl = c & ivec3(~127);
+  if (!k.lo_valid || kl != k.lo_key) {
+    const uint n = pnanovdb_upper_coord_to_offset(c);
+    const bool has = pnanovdb_upper_get_child_mask(buf, k.up, n);
+    if (has) k.lo = pnanovdb_upper_get_child(GT, buf, k.up, n);
+    k.lo_neg = has && pnanovdb_read_float(buf, pnanovdb_lower_get_min_address(GT, buf, k.lo)) < 0.0;
+    k.lo_key = kl;
+    k.lo_valid = true;
+    if (k.lo_neg && pc.use_masks != 0u) {
+      const uint node = (k.lo.address.byte_offset - pc.first_lower) / kLowerBytes;
+      k.lo_mask = pc.lower_base + 128u * node;
+      k.lo_dist = pc.dist_base != 0u ? pc.dist_base + 1024u * node : 0u;
+    }
+  }
+  if (!k.lo_neg) return 128;
+  const uint n = pnanovdb_lower_coord_to_offset(c);
+  if (pc.use_masks != 0u) {  // bit n: child leaf n exists and its minimum is < 0
+    if (!maskBit(k.lo_mask, n)) return 8;
+    leaf = pnanovdb_lower_get_child(GT, buf, k.lo, n);
+    return 1;
+  }
+  if (!pnanovdb_lower_get_child_mask(buf, k.lo, n)) return 8;
+  leaf = pnanovdb_lower_get_child(GT, buf, k.lo, n);
+  return leafMin(leaf) < 0.0 ? 1 : 8;
+}
+// The Chebyshev distance in leaf cells from cell C of the cursor's lower node to the nearest cell
+// that may hold the shell: the table (masks with distances), else only 0 or 1 is known.
+int cellDist(Cursor k, ivec3 C) {
+  if (k.lo_dist != 0u) {
+    const uint i = (uint(C.x & 15) << 8) | (uint(C.y & 15) << 4) | uint(C.z & 15);
+    return int((masks[k.lo_dist + (i >> 2u)] >> (8u * (i & 3u))) & 255u);
+  }
+  const uint n = pnanovdb_lower_coord_to_offset(C * 8);
+  if (pc.use_masks != 0u) return maskBit(k.lo_mask, n) ? 0 : 1;
+  if (!pnanovdb_lower_get_child_mask(buf, k.lo, n)) return 1;
+  return leafMin(pnanovdb_lower_get_child(GT, buf, k.lo, n)) < 0.0 ? 0 : 1;
+}
+int argMin3(vec3 v) { return (v.x < v.y && v.x < v.z) ? 0 : (v.y < v.z ? 1 : 2); }
+float comp3(vec3 v, int a) { return a == 0 ? v.x : (a == 1 ? v.y : v.z); }
+// crossAt per axis: the time the ray crosses the planes x_a = b.
+vec3 crossAt(vec3 o, vec3 inv, ivec3 b) { return (vec3(b) - o) * inv; }
+// leaveBox: the step out of the box of voxels [lo, hi]: false when it leaves after t1; else t, the
+// exit axis a and the voxel c entered (exact on the exit axis, from the position on the others).
+bool leaveBox(vec3 o, vec3 d, vec3 inv, ivec3 s, ivec3 lo, ivec3 hi, float t1, out float t, out int a, out ivec3 c) {
+  const bvec3 fwd = greaterThan(s, ivec3(0));
+  const vec3 te = crossAt(o, inv, mix(lo, hi + 1, fwd));
+  a = argMin3(te);
+  t = comp3(te, a);
+  c = ivec3(0);
+  if (!(t <= t1)) return false;
+  const ivec3 q = clamp(ivec3(floor(o + d * t)), lo, hi);
+  c = mix(q, mix(lo - 1, hi + 1, fwd), equal(ivec3(a), ivec3(0, 1, 2)));
+  return true;
+}
+
+// castRay: setupRay, then marchRay and resolveCandidate alternating, as one flat loop (one step of
+// the march per iteration, whatever the level: kFlatMarch). The steps, their order and every
+// boundary time ((boundary - o) / d, so fine and coarse levels agree where they meet) are those
+// of the C++ march; a candidate (a voxel with phi < 0 after a non-negative one or a coarse step,
+// at a time >= t_skip) is resolved by refineMachine where the march stands, which then goes on
+// from the next voxel (the C++ march's resume).
+const int M_PROBE = 0, M_VOXEL = 1, M_CELL = 2;
 bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out vec3 n) {
   t_m = 0.0;
   n = vec3(0.0);
@@ -387,86 +406,123 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
   if (!(t1 >= 0.0)) return false;
   const float t_first = t0;
   if (!clipToBox(o, d, t0, t1)) return false;
-  const vec3 inv = vec3(1.0 / d.x, 1.0 / d.y, 1.0 / d.z);
-  ivec3 ijk = ivec3(floor(o + d * t0));
-  pnanovdb_leaf_handle_t leaf;
-  bool in_leaf = false;
-  ivec3 leaf_origin = ivec3(0);
-  uint leaf_words = 0u;  // masks: first word of the current leaf's value mask
-  const bool use_masks = pc.use_masks != 0u;
-  Hdda h;
-  bool first = true, need_probe = true;
-  bool armed = t0 > t_first + 1e-4;
+  const bvec3 moving = notEqual(d, vec3(0.0));
+  const ivec3 s = ivec3(mix(vec3(1.0), vec3(-1.0), lessThan(d, vec3(0.0))));
+  const ivec3 sp = ivec3(greaterThan(s, ivec3(0)));  // 1 on an axis the ray steps up
+  const vec3 inv = mix(vec3(1e30), vec3(1.0) / d, moving);  // never exits along a still axis
+  ivec3 c = ivec3(floor(o + d * t0));
+  float t = t0;
   float t_skip = t0;
-  int brushes = 0;  // kMaxBrushes ends the ray
-  // the guard only bounds a pathological ray (the C++ march's 2^20); a ray crosses far fewer cells
+  bool armed = t0 > t_first + 1e-4;  // entered the box from outside: nothing behind us
+  int brushes = 0;                    // kMaxBrushes ends the ray
+  g_root = pnanovdb_tree_get_root(buf, pnanovdb_grid_get_tree(buf, pnanovdb_grid_handle_t(pnanovdb_address_t(0u))));
+  Cursor cur;
+  cur.up_valid = false;
+  cur.lo_valid = false;
+  cur.has_up = false;
+  cur.lo_neg = false;
+  cur.lo_mask = 0u;
+  cur.lo_dist = 0u;
+  ivec3 C = c >> 3;  // the leaf-sized cell; tc: the times the ray leaves it per axis
+  vec3 tc = crossAt(o, inv, (C + sp) * 8);
+  bool voxel_known = true;  // c is the voxel the ray is in (else: it entered C across entry_axis)
+  int entry_axis = 0;
+  int mode = M_PROBE;
+  pnanovdb_leaf_handle_t leaf;
+  leaf.address.byte_offset = 0u;
+  uint lm = 0u;   // masks: first word of the leaf's value mask
+  vec3 tm = vec3(0.0);  // M_VOXEL: exit times of voxel c per axis
+  ivec3 l = ivec3(0);   // M_CELL: the lower node (16^3 cells) per axis
+  int D = 1;            // M_CELL: Chebyshev distance of C from the nearest cell that may hold the shell
+  const bool use_masks = pc.use_masks != 0u;
   [[dont_unroll]] for (int guard = 0; guard < (1 << 20); ++guard) {
     ++g_steps;
-    if (need_probe) {
-      // one descent: the leaf at ijk, or the level of the tile that holds it (NanoVDB getDim:
-      // lower tile 8, upper tile 128, root tile/background 4096). With masks, a cell of the lower
-      // node the accessor holds whose mask bit is clear (no leaf, or a leaf with minimum >= 0: both
-      // dim 8) takes no descent at all, and a leaf's minimum is its bit in the lower node's mask.
-      int dim = 0;
-      bool fast = false;
-      if (use_masks && !first && !pnanovdb_address_is_null(acc.lower.address)) {
-        const ivec3 dk = ijk ^ acc.key;
-        if (((dk.x | dk.y | dk.z) & ~127) == 0 && !maskBit(lowerMaskWord(acc.lower), pnanovdb_lower_coord_to_offset(ijk))) {
-          fast = true;
-          dim = 8;
-          in_leaf = false;
+    if (mode == M_PROBE) {
+      const int dim = cursorFind(cur, C * 8, leaf);
+      if (dim == 1) {
+        if (!voxel_known) {  // the entry voxel: on the entry face, the other axes from the position
+          const ivec3 q = clamp(ivec3(floor(o + d * t)), C * 8, C * 8 + 7);
+          c = mix(q, C * 8 + 7 * (1 - sp), equal(ivec3(entry_axis), ivec3(0, 1, 2)));
+          voxel_known = true;
+        }
+        if (use_masks) lm = leafMaskWord(leaf);
+        tm = crossAt(o, inv, c + sp);
+        mode = M_VOXEL;
+      } else {
+        armed = true;
+        if (dim == 8) {  // leaf-sized cells of the current lower node: the cell DDA
+          l = C >> 4;
+          D = cur.lo_dist != 0u ? cellDist(cur, C) : 1;
+          mode = M_CELL;
+        } else {  // a node-sized cell: step over it to the neighbour across the face the ray leaves by
+          const ivec3 bb = (C * 8) & ivec3(~(dim - 1));
+          int a;
+          if (!leaveBox(o, d, inv, s, bb, bb + (dim - 1), t1, t, a, c)) return false;
+          C = c >> 3;
+          tc = crossAt(o, inv, (C + sp) * 8);
+          voxel_known = true;
+          continue;
         }
       }
-      if (!fast) {
-        uint level = 0u;
-        pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk, level);
-        in_leaf = level == 0u;
-        leaf = acc.leaf;
-        leaf_origin = leafOrigin(ijk);
-        if (in_leaf) {
-          bool neg_min;
-          if (use_masks) {
-            neg_min = maskBit(lowerMaskWord(acc.lower), pnanovdb_lower_coord_to_offset(ijk));
-            leaf_words = leafMaskWord(leaf);
-          } else {
-            neg_min = leafMin(leaf) < 0.0;
-          }
-          dim = neg_min ? 1 : 8;
-        } else {
-          dim = level == 1u ? 8 : (level == 2u ? 128 : 4096);
-        }
-      }
-      if (first) hddaInit(h, o, d, inv, t0, t1, dim);
-      else hddaUpdate(h, o, d, inv, dim);
-      first = false;
     }
-    if (h.dim == 1) {
-      const ivec3 vx = h.voxel;
-      bool neg;
-      if (in_leaf && leafOrigin(vx) == leaf_origin)
-        neg = use_masks ? maskBit(leaf_words, leafOffset(vx)) : leafValue(leaf, leafOffset(vx)) < 0.0;
-      else
-        neg = accValue(vx) < 0.0;
+    if (mode == M_VOXEL) {
+      const uint off = leafOffset(c);
+      const bool neg = use_masks ? maskBit(lm, off) : leafValue(leaf, off) < 0.0;
       if (neg) {
-        if (armed && h.t0 >= t_skip) {
+        if (armed && t >= t_skip) {  // a candidate: resolveCandidate, then on from the next voxel
           float tw;
-          const int r = refineMachine(o, d, vx, h.t0, t0, pc.refine != 0, t_m, n, tw);
+          const int r = refineMachine(o, d, c, t, t0, pc.refine != 0, t_m, n, tw);
           if (r == 1) return t_m >= tmin_m && t_m <= tmax_m;
           if (r == 2) {
             if (++brushes >= kMaxBrushes) return false;
             t_skip = tw + kBracketAhead + 1.0;
+          } else if (pc.refine != 0) {
+            t_skip = t + kBracketAhead;  // the interpolated field was searched up to here
           }
-          else if (r == 0 && pc.refine != 0) t_skip = h.t0 + kBracketAhead;
+          t_m = 0.0;
+          n = vec3(0.0);
         }
       } else {
         armed = true;
       }
+      // step to the next voxel (HDDA's tie order); leaving the leaf steps the cell DDA too
+      const int a = argMin3(tm);
+      const bvec3 sel = equal(ivec3(a), ivec3(0, 1, 2));
+      t = comp3(tm, a);
+      c += ivec3(sel) * s;
+      tm = mix(tm, crossAt(o, inv, c + sp), sel);
+      if (!(t <= t1)) return false;
+      const ivec3 Cn = c >> 3;
+      if (Cn != C) {
+        C = Cn;
+        tc = mix(tc, crossAt(o, inv, (C + sp) * 8), sel);
+        mode = M_PROBE;  // voxel c is known: the leaf (or cell) there is looked up next
+      }
     } else {
-      armed = true;
+      int a;
+      if (D <= 1) {
+        a = argMin3(tc);
+        t = comp3(tc, a);
+        if (!(t <= t1)) return false;
+        const bvec3 sel = equal(ivec3(a), ivec3(0, 1, 2));
+        C += ivec3(sel) * s;
+        tc = mix(tc, crossAt(o, inv, (C + sp) * 8), sel);
+      } else {
+        // the empty cube of cells within D - 1 of C, clipped to the node: out of it in one step
+        const ivec3 nb = l * 16;
+        const ivec3 lo_v = max(C - (D - 1), nb) * 8, hi_v = min(C + (D - 1), nb + 15) * 8 + 7;
+        if (!leaveBox(o, d, inv, s, lo_v, hi_v, t1, t, a, c)) return false;
+        C = c >> 3;
+        tc = crossAt(o, inv, (C + sp) * 8);
+      }
+      entry_axis = a;
+      const bool left = (C >> 4) != l;
+      if (!left) D = cellDist(cur, C);
+      if (left || D == 0) {  // left the lower node, or a leaf that may hold the shell
+        voxel_known = false;
+        mode = M_PROBE;
+      }
     }
-    if (!hddaStep(h)) break;
-    ijk = h.voxel;
-    need_probe = !(h.dim == 1 && in_leaf && leafOrigin(ijk) == leaf_origin);
   }
   return false;
 }

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstdlib>
 #include <limits>
+#include <string>
+#include <utility>
 
 #include "raycast/raycast_backends.hpp"
 #include "raycast_maps.hpp"
@@ -155,6 +157,58 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
   check(test::sphereTestMap(), {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)}, "sphere");
   if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))
     check(test::hdlTestMap(), {poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), poseFromXYZRPY(-6, 3, 0.5, 0.02, -0.01, 2.0)}, "hdl_map");
+}
+
+// Which invocation casts which ray (VDBLOC_VK_RAYCAST_ORDER=G interleaves each dispatch's rays in G
+// groups) and how many rays one dispatch takes (VDBLOC_VK_RAYCAST_SLICE) change nothing: the same
+// shader code per ray, each ray writing its own slot. 7 does not divide the rays (the last
+// invocations map past the end and cast nothing); slices of 1000 rays split the poses mid-scan.
+TEST(RaycastVulkan, RayOrderAndSlicesChangeNothing) {
+  VDBLOC_REQUIRE_VULKAN();
+  const SensorModel s = test::smallLidar();
+  const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)};
+  const char* names[2] = {"VDBLOC_VK_RAYCAST_ORDER", "VDBLOC_VK_RAYCAST_SLICE"};
+  std::string saved[2];
+  bool had[2];
+  for (int k = 0; k < 2; ++k) {
+    const char* v = std::getenv(names[k]);
+    had[k] = v != nullptr;
+    saved[k] = v ? v : "";
+  }
+  auto restore = [&] {
+    for (int k = 0; k < 2; ++k) {
+      if (had[k]) ::setenv(names[k], saved[k].c_str(), 1);
+      else ::unsetenv(names[k]);
+    }
+  };
+  auto castWith = [&](const char* order, const char* slice) {
+    ::setenv(names[0], order, 1);
+    ::setenv(names[1], slice, 1);
+    ScanResult r;
+    try {
+      VirtualScanner vk(test::sphereTestMap(), s, Backend::Vulkan);
+      r = vk.castBatch(poses);
+    } catch (...) {
+      restore();
+      throw;
+    }
+    restore();
+    return r;
+  };
+  const ScanResult a = castWith("1", "16777216");
+  ASSERT_GT(a.hitCount(), a.size() / 20);
+  ASSERT_GT(a.size(), 2000u);
+  const std::pair<const char*, const char*> variants[] = {{"32", "16777216"}, {"7", "16777216"}, {"1", "1000"}, {"7", "1000"}};
+  for (const auto& [order, slice] : variants) {
+    const ScanResult b = castWith(order, slice);
+    const std::string what = std::string("order ") + order + ", slice " + slice;
+    EXPECT_EQ(a.hit, b.hit) << what;
+    EXPECT_EQ(a.range_m, b.range_m) << what;
+    EXPECT_EQ(a.map_point, b.map_point) << what;
+    EXPECT_EQ(a.normal_map, b.normal_map) << what;
+    EXPECT_EQ(a.point_map, b.point_map) << what;
+    EXPECT_EQ(a.point_sensor, b.point_sensor) << what;
+  }
 }
 
 // The naive baseline shader (raycast_naive.comp: pnanovdb_hdda_zero_crossing, the twin of

@@ -32,8 +32,9 @@ struct RaycastPush {  // matches the push-constant block of shaders/raycast.comp
   float min_r, max_r;
   std::uint32_t chunk_log2, igrid_offset;
   std::uint32_t first_leaf, first_lower, lower_base, use_masks;
+  std::uint32_t order, dist_base;
 };
-static_assert(sizeof(RaycastPush) == 96, "push constant layout");
+static_assert(sizeof(RaycastPush) == 104, "push constant layout");
 
 constexpr int kMaxChunks = 4;
 
@@ -78,13 +79,25 @@ public:
     const char* e = std::getenv("VDBLOC_VK_RAYCAST_MASKS");
     if (e && std::string(e) == "0") return;
     MarchMaskStore ms;
-    buildMarchMasks(grid, ms, nullptr, false);  // the GLSL march has no cell distances
+    buildMarchMasks(grid, ms, nullptr, true);
     if (!ms.masks.leaf_neg) return;
-    const std::size_t lw = ms.leaf_neg.size() * 8, bytes = lw + ms.lower_neg.size() * 8;
-    if (bytes > range || bytes / 4 >= (std::size_t(1) << 32)) return;
+    const std::size_t lw = ms.leaf_neg.size() * 8, nw = ms.lower_neg.size() * 8;
+    // the cell distances (VDBLOC_VK_RAYCAST_DIST=0: without them, as before session 10) where the
+    // binding holds them too
+    const char* de = std::getenv("VDBLOC_VK_RAYCAST_DIST");
+    const std::size_t dw = (de && std::string(de) == "0") ? 0 : ms.lower_dist.size();
+    std::size_t bytes = lw + nw + dw;
+    if (bytes > range || bytes / 4 >= (std::size_t(1) << 32)) {
+      if (lw + nw > range) return;
+      bytes = lw + nw;
+    }
     masks_ = ctx_.createBuffer(bytes);
     masks_.upload(ms.leaf_neg.data(), lw);
-    masks_.upload(ms.lower_neg.data(), bytes - lw, lw);
+    masks_.upload(ms.lower_neg.data(), nw, lw);
+    if (bytes > lw + nw) {
+      masks_.upload(ms.lower_dist.data(), dw, lw + nw);
+      dist_base_ = std::uint32_t((lw + nw) / 4);
+    }
     const char* base = static_cast<const char*>(grid);
     first_leaf_ = std::uint32_t(static_cast<const char*>(ms.masks.first_leaf) - base);
     first_lower_ = std::uint32_t(static_cast<const char*>(ms.masks.first_lower) - base);
@@ -104,7 +117,11 @@ public:
       Buffer(dirs_, b.n_rays * 16);
       dirs_.upload(b.dirs, b.n_rays * 16);
     });
-    const std::size_t slice = std::min<std::size_t>(std::size_t(1) << 20, ctx_.maxStorageBufferRange() / 16);
+    // rays per dispatch: as many as the output bindings hold (16 bytes per ray and binding), at
+    // most slice_ (VDBLOC_VK_RAYCAST_SLICE; 2^24 by default: 64 OS0-128 scans in one dispatch). Each
+    // dispatch ends with its slowest rays (grazing the ground) running nearly alone, so fewer,
+    // larger dispatches leave the device idle less (until session 10 the cap was 2^20 rays)
+    const std::size_t slice = std::max<std::size_t>(64, std::min<std::size_t>(slice_, ctx_.maxStorageBufferRange() / 16));
     std::vector<float> o0, o1, o2;
     steps_sum_ = 0.0;
     steps_max_ = 0.0;
@@ -136,6 +153,11 @@ public:
       pc.first_lower = first_lower_;
       pc.lower_base = lower_base_;
       pc.use_masks = use_masks_ ? 1u : 0u;
+      pc.dist_base = use_masks_ ? dist_base_ : 0u;
+      // the refined cast's rays interleaved in order_ groups (shaders/raycast_common.glsl,
+      // invocationRay); the naive baseline casts them in order, as plain code would
+      pc.order = b.mode == kern::kCastNaive ? 1u : order_;
+      const std::size_t slots = pc.order > 1 ? std::size_t(pc.order) * ((m + pc.order - 1) / pc.order) : m;
       vk::Dispatch d;
       // the naive baseline is a separate shader (keeps the main one small for the JIT)
       // grids in one binding: the variant without the per-read buffer selection (same results)
@@ -143,7 +165,7 @@ public:
       d.kernel = &ctx_.kernel(name, 10, sizeof(RaycastPush));
       d.buffers = {&chunks_[0], &chunks_[1], &chunks_[2], &chunks_[3], &dirs_, &poses_, &out0_, &out1_, &out2_, &masks_};
       d.setPush(pc);
-      const std::uint32_t groups = std::uint32_t((m + 63) / 64);
+      const std::uint32_t groups = std::uint32_t((slots + 63) / 64);
       d.groups_x = std::min(groups, ctx_.maxWorkgroupCountX());
       d.groups_y = (groups + d.groups_x - 1) / d.groups_x;
       const double ms = ctx_.run({d});
@@ -231,9 +253,20 @@ private:
   std::size_t n_points_;
   VkBuf chunks_[kMaxChunks];
   VkBuf poses_, dirs_, out0_, out1_, out2_, masks_;
-  std::uint32_t first_leaf_ = 0, first_lower_ = 0, lower_base_ = 0;
+  std::uint32_t first_leaf_ = 0, first_lower_ = 0, lower_base_ = 0, dist_base_ = 0;
   bool use_masks_ = false;
   const bool stats_ = std::getenv("VDBLOC_VK_RAYCAST_STATS") != nullptr;
+  const std::size_t slice_ = [] {
+    const char* e = std::getenv("VDBLOC_VK_RAYCAST_SLICE");
+    const unsigned long long v = e ? std::strtoull(e, nullptr, 10) : 0ull;
+    return std::size_t(v >= 64 && v <= (1ull << 30) ? v : (1ull << 24));
+  }();
+  /// VDBLOC_VK_RAYCAST_ORDER=G: the refined cast's rays interleaved in G groups (0 or 1: in order)
+  const std::uint32_t order_ = [] {
+    const char* e = std::getenv("VDBLOC_VK_RAYCAST_ORDER");
+    const long v = e ? std::strtol(e, nullptr, 10) : 1;
+    return std::uint32_t(v > 1 && v < 65536 ? v : 1);
+  }();
   double steps_sum_ = 0.0, steps_max_ = 0.0;
   std::size_t steps_argmax_ = 0;
   ResidentDirections dirs_resident_;

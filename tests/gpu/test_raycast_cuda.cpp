@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cstdlib>
+#include <memory>
 #include <string>
 
 #ifndef VDBLOC_BINARY_DIR
@@ -127,6 +128,48 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
       const Submap sa = wave.extractSubmap(poses[1]), sb = fused.extractSubmap(poses[1]);
       EXPECT_NEAR(double(sa.hits), double(sb.hits), 1e-4 * double(sa.rays));
       EXPECT_NEAR(double(sa.indices.size()), double(sb.indices.size()), 1e-3 * double(sb.indices.size()) + 1);
+    }
+  }
+}
+
+// Which thread casts which ray (VDBLOC_CUDA_RAYCAST order=G interleaves the rays in G groups, also
+// through the persistent threads' counter) changes nothing: every ray runs the same code of the same
+// kernel and writes its own slot, so the results are equal bit for bit, including a group count
+// that does not divide the rays (the last slots map past the end) and the submap.
+TEST(RaycastCuda, RayOrderChangesNothing) {
+  if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
+  std::vector<const LevelSetMap*> maps = {&test::sphereTestMap()};
+  if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd")) maps.push_back(&test::hdlTestMap());
+  const char* old = std::getenv("VDBLOC_CUDA_RAYCAST");
+  const std::string saved = old ? old : "";
+  const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4)};
+  for (const LevelSetMap* m : maps) {
+    auto scanner = [&](const char* tuning) {
+      ::setenv("VDBLOC_CUDA_RAYCAST", tuning, 1);
+      auto s = std::make_unique<VirtualScanner>(*m, SensorModel::preset("os0-128"), Backend::Cuda, RaycastSettings{});
+      if (old) ::setenv("VDBLOC_CUDA_RAYCAST", saved.c_str(), 1);
+      else ::unsetenv("VDBLOC_CUDA_RAYCAST");
+      return s;
+    };
+    auto ref = scanner("wave=0,order=1");
+    const ScanResult a = ref->castBatch(poses);
+    const Submap sa = ref->extractSubmap(poses[1]);
+    for (const char* v : {"wave=0,order=32", "wave=0,order=7", "wave=0,order=128,persist=1"}) {
+      auto other = scanner(v);
+      const ScanResult b = other->castBatch(poses);
+      ASSERT_EQ(a.size(), b.size()) << v;
+      std::size_t diff = 0, hits = 0;
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        hits += a.hit[i];
+        diff += a.hit[i] != b.hit[i] || a.range_m[i] != b.range_m[i] || a.normal_map[i] != b.normal_map[i] ||
+                a.point_map[i] != b.point_map[i] || a.map_point[i] != b.map_point[i];
+      }
+      std::printf("%s %s: %zu rays, %zu hits, %zu rays differ\n", m->info().source.c_str(), v, a.size(), hits, diff);
+      EXPECT_GT(hits, a.size() / 10) << v;
+      EXPECT_EQ(diff, 0u) << v;
+      const Submap sb = other->extractSubmap(poses[1]);
+      EXPECT_EQ(sa.hits, sb.hits) << v;
+      EXPECT_EQ(sa.indices, sb.indices) << v;
     }
   }
 }

@@ -1,0 +1,75 @@
+#!/usr/bin/env bash
+# Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz` (pack: ../shared/device/pack.sh, as
+# for tools/gpu_run.sh): the GPU tests, then the raycast rows of this build under each CUDA tuning
+# given (VDBLOC_CUDA_RAYCAST, docs/raycast.md) and each Vulkan variant (VDBLOC_VK_RAYCAST_*), every
+# variant twice, in one call so that the rows compare; the clock variants print where the one-pose
+# kernel's time goes (the persistent fused kernel: per-ray cycles, thread end times).
+# Usage there:
+#   bash tools/gpu_raycast_variants.sh [-o OLD_LIB_DIR] [-r ROWS_REGEX] [-c "CLOCK_VARIANT ..."]
+#                                      [-v "VK_VARIANT ..."] CUDA_VARIANT...
+# CUDA_VARIANT: a VDBLOC_CUDA_RAYCAST value, or "old" (the libvdbloc.so.0 in OLD_LIB_DIR, default
+# tuning). VK_VARIANT: KEY=V[,KEY=V] for VDBLOC_VK_RAYCAST_KEY (ORDER, SLICE, DIST), "-" for none,
+# or "old". CLOCK_VARIANT: a VDBLOC_CUDA_RAYCAST value with persist=1,clock=1, run once for the
+# one-pose hdl_map rows with the per-ray clock. e.g.
+#   bash tools/gpu_raycast_variants.sh -o liboldd -v "old - ORDER=32 SLICE=1048576" old order=1 order=32
+# Everything also lands in $OUT/all.txt.
+set -uo pipefail
+export LD_LIBRARY_PATH=$PWD/gpu/lib PATH=$PWD/gpu/bin:$PATH VDBLOC_DATA_DIR=$PWD/gpu/extra
+export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json VDBLOC_BENCH_MAPS=${VDBLOC_BENCH_MAPS:-hdl,sphere}
+OUT=${OUT:-/tmp/out}
+mkdir -p "$OUT"
+exec > >(tee "$OUT/all.txt") 2>&1
+BIN=$PWD/gpu/bin
+ROWS='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/(refined|naive)|BM_Submap/(hdl|sphere)/os0-128/raycast/cuda'
+VK=""
+OLD=""
+CLOCK=""
+while getopts "c:o:r:v:" o; do
+  case $o in
+    c) CLOCK=$OPTARG ;;
+    o) OLD=$(cd "$OPTARG" && pwd):$PWD/gpu/lib ;;
+    r) ROWS=$OPTARG ;;
+    v) VK=$OPTARG ;;
+    *) exit 2 ;;
+  esac
+done
+shift $((OPTIND - 1))
+B() {  # B SECONDS FILTER: one benchmark group, lines of results only
+  local s=$1; shift
+  echo "== $1 (cuda: ${VDBLOC_CUDA_RAYCAST:-default}; vulkan: $(env | grep '^VDBLOC_VK_RAYCAST_' | tr '\n' ' '); lib ${LD_LIBRARY_PATH%%:*}) $(date +%T)"
+  timeout "$s" "$BIN/vdbloc_bench" --benchmark_filter="$1" --benchmark_min_time=0.1 2>&1 | grep '^BM_' | cut -c1-400
+}
+nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv
+echo "== CUDA tests (label cuda)"
+timeout 90 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|rays differ|^\[==========\]' | head -40
+echo "== Vulkan raycast tests (NVIDIA driver)"
+timeout 90 "$BIN/vdbloc_tests" --gtest_filter='RaycastVulkan.*' 2>&1 | grep -E '^\[  (FAILED|PASSED) |Failure|^\[==========\]' | head -8
+for rep in 1 2; do
+  for v in "$@"; do
+    if [ "$v" = old ]; then
+      [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 45 "$ROWS"
+    else
+      VDBLOC_CUDA_RAYCAST=$v B 45 "$ROWS"
+    fi
+  done
+done
+for v in $CLOCK; do
+  for f in 'BM_Raycast/hdl/os0-128/poses:1/cuda/refined' 'BM_Submap/hdl/os0-128/raycast/cuda'; do
+    echo "== clock $f ($v)"
+    VDBLOC_CUDA_RAYCAST=$v timeout 20 "$BIN/vdbloc_bench" --benchmark_filter="$f" --benchmark_min_time=0.01 2>&1 |
+      grep -E 'clock|^BM_' | tail -2 | cut -c1-900
+  done
+done
+for rep in 1 2; do
+  for g in $VK; do
+    VR='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined|BM_Submap/hdl/os0-128/raycast/vulkan'
+    if [ "$g" = old ]; then
+      [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 60 "$VR"
+    elif [ "$g" = - ]; then
+      B 60 "$VR"
+    else
+      (export $(echo "$g" | tr ',' ' ' | sed 's/\([A-Z]*\)=/VDBLOC_VK_RAYCAST_\1=/g'); B 60 "$VR")
+    fi
+  done
+done
+echo "== done $(date +%T)"
