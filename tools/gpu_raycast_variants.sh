@@ -60,9 +60,9 @@ for v in $CLOCK; do
       grep -E 'clock|^BM_' | tail -2 | cut -c1-900
   done
 done
+VR=${VK_ROWS:-'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined|BM_Submap/hdl/os0-128/raycast/vulkan'}
 for rep in 1 2; do
   for g in $VK; do
-    VR='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined|BM_Submap/hdl/os0-128/raycast/vulkan'
     if [ "$g" = old ]; then
       [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 60 "$VR"
     elif [ "$g" = - ]; then
