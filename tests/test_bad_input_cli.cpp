@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include "test_support.hpp"
+#include "vdbloc/core/backend.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
 #include "vdbloc/localization/localizer.hpp"
@@ -312,5 +313,39 @@ TEST(BadInputCli, MapBuildRefusesAMapInMillimetres) {
   r = runCli("map build " + far_file.string() + " -o " + out.string() + " --voxel 0.2", dir);
   EXPECT_EQ(r.rc, 0) << r.err;
   EXPECT_NE(r.err.find("dropped 2 of 402 map points"), std::string::npos) << r.err;
+  std::filesystem::remove_all(dir);
+}
+
+// Old: a misspelt --backends or --submaps name in `compare` failed as a table row after the other
+// runs had run (exit 0). Now every name is checked first, before the output folder is made.
+TEST(BadInputCli, CompareChecksEveryNameFirst) {
+  const auto dir = vdbloc::test::scratchDir("bad_compare_names");
+  const auto ds = tinyDataset(dir);
+  const auto out = dir / "out";
+  const std::string base = "compare --dataset " + ds.string() + " --out " + out.string() + " --no-plots --methods icp ";
+  expectOneLineError(runCli(base + "--submaps radius --backends cpu,nosuch", dir), "unknown backend 'nosuch'");
+  expectOneLineError(runCli(base + "--submaps radius,nosuch --backends cpu", dir), "nosuch");
+  expectOneLineError(runCli(base + "--submaps , --backends cpu", dir), "at least one name");
+  EXPECT_FALSE(std::filesystem::exists(out));
+  std::filesystem::remove_all(dir);
+}
+
+// Old: `compare` exited 0 when every run of the matrix failed (here: the CUDA backend without a
+// device). The table with the errors is still written; the command fails naming the first error.
+TEST(BadInputCli, CompareFailsWhenEveryRunFails) {
+  if (vdbloc::cudaStatus().available) GTEST_SKIP() << "a CUDA device answers: the cuda runs would succeed";
+  const auto dir = vdbloc::test::scratchDir("bad_compare_all_fail");
+  const auto ds = tinyDataset(dir);
+  const auto out = dir / "out";
+  const auto r = runCli("compare --dataset " + ds.string() + " --out " + out.string() +
+                            " --no-plots --methods icp --submaps radius,whole --backends cuda",
+                        dir);
+  EXPECT_EQ(r.rc, 1) << r.err;
+  const auto last = r.err.rfind("vdbloc: error: ");
+  ASSERT_NE(last, std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("all 2 runs failed", last), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("icp_radius_cuda", last), std::string::npos) << r.err;
+  EXPECT_TRUE(std::filesystem::exists(out / "compare.md"));
+  EXPECT_NE(readText(out / "compare.md").find("failed:"), std::string::npos);
   std::filesystem::remove_all(dir);
 }

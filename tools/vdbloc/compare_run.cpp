@@ -63,6 +63,13 @@ std::string markdownTable(const nlohmann::json& rows) {
 
 nlohmann::json runMatrix(const LocalizeRunOptions& base, const MatrixSpec& spec, const std::string& out) {
   if (base.gt.empty()) throw InvalidInput("compare: ground truth (--gt or a dataset with groundtruth.tum) is required");
+  // every name is checked before the first run: a typo fails at once, not as a failed row after
+  // the others have run
+  if (spec.methods.empty() || spec.submaps.empty() || spec.backends.empty())
+    throw InvalidInput("compare: --methods, --submaps and --backends each need at least one name");
+  for (const auto& m : spec.methods) parseRegistrationMethod(m);
+  for (const auto& sm : spec.submaps) parseSubmapMode(sm);
+  for (const auto& b : spec.backends) parseBackend(b);
   fs::create_directories(out);
   LocalizeRunOptions o = base;
   if (!o.preloaded_map)
@@ -117,6 +124,13 @@ nlohmann::json runMatrix(const LocalizeRunOptions& base, const MatrixSpec& spec,
     }
   }
   writeTextAtomic(out + "/compare.json", res.dump(2) + "\n");
+  // rows that failed are in the table; when none ran the command fails (exit 1), naming the first error
+  if (dirs.empty() && !rows.empty()) {
+    const auto& r0 = rows.front();
+    throw Error(fmt::format("compare: all {} runs failed (first: {}_{}_{}: {}); the errors are in {}/compare.md", rows.size(),
+                            r0["method"].get<std::string>(), r0["submap"].get<std::string>(), r0["backend"].get<std::string>(),
+                            r0["error"].get<std::string>(), out));
+  }
   return res;
 }
 
