@@ -2,10 +2,10 @@
 # Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz` (pack: ../shared/device/pack.sh, as
 # for tools/gpu_run.sh): the GPU tests, then the raycast rows of this build under each CUDA tuning
 # given (VDBLOC_CUDA_RAYCAST, docs/raycast.md) and each Vulkan variant (VDBLOC_VK_RAYCAST_*), every
-# variant twice, in one call so that the rows compare; the clock variants print where the one-pose
+# variant REPS times (2), in one call so that the rows compare; the clock variants print where the one-pose
 # kernel's time goes (the persistent fused kernel: per-ray cycles, thread end times).
 # Usage there:
-#   bash tools/gpu_raycast_variants.sh [-o OLD_LIB_DIR] [-r ROWS_REGEX] [-c "CLOCK_VARIANT ..."]
+#   bash tools/gpu_raycast_variants.sh [-n REPS] [-o OLD_LIB_DIR] [-r ROWS_REGEX] [-c "CLOCK_VARIANT ..."]
 #                                      [-v "VK_VARIANT ..."] CUDA_VARIANT...
 # CUDA_VARIANT: a VDBLOC_CUDA_RAYCAST value, or "old" (the libvdbloc.so.0 in OLD_LIB_DIR, default
 # tuning). VK_VARIANT: KEY=V[,KEY=V] for VDBLOC_VK_RAYCAST_KEY (ORDER, SLICE, DIST), "-" for none,
@@ -24,8 +24,10 @@ ROWS='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/(refined|naive)|BM_Subma
 VK=""
 OLD=""
 CLOCK=""
-while getopts "c:o:r:v:" o; do
+REPS="1 2"
+while getopts "c:n:o:r:v:" o; do
   case $o in
+    n) REPS=$(seq 1 "$OPTARG") ;;
     c) CLOCK=$OPTARG ;;
     o) OLD=$(cd "$OPTARG" && pwd):$PWD/gpu/lib ;;
     r) ROWS=$OPTARG ;;
@@ -44,7 +46,7 @@ echo "== CUDA tests (label cuda)"
 timeout 90 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|rays differ|^\[==========\]' | head -40
 echo "== Vulkan raycast tests (NVIDIA driver)"
 timeout 90 "$BIN/vdbloc_tests" --gtest_filter='RaycastVulkan.*' 2>&1 | grep -E '^\[  (FAILED|PASSED) |Failure|^\[==========\]' | head -8
-for rep in 1 2; do
+for rep in $REPS; do
   for v in "$@"; do
     if [ "$v" = old ]; then
       [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 45 "$ROWS"
@@ -61,7 +63,7 @@ for v in $CLOCK; do
   done
 done
 VR=${VK_ROWS:-'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined|BM_Submap/hdl/os0-128/raycast/vulkan'}
-for rep in 1 2; do
+for rep in $REPS; do
   for g in $VK; do
     if [ "$g" = old ]; then
       [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 60 "$VR"
