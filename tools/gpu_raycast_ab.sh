@@ -9,20 +9,9 @@
 # Usage there:  bash tools/gpu_raycast_ab.sh [OLD_LIB_DIR]   (a folder holding an older libvdbloc.so.0;
 # without one only this build runs). Everything also lands in $OUT/all.txt. The public API the
 # bench uses (VirtualScanner, Localizer) must be the same in both libraries.
-set -uo pipefail
-export LD_LIBRARY_PATH=$PWD/gpu/lib PATH=$PWD/gpu/bin:$PATH VDBLOC_DATA_DIR=$PWD/gpu/extra
-export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json VDBLOC_BENCH_MAPS=${VDBLOC_BENCH_MAPS:-hdl,sphere}
-OUT=${OUT:-/tmp/out}
-mkdir -p "$OUT"
-exec > >(tee "$OUT/all.txt") 2>&1
-BIN=$PWD/gpu/bin
+source "$(dirname "$0")/gpu_env.sh"
 OLD=${1:-}
 [ -n "$OLD" ] && OLD=$(cd "$OLD" && pwd):$PWD/gpu/lib
-B() {  # B SECONDS FILTER: one benchmark group, lines of results only
-  local s=$1; shift
-  echo "== $1 (${VDBLOC_CUDA_RAYCAST:-default} ${LD_LIBRARY_PATH%%:*}) $(date +%T)"
-  timeout "$s" "$BIN/vdbloc_bench" --benchmark_filter="$1" --benchmark_min_time=0.1 2>&1 | grep '^BM_' | cut -c1-400
-}
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv
 echo "== CUDA tests"
 timeout 60 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|^\[==========\]' | head -30

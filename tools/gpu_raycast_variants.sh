@@ -13,13 +13,7 @@
 # one-pose hdl_map rows with the per-ray clock. e.g.
 #   bash tools/gpu_raycast_variants.sh -o liboldd -v "old - ORDER=32 SLICE=1048576" old order=1 order=32
 # Everything also lands in $OUT/all.txt.
-set -uo pipefail
-export LD_LIBRARY_PATH=$PWD/gpu/lib PATH=$PWD/gpu/bin:$PATH VDBLOC_DATA_DIR=$PWD/gpu/extra
-export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json VDBLOC_BENCH_MAPS=${VDBLOC_BENCH_MAPS:-hdl,sphere}
-OUT=${OUT:-/tmp/out}
-mkdir -p "$OUT"
-exec > >(tee "$OUT/all.txt") 2>&1
-BIN=$PWD/gpu/bin
+source "$(dirname "$0")/gpu_env.sh"
 ROWS='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/(refined|naive)|BM_Submap/(hdl|sphere)/os0-128/raycast/cuda'
 VK=""
 OLD=""
@@ -36,11 +30,6 @@ while getopts "c:n:o:r:v:" o; do
   esac
 done
 shift $((OPTIND - 1))
-B() {  # B SECONDS FILTER: one benchmark group, lines of results only
-  local s=$1; shift
-  echo "== $1 (cuda: ${VDBLOC_CUDA_RAYCAST:-default}; vulkan: $(env | grep '^VDBLOC_VK_RAYCAST_' | tr '\n' ' '); lib ${LD_LIBRARY_PATH%%:*}) $(date +%T)"
-  timeout "$s" "$BIN/vdbloc_bench" --benchmark_filter="$1" --benchmark_min_time=0.1 2>&1 | grep '^BM_' | cut -c1-400
-}
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv
 echo "== CUDA tests (label cuda)"
 timeout 90 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|rays differ|^\[==========\]' | head -40
