@@ -85,6 +85,7 @@ const int kMaxBrushes = 8;
 
 pnanovdb_buf_t buf;
 pnanovdb_readaccessor_t acc;
+pnanovdb_root_handle_t g_root;  // the float grid's root (invocationRay)
 
 // ---- the ray of this invocation: slot li in the output slice, origin o and direction d (map
 // frame) from its pose (3 rows of [R | t]) and sensor-frame direction; initialises acc. False past
@@ -104,8 +105,8 @@ bool invocationRay(out uint li, out vec3 o, out vec3 d) {
   const uint p = gi / pc.n_rays, k = gi - p * pc.n_rays;
   pnanovdb_grid_handle_t grid;
   grid.address.byte_offset = 0u;
-  pnanovdb_root_handle_t root = pnanovdb_tree_get_root(buf, pnanovdb_grid_get_tree(buf, grid));
-  pnanovdb_readaccessor_init(acc, root);
+  g_root = pnanovdb_tree_get_root(buf, pnanovdb_grid_get_tree(buf, grid));
+  pnanovdb_readaccessor_init(acc, g_root);
   const vec4 r0 = poses[3u * p], r1 = poses[3u * p + 1u], r2 = poses[3u * p + 2u];
   const vec3 ds = dirs[k].xyz;
   o = vec3(r0.w, r1.w, r2.w);
@@ -114,13 +115,7 @@ bool invocationRay(out uint li, out vec3 o, out vec3 d) {
   return true;
 }
 
-// ---- leaf helpers (NanoVDB's probeLeaf / leaf->getValue(n) / leaf->minimum())
-bool probeLeaf(ivec3 ijk, out pnanovdb_leaf_handle_t leaf) {
-  uint level = 0u;
-  pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk, level);
-  leaf = acc.leaf;
-  return level == 0u;
-}
+// ---- leaf helpers (NanoVDB's leaf->getValue(n) / leaf->minimum())
 float leafValue(pnanovdb_leaf_handle_t leaf, uint n) {
   return pnanovdb_read_float(buf, pnanovdb_leaf_get_table_address(GT, buf, leaf, n));
 }
@@ -132,8 +127,7 @@ const uint kLeafBytes = PNANOVDB_GRID_TYPE_GET(GT, leaf_size);
 const uint kLowerBytes = PNANOVDB_GRID_TYPE_GET(GT, lower_size);
 bool maskBit(uint word0, uint n) { return ((masks[word0 + (n >> 5u)] >> (n & 31u)) & 1u) != 0u; }
 uint leafMaskWord(pnanovdb_leaf_handle_t leaf) { return 16u * ((leaf.address.byte_offset - pc.first_leaf) / kLeafBytes); }
-uint lowerMaskWord(pnanovdb_lower_handle_t lower) {
-  return pc.lower_base + 128u * ((lower.address.byte_offset - pc.first_lower) / kLowerBytes);
-}
-float accValue(ivec3 ijk) { return pnanovdb_read_float(buf, pnanovdb_readaccessor_get_value_address(GT, buf, acc, ijk)); }
+uint lowerNode(pnanovdb_lower_handle_t lower) { return (lower.address.byte_offset - pc.first_lower) / kLowerBytes; }
+uint lowerMaskWord(pnanovdb_lower_handle_t lower) { return pc.lower_base + 128u * lowerNode(lower); }
+uint lowerDistWord(pnanovdb_lower_handle_t lower) { return pc.dist_base + 1024u * lowerNode(lower); }
 

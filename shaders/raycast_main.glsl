@@ -316,7 +316,6 @@ struct Cursor {
   uint lo_mask;  // masks: first word of lo's lower-node mask
   uint lo_dist;  // cell distances: first word of lo's 4096 distance bytes (0: none)
 };
-pnanovdb_root_handle_t g_root;
 // The leaf at c (c: a leaf-aligned coordinate) if it may hold a negative voxel (returns 1), else
 // the size of the aligned cell around c the march steps over (8, 128 or 4096).
 int cursorFind(inout Cursor k, ivec3 c, out pnanovdb_leaf_handle_t leaf) {
@@ -340,9 +339,8 @@ int cursorFind(inout Cursor k, ivec3 c, out pnanovdb_leaf_handle_t leaf) {
     k.lo_key = kl;
     k.lo_valid = true;
     if (k.lo_neg && pc.use_masks != 0u) {
-      const uint node = (k.lo.address.byte_offset - pc.first_lower) / kLowerBytes;
-      k.lo_mask = pc.lower_base + 128u * node;
-      k.lo_dist = pc.dist_base != 0u ? pc.dist_base + 1024u * node : 0u;
+      k.lo_mask = lowerMaskWord(k.lo);
+      k.lo_dist = pc.dist_base != 0u ? lowerDistWord(k.lo) : 0u;
     }
   }
   if (!k.lo_neg) return 128;
@@ -415,7 +413,6 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
   float t_skip = t0;
   bool armed = t0 > t_first + 1e-4;  // entered the box from outside: nothing behind us
   int brushes = 0;                    // kMaxBrushes ends the ray
-  g_root = pnanovdb_tree_get_root(buf, pnanovdb_grid_get_tree(buf, pnanovdb_grid_handle_t(pnanovdb_address_t(0u))));
   Cursor cur;
   cur.up_valid = false;
   cur.lo_valid = false;
