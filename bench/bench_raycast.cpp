@@ -199,13 +199,16 @@ void BM_Raycast(benchmark::State& st, std::string map_name, std::string sensor, 
   st.counters["kernel_Mrays_per_s"] = rays * double(st.iterations()) / (kernel_ms * 1e3);
 }
 
-void BM_Submap(benchmark::State& st, std::string map_name, Backend backend, bool radius_crop) {
+/// max_brushes: RaycastSettings::max_brushes (the rows named .../brushes:N; the others the default).
+void BM_Submap(benchmark::State& st, std::string map_name, Backend backend, bool radius_crop, int max_brushes) {
   std::string why;
   if (!backendRunnable(backend, &why)) return st.SkipWithError(why.c_str());
   const BenchMap& bm = benchMap(map_name);
   if (!bm.error.empty()) return st.SkipWithError(bm.error.c_str());
   const SensorModel s = SensorModel::preset("os0-128");
-  VirtualScanner vs(bm.map, s, backend);
+  RaycastSettings rs;
+  rs.max_brushes = max_brushes;
+  VirtualScanner vs(bm.map, s, backend, rs);
   Submap sub = radius_crop ? radiusCropSubmap(bm.map, bm.poses[0], 20.f) : vs.extractSubmap(bm.poses[0]);
   double kernel_ms = 0.0;
   std::size_t k = 0;
@@ -278,9 +281,13 @@ struct Registrar {
               if (b == Backend::Cpu && batch > 1) bm->Iterations(1);  // 1.8M-8.4M rays: one pass is enough
             }
       for (const auto& [bname, b] : backends)
-        benchmark::RegisterBenchmark(("BM_Submap/" + m + "/os0-128/raycast/" + bname).c_str(), BM_Submap, m, b, false)
-            ->Unit(benchmark::kMicrosecond)->UseRealTime();
-      benchmark::RegisterBenchmark(("BM_Submap/" + m + "/radius_crop_20m/cpu").c_str(), BM_Submap, m, Backend::Cpu, true)
+        for (int mb : {RaycastSettings().max_brushes, 4, 2}) {
+          const std::string n = "BM_Submap/" + m + "/os0-128/raycast/" + bname +
+                                (mb == RaycastSettings().max_brushes ? "" : "/brushes:" + std::to_string(mb));
+          benchmark::RegisterBenchmark(n.c_str(), BM_Submap, m, b, false, mb)->Unit(benchmark::kMicrosecond)->UseRealTime();
+        }
+      benchmark::RegisterBenchmark(("BM_Submap/" + m + "/radius_crop_20m/cpu").c_str(), BM_Submap, m, Backend::Cpu, true,
+                                   RaycastSettings().max_brushes)
           ->Unit(benchmark::kMicrosecond)->UseRealTime();
     }
   }

@@ -42,6 +42,7 @@ layout(push_constant) uniform PC {
   uint use_masks;    // 0: read leaf values / minima from the grid (same results)
   uint order;        // > 1: the slice's rays interleaved in this many groups (invocationRay)
   uint dist_base;    // word index of the cell distances in masks[] (1024 words per lower node); 0: none
+  int max_brushes;   // CastParams::max_brushes (RaycastSettings; kern::kMaxBrushes = 8 by default)
 } pc;
 
 #define PNANOVDB_GLSL
@@ -81,7 +82,6 @@ const int kExitSteps = 16;
 const float kExitStep = 1.0;
 const int kMaxCells = 64;
 const float kMidpointBelowCos = 0.3;
-const int kMaxBrushes = 8;
 
 pnanovdb_buf_t buf;
 pnanovdb_readaccessor_t acc;

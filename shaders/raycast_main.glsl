@@ -412,7 +412,7 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
   float t = t0;
   float t_skip = t0;
   bool armed = t0 > t_first + 1e-4;  // entered the box from outside: nothing behind us
-  int brushes = 0;                    // kMaxBrushes ends the ray
+  int brushes = 0;                    // pc.max_brushes of them end the ray
   Cursor cur;
   cur.up_valid = false;
   cur.lo_valid = false;
@@ -471,7 +471,7 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
           const int r = refineMachine(o, d, c, t, t0, pc.refine != 0, t_m, n, tw);
           if (r == 1) return t_m >= tmin_m && t_m <= tmax_m;
           if (r == 2) {
-            if (++brushes >= kMaxBrushes) return false;
+            if (++brushes >= pc.max_brushes) return false;
             t_skip = tw + kBracketAhead + 1.0;
           } else if (pc.refine != 0) {
             t_skip = t + kBracketAhead;  // the interpolated field was searched up to here

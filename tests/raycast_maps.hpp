@@ -5,6 +5,7 @@
 
 #include "raycast_shapes.hpp"
 #include "test_support.hpp"
+#include "vdbloc/core/errors.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
 #include "vdbloc/core/pose.hpp"
 #include "vdbloc/map/level_set_map.hpp"
@@ -67,6 +68,56 @@ inline void expectResidentDirectionTableFollowsTheCalls(Backend backend) {
     EXPECT_EQ(a.range_m, scan_ref.range_m) << "round " << round;
     EXPECT_EQ(dev.extractSubmap(poses[0]).indices, sub_ref.indices) << "round " << round;
   }
+}
+
+/// RaycastSettings::max_brushes on `backend` (hdl_map at 10 cm, OS0-128 at a pose 1.9 m above the
+/// ground, where grazing ground rays brush the shell): a lower limit only ends rays sooner. Every
+/// hit it keeps is the default's hit, bit for bit (range, normal, map point); it adds none; the
+/// hit count grows with the limit; limit 2 drops some hits (the setting reaches the cast).
+/// Returns the cast with limit 2 (for a parity check against another backend).
+/// Call after VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd").
+inline ScanResult expectLowerBrushLimitOnlyEndsRaysSooner(Backend backend) {
+  const LevelSetMap& m = hdlTestMap();
+  const SensorModel s = SensorModel::preset("os0-128");
+  const Pose3 T = poseFromXYZRPY(6.0, 0.0, 0.2, 0, 0, 0.5);
+  auto castWith = [&](int mb) {
+    RaycastSettings rs;
+    rs.max_brushes = mb;
+    return VirtualScanner(m, s, backend, rs).cast(T);
+  };
+  const ScanResult ref = castWith(RaycastSettings().max_brushes);
+  std::size_t prev = 0;
+  ScanResult two;
+  for (int mb : {1, 2, 4}) {
+    const ScanResult r = castWith(mb);
+    std::size_t added = 0, changed = 0;
+    for (std::size_t i = 0; i < r.size(); ++i) {
+      if (!r.hit[i]) continue;
+      if (!ref.hit[i]) {
+        ++added;
+      } else if (r.range_m[i] != ref.range_m[i] || r.normal_map[i] != ref.normal_map[i] || r.map_point[i] != ref.map_point[i]) {
+        ++changed;
+      }
+    }
+    EXPECT_EQ(added, 0u) << "max_brushes " << mb << " added hits";
+    EXPECT_EQ(changed, 0u) << "max_brushes " << mb << " changed hits";
+    EXPECT_GE(r.hitCount(), prev) << "max_brushes " << mb;
+    prev = r.hitCount();
+    if (mb == 2) {
+      EXPECT_LT(r.hitCount(), ref.hitCount()) << "max_brushes 2 dropped no hit: the setting did not reach the cast";
+      two = r;
+    }
+  }
+  EXPECT_LE(prev, ref.hitCount());
+  for (int bad : {0, -1, 256}) {
+    RaycastSettings rs;
+    rs.max_brushes = bad;
+    EXPECT_THROW(VirtualScanner(m, s, backend, rs), InvalidInput) << bad;
+    VirtualScanner ok(m, s, backend);
+    EXPECT_THROW(ok.setSettings(rs), InvalidInput) << bad;
+    EXPECT_EQ(ok.settings().max_brushes, RaycastSettings().max_brushes) << "a refused setting was kept";
+  }
+  return two;
 }
 
 }  // namespace vdbloc::test

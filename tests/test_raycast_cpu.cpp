@@ -550,3 +550,10 @@ TEST(RaycastCpu, FlatMarchMatchesNestedMarchOnTheRealMap) {
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
   expectFlatMarchMatchesNested(test::hdlTestMap(), SensorModel::preset("os0-128"), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4));
 }
+
+// RaycastSettings::max_brushes (docs/raycast.md, session 11): a lower brush limit only ends grazing
+// rays sooner; bad limits are refused.
+TEST(RaycastCpu, LowerBrushLimitOnlyEndsRaysSooner) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  test::expectLowerBrushLimitOnlyEndsRaysSooner(Backend::Cpu);
+}

@@ -356,3 +356,16 @@ TEST(RaycastVulkan, ResidentDirectionTableFollowsTheCalls) {
   VDBLOC_REQUIRE_VULKAN();
   test::expectResidentDirectionTableFollowsTheCalls(Backend::Vulkan);
 }
+
+// The brush limit reaches the shader (a push constant): the same properties as on the CPU, and
+// with limit 2 the Vulkan cast agrees with the CPU's within the parity tolerances.
+TEST(RaycastVulkan, LowerBrushLimitOnlyEndsRaysSoonerAndMatchesCpu) {
+  VDBLOC_REQUIRE_VULKAN();
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  const ScanResult vk = test::expectLowerBrushLimitOnlyEndsRaysSooner(Backend::Vulkan);
+  RaycastSettings rs;
+  rs.max_brushes = 2;
+  const ScanResult cpu = VirtualScanner(test::hdlTestMap(), SensorModel::preset("os0-128"), Backend::Cpu, rs)
+                             .cast(poseFromXYZRPY(6.0, 0.0, 0.2, 0, 0, 0.5));
+  expectParity(compare(cpu, vk), "hdl_map, max_brushes 2");
+}

@@ -126,6 +126,7 @@ struct Localizer::Impl {
     if (cfg.submap == SubmapMode::Raycast) {
       RaycastSettings rs;
       rs.want_normals = false;
+      rs.max_brushes = cfg.raycast_max_brushes;
       scanner->setSettings(rs);
       target = scanner->extractSubmap(T).cloud;
     } else {

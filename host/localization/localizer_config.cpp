@@ -107,6 +107,7 @@ const std::map<std::string, Field>& fields() {
       {"submap_refresh_deg", plain(&LocalizerConfig::submap_refresh_deg)},
       {"raycast_beam_stride", plain(&LocalizerConfig::raycast_beam_stride)},
       {"raycast_column_stride", plain(&LocalizerConfig::raycast_column_stride)},
+      {"raycast_max_brushes", plain(&LocalizerConfig::raycast_max_brushes)},
       {"map_voxel_m", plain(&LocalizerConfig::map_voxel_m)},
       {"require_converged", plain(&LocalizerConfig::require_converged)},
       {"fit_inlier_distance_m", plain(&LocalizerConfig::fit_inlier_distance_m)},
@@ -164,6 +165,7 @@ void validate(const LocalizerConfig& c, const std::string& where) {
   if (!(c.submap_radius_m > 0)) bad("submap_radius_m must be > 0");
   if (!(c.submap_voxel_m >= 0) || !(c.map_voxel_m >= 0)) bad("submap_voxel_m and map_voxel_m must be >= 0");
   if (c.raycast_beam_stride < 1 || c.raycast_column_stride < 1) bad("raycast strides must be >= 1");
+  if (c.raycast_max_brushes < 1 || c.raycast_max_brushes > 255) bad("raycast_max_brushes must be in 1..255");
   if (!(c.min_inlier_ratio >= 0 && c.min_inlier_ratio <= 1)) bad("min_inlier_ratio must lie in [0, 1]");
   if (!(c.fit_inlier_distance_m > 0)) bad("fit_inlier_distance_m must be > 0");
   if (!(c.max_rmse_m > 0) || !(c.max_position_std_m > 0)) bad("max_rmse_m and max_position_std_m must be > 0");

@@ -80,7 +80,7 @@ std::size_t hitMapPoints(const std::uint8_t* hit, const std::int32_t* map_point,
 
 /// The cast constants of map m (voxel, shell half thickness, active index box; refine on or off),
 /// as every backend of the scanner uses them.
-kern::CastParams castParamsOf(const LevelSetMap& m, bool refine = true);
+kern::CastParams castParamsOf(const LevelSetMap& m, bool refine = true, int max_brushes = kern::kMaxBrushes);
 
 /// A map resident on a GPU backend, with reusable ray/result buffers.
 class RaycastDevice {

@@ -23,6 +23,12 @@ void checkPose(const Pose3& T) {
   if (!T.matrix().allFinite()) throw InvalidInput("VirtualScanner: pose has non-finite entries");
 }
 
+void checkSettings(const RaycastSettings& s) {
+  if (s.max_brushes < 1 || s.max_brushes > 255)
+    throw InvalidInput("VirtualScanner: max_brushes must be in 1..255 (got " + std::to_string(s.max_brushes) + ")");
+}
+static_assert(RaycastSettings().max_brushes == kern::kMaxBrushes, "RaycastSettings::max_brushes defaults to kern::kMaxBrushes");
+
 /// Largest number of rays in one call: results for 2^31 rays would exceed any sane memory budget.
 constexpr std::size_t kMaxRaysPerCall = std::size_t(1) << 31;
 }  // namespace
@@ -123,8 +129,9 @@ std::size_t hitMapPoints(const std::uint8_t* hit, const std::int32_t* mp, std::s
   return hits;
 }
 
-kern::CastParams castParamsOf(const LevelSetMap& m, bool refine) {
+kern::CastParams castParamsOf(const LevelSetMap& m, bool refine, int max_brushes) {
   kern::CastParams p;
+  p.max_brushes = max_brushes;
   p.inv_voxel = float(1.0 / m.voxelSize());
   p.w_m = float(m.halfThickness());
   p.refine = refine ? 1 : 0;
@@ -177,7 +184,7 @@ struct VirtualScanner::Impl {
   std::unique_ptr<detail::RaycastDevice> device;
   detail::MarchMaskStore masks;  // CPU backend: bit masks for the march (kern::MarchMasks)
 
-  kern::CastParams params() const { return detail::castParamsOf(map, settings.refine); }
+  kern::CastParams params() const { return detail::castParamsOf(map, settings.refine, settings.max_brushes); }
 
   ScanResult run(const std::vector<kern::Rigid3f>& poses, const std::vector<Eigen::Vector4f>& d, float min_r, float max_r) const {
     const auto t0 = std::chrono::steady_clock::now();
@@ -261,6 +268,7 @@ struct VirtualScanner::Impl {
 VirtualScanner::VirtualScanner(LevelSetMap map, SensorModel sensor, Backend backend, RaycastSettings settings)
     : impl_(std::make_unique<Impl>()) {
   sensor.validate();
+  checkSettings(settings);
   impl_->map = std::move(map);
   impl_->sensor = std::move(sensor);
   impl_->settings = settings;
@@ -295,7 +303,10 @@ Backend VirtualScanner::backend() const noexcept { return impl_->backend; }
 const SensorModel& VirtualScanner::sensor() const noexcept { return impl_->sensor; }
 const LevelSetMap& VirtualScanner::map() const noexcept { return impl_->map; }
 const RaycastSettings& VirtualScanner::settings() const noexcept { return impl_->settings; }
-void VirtualScanner::setSettings(const RaycastSettings& s) { impl_->settings = s; }
+void VirtualScanner::setSettings(const RaycastSettings& s) {
+  checkSettings(s);
+  impl_->settings = s;
+}
 
 ScanResult VirtualScanner::cast(const Pose3& T) const { return castBatch({T}); }
 

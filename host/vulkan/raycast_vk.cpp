@@ -33,8 +33,9 @@ struct RaycastPush {  // matches the push-constant block of shaders/raycast.comp
   std::uint32_t chunk_log2, igrid_offset;
   std::uint32_t first_leaf, first_lower, lower_base, use_masks;
   std::uint32_t order, dist_base;
+  std::int32_t max_brushes;
 };
-static_assert(sizeof(RaycastPush) == 104, "push constant layout");
+static_assert(sizeof(RaycastPush) == 108, "push constant layout");
 
 constexpr int kMaxChunks = 4;
 
@@ -137,6 +138,7 @@ public:
       pc.w_m = b.params.w_m;
       pc.min_cos = b.params.min_cos;
       pc.refine = b.params.refine;
+      pc.max_brushes = b.params.max_brushes;
       for (int a = 0; a < 3; ++a) {
         pc.bbox_min[a] = b.params.bbox_min[a];
         pc.bbox_max[a] = b.params.bbox_max[a];

@@ -173,3 +173,27 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
     }
   }
 }
+
+// The brush limit reaches the CUDA kernels (CastParams::max_brushes): the same properties as on the
+// CPU, and with limit 2 results within the CPU parity tolerances of the CPU's cast with limit 2.
+TEST(RaycastCuda, LowerBrushLimitOnlyEndsRaysSoonerAndMatchesCpu) {
+  if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  const ScanResult cu = test::expectLowerBrushLimitOnlyEndsRaysSooner(Backend::Cuda);
+  RaycastSettings rs;
+  rs.max_brushes = 2;
+  const ScanResult cpu = VirtualScanner(test::hdlTestMap(), SensorModel::preset("os0-128"), Backend::Cpu, rs)
+                             .cast(poseFromXYZRPY(6.0, 0.0, 0.2, 0, 0, 0.5));
+  ASSERT_EQ(cpu.size(), cu.size());
+  std::size_t flags = 0, both = 0, out = 0;
+  for (std::size_t i = 0; i < cpu.size(); ++i) {
+    if (cpu.hit[i] != cu.hit[i]) {
+      ++flags;
+    } else if (cpu.hit[i]) {
+      ++both;
+      out += std::abs(cpu.range_m[i] - cu.range_m[i]) > kRangeTolM;
+    }
+  }
+  EXPECT_LE(double(flags), kMaxFlagMismatchFraction * double(cpu.size()));
+  EXPECT_LE(double(out), kMaxRangeOutlierFraction * double(both));
+}

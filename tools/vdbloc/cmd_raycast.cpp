@@ -1,5 +1,5 @@
 // vdbloc raycast --map MAP.nvdb --sensor NAME (--pose X Y Z ROLL PITCH YAW | --poses F.tum)
-//                --backend cpu|cuda|vulkan|auto -o OUT.pcd [--json]
+//                --backend cpu|cuda|vulkan|auto -o OUT.pcd [--max-brushes N] [--json]
 #include <nlohmann/json.hpp>
 
 #include <iostream>
@@ -17,6 +17,7 @@ void setup(CLI::App& app) {
     std::string map, sensor = "vlp16", poses, out, backend = "auto", frame = "map";
     std::vector<double> pose;
     bool json = false;
+    int max_brushes = vdbloc::RaycastSettings().max_brushes;
   };
   auto o = std::make_shared<Opts>();
   sub->add_option("--map", o->map, "Level-set map (.nvdb)")->required();
@@ -28,6 +29,8 @@ void setup(CLI::App& app) {
   sub->add_option("--frame", o->frame, "Output frame of the hits: map|sensor (sensor: single pose only)")
       ->check(CLI::IsMember({"map", "sensor"}))->capture_default_str();
   sub->add_option("-o,--output", o->out, "Output cloud of hits (.pcd .ply ...)")->required();
+  sub->add_option("--max-brushes", o->max_brushes,
+                  "Brushes of the shell after which a grazing ray ends as a miss (1..255)")->capture_default_str();
   sub->add_flag("--json", o->json, "Print one JSON object: rays, hits, ms, backend");
   sub->callback([o] {
     using namespace vdbloc;
@@ -42,7 +45,9 @@ void setup(CLI::App& app) {
     }
     if (o->frame == "sensor" && poses.size() != 1) throw InvalidInput("raycast: --frame sensor needs a single pose");
     const LevelSetMap map = LevelSetMap::load(o->map);
-    VirtualScanner vs(map, SensorModel::fromNameOrFile(o->sensor), parseBackend(o->backend));
+    RaycastSettings rs;
+    rs.max_brushes = o->max_brushes;
+    VirtualScanner vs(map, SensorModel::fromNameOrFile(o->sensor), parseBackend(o->backend), rs);
     const ScanResult r = vs.castBatch(poses);
     PointCloud hits;
     hits.frame_id = o->frame;

@@ -116,6 +116,9 @@ struct LocalizerConfig {
   /// than its 2 deg beam spacing): a third fewer rays per refresh than 2, with the same accuracy on
   /// the Spot scenarios (docs/benchmarks.md ## localization, "Step time on 2 CPU cores").
   int raycast_column_stride = 3;
+  /// raycast submap: RaycastSettings::max_brushes (1..255). Lower ends grazing rays sooner (the
+  /// one-scan GPU cast's latency) and drops a few grazing hits from the target.
+  int raycast_max_brushes = 8;
   double map_voxel_m = 0.1;           ///< radius / whole submaps: the map points are downsampled once to this (0 = none) [m]
 
   // --- registration ------------------------------------------------------------------------

@@ -30,6 +30,12 @@ struct RaycastSettings {
   bool want_map_points = true; ///< fill map_point (nearest map point index per hit)
   bool naive_zero_crossing = false;  ///< baseline: plain nanovdb::ZeroCrossing (voxel-quantised, no normal,
                                      ///< hits on the shell, i.e. biased short by w); for benchmarks
+  /// Refined cast: a ray that has brushed the shell this many times without meeting the surface
+  /// ends as a miss (1..255; default kern::kMaxBrushes = 8). Every backend applies it. A lower
+  /// limit never adds a hit or moves one; it only ends grazing rays sooner. Those rays set the
+  /// latency of a one-pose GPU cast (docs/raycast.md). hdl_map, OS0-128 x 4 poses: limit 4 drops
+  /// 717 of 325,317 hits, limit 2 drops 2,354.
+  int max_brushes = 8;
 };
 
 /// Per-ray results of one cast (one or many poses), structure of arrays.

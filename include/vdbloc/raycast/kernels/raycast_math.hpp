@@ -28,8 +28,8 @@ struct CastParams {
                             ///< first negative voxel), normal still from the gradient
   int bbox_min[3] = {0, 0, 0};  ///< index bbox of active voxels (inclusive)
   int bbox_max[3] = {0, 0, 0};
-  int max_brushes = 8;      ///< kMaxBrushes (the GLSL twin's constant); the CUDA backend's VDBLOC_CUDA_RAYCAST
-                            ///< brushes=N changes it for experiments only
+  int max_brushes = 8;      ///< kMaxBrushes by default (RaycastSettings::max_brushes; the GLSL twin gets it as
+                            ///< a push constant); the CUDA backend's VDBLOC_CUDA_RAYCAST brushes=N overrides it
 };
 
 /// Refinement constants (the GLSL twin uses the same values):
