@@ -349,3 +349,22 @@ TEST(BadInputCli, CompareFailsWhenEveryRunFails) {
   EXPECT_NE(readText(out / "compare.md").find("failed:"), std::string::npos);
   std::filesystem::remove_all(dir);
 }
+
+// `raycast --max-brushes` outside 1..255 is one clear error and writes no output; a valid limit runs.
+TEST(BadInputCli, RaycastRefusesABadBrushLimit) {
+  const auto dir = vdbloc::test::scratchDir("bad_brushes");
+  const auto ds = tinyDataset(dir);
+  const auto map = dir / "map.nvdb";
+  ASSERT_EQ(runCli("map build " + (ds / "map.pcd").string() + " -o " + map.string() + " --voxel 0.2", dir).rc, 0);
+  const auto out = dir / "hits.pcd";
+  const std::string base = "raycast --map " + map.string() + " --sensor vlp16 --pose 5 5 1 0 0 0 -o " + out.string() +
+                           " --max-brushes ";
+  for (const char* bad : {"0", "256", "-3"}) {
+    expectOneLineError(runCli(base + bad, dir), "--max-brushes");
+    EXPECT_FALSE(std::filesystem::exists(out)) << bad;
+  }
+  const auto r = runCli(base + "3", dir);
+  EXPECT_EQ(r.rc, 0) << r.err;
+  EXPECT_TRUE(std::filesystem::exists(out));
+  std::filesystem::remove_all(dir);
+}
