@@ -13,6 +13,7 @@
 #include "io/io_util.hpp"
 #include "vdbloc/core/errors.hpp"
 #include "vdbloc/localization/localizer.hpp"
+#include "vdbloc/raycast/virtual_scanner.hpp"
 
 namespace vdbloc {
 
@@ -165,7 +166,8 @@ void validate(const LocalizerConfig& c, const std::string& where) {
   if (!(c.submap_radius_m > 0)) bad("submap_radius_m must be > 0");
   if (!(c.submap_voxel_m >= 0) || !(c.map_voxel_m >= 0)) bad("submap_voxel_m and map_voxel_m must be >= 0");
   if (c.raycast_beam_stride < 1 || c.raycast_column_stride < 1) bad("raycast strides must be >= 1");
-  if (c.raycast_max_brushes < 1 || c.raycast_max_brushes > 255) bad("raycast_max_brushes must be in 1..255");
+  if (c.raycast_max_brushes < 1 || c.raycast_max_brushes > RaycastSettings::kMaxBrushesUpperBound)
+    bad("raycast_max_brushes must be in 1.." + std::to_string(RaycastSettings::kMaxBrushesUpperBound));
   if (!(c.min_inlier_ratio >= 0 && c.min_inlier_ratio <= 1)) bad("min_inlier_ratio must lie in [0, 1]");
   if (!(c.fit_inlier_distance_m > 0)) bad("fit_inlier_distance_m must be > 0");
   if (!(c.max_rmse_m > 0) || !(c.max_position_std_m > 0)) bad("max_rmse_m and max_position_std_m must be > 0");

@@ -24,8 +24,9 @@ void checkPose(const Pose3& T) {
 }
 
 void checkSettings(const RaycastSettings& s) {
-  if (s.max_brushes < 1 || s.max_brushes > 255)
-    throw InvalidInput("VirtualScanner: max_brushes must be in 1..255 (got " + std::to_string(s.max_brushes) + ")");
+  if (s.max_brushes < 1 || s.max_brushes > RaycastSettings::kMaxBrushesUpperBound)
+    throw InvalidInput("VirtualScanner: max_brushes must be in 1.." + std::to_string(RaycastSettings::kMaxBrushesUpperBound) +
+                       " (got " + std::to_string(s.max_brushes) + ")");
 }
 static_assert(RaycastSettings().max_brushes == kern::kMaxBrushes, "RaycastSettings::max_brushes defaults to kern::kMaxBrushes");
 

@@ -31,7 +31,7 @@ void setup(CLI::App& app) {
   sub->add_option("-o,--output", o->out, "Output cloud of hits (.pcd .ply ...)")->required();
   sub->add_option("--max-brushes", o->max_brushes,
                   "Brushes of the shell after which a grazing ray ends as a miss (1..255)")
-      ->check(CLI::Range(1, 255))->capture_default_str();
+      ->check(CLI::Range(1, vdbloc::RaycastSettings::kMaxBrushesUpperBound))->capture_default_str();
   sub->add_flag("--json", o->json, "Print one JSON object: rays, hits, ms, backend");
   sub->callback([o] {
     using namespace vdbloc;

@@ -36,6 +36,7 @@ struct RaycastSettings {
   /// latency of a one-pose GPU cast (docs/raycast.md). hdl_map, OS0-128 x 4 poses: limit 4 drops
   /// 717 of 325,317 hits, limit 2 drops 2,354.
   int max_brushes = 8;
+  static constexpr int kMaxBrushesUpperBound = 255;  ///< the largest max_brushes accepted
 };
 
 /// Per-ray results of one cast (one or many poses), structure of arrays.
