@@ -70,6 +70,14 @@ inline void expectResidentDirectionTableFollowsTheCalls(Backend backend) {
   }
 }
 
+/// The brush-limit tests' cast: hdl_map at 10 cm, OS0-128 at a pose 1.9 m above the ground (grazing
+/// ground rays brush the shell), RaycastSettings::max_brushes = max_brushes, on `backend`.
+inline ScanResult brushLimitCast(Backend backend, int max_brushes) {
+  RaycastSettings rs;
+  rs.max_brushes = max_brushes;
+  return VirtualScanner(hdlTestMap(), SensorModel::preset("os0-128"), backend, rs).cast(poseFromXYZRPY(6.0, 0.0, 0.2, 0, 0, 0.5));
+}
+
 /// RaycastSettings::max_brushes on `backend` (hdl_map at 10 cm, OS0-128 at a pose 1.9 m above the
 /// ground, where grazing ground rays brush the shell): a lower limit only ends rays sooner. Every
 /// hit it keeps is the default's hit, bit for bit (range, normal, map point); it adds none; the
@@ -77,19 +85,11 @@ inline void expectResidentDirectionTableFollowsTheCalls(Backend backend) {
 /// Returns the cast with limit 2 (for a parity check against another backend).
 /// Call after VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd").
 inline ScanResult expectLowerBrushLimitOnlyEndsRaysSooner(Backend backend) {
-  const LevelSetMap& m = hdlTestMap();
-  const SensorModel s = SensorModel::preset("os0-128");
-  const Pose3 T = poseFromXYZRPY(6.0, 0.0, 0.2, 0, 0, 0.5);
-  auto castWith = [&](int mb) {
-    RaycastSettings rs;
-    rs.max_brushes = mb;
-    return VirtualScanner(m, s, backend, rs).cast(T);
-  };
-  const ScanResult ref = castWith(RaycastSettings().max_brushes);
+  const ScanResult ref = brushLimitCast(backend, RaycastSettings().max_brushes);
   std::size_t prev = 0;
   ScanResult two;
   for (int mb : {1, 2, 4}) {
-    const ScanResult r = castWith(mb);
+    const ScanResult r = brushLimitCast(backend, mb);
     std::size_t added = 0, changed = 0;
     for (std::size_t i = 0; i < r.size(); ++i) {
       if (!r.hit[i]) continue;
@@ -109,6 +109,8 @@ inline ScanResult expectLowerBrushLimitOnlyEndsRaysSooner(Backend backend) {
     }
   }
   EXPECT_LE(prev, ref.hitCount());
+  const LevelSetMap& m = hdlTestMap();
+  const SensorModel s = SensorModel::preset("os0-128");
   for (int bad : {0, -1, 256}) {
     RaycastSettings rs;
     rs.max_brushes = bad;

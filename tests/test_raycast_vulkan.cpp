@@ -363,9 +363,5 @@ TEST(RaycastVulkan, LowerBrushLimitOnlyEndsRaysSoonerAndMatchesCpu) {
   VDBLOC_REQUIRE_VULKAN();
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
   const ScanResult vk = test::expectLowerBrushLimitOnlyEndsRaysSooner(Backend::Vulkan);
-  RaycastSettings rs;
-  rs.max_brushes = 2;
-  const ScanResult cpu = VirtualScanner(test::hdlTestMap(), SensorModel::preset("os0-128"), Backend::Cpu, rs)
-                             .cast(poseFromXYZRPY(6.0, 0.0, 0.2, 0, 0, 0.5));
-  expectParity(compare(cpu, vk), "hdl_map, max_brushes 2");
+  expectParity(compare(test::brushLimitCast(Backend::Cpu, 2), vk), "hdl_map, max_brushes 2");
 }

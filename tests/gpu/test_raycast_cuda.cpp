@@ -24,6 +24,24 @@ constexpr float kRangeTolM = 1e-3f;
 constexpr double kMaxRangeOutlierFraction = 0.002;
 
 bool haveCuda() { return cudaStatus().available; }
+
+/// Where a CPU cast a and a CUDA cast b of the same rays disagree: hit flags, and common hits whose
+/// ranges differ by more than kRangeTolM.
+struct Agreement {
+  std::size_t flag = 0, both = 0, out = 0;
+};
+Agreement agreement(const ScanResult& a, const ScanResult& b) {
+  Agreement g;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    if (a.hit[i] != b.hit[i]) {
+      ++g.flag;
+    } else if (a.hit[i]) {
+      ++g.both;
+      g.out += std::abs(a.range_m[i] - b.range_m[i]) > kRangeTolM;
+    }
+  }
+  return g;
+}
 }  // namespace
 
 TEST(RaycastCuda, ParityWithCpuOnSphereAndRealMap) {
@@ -37,16 +55,7 @@ TEST(RaycastCuda, ParityWithCpuOnSphereAndRealMap) {
       const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4)};
       const ScanResult a = cpu.castBatch(poses), b = gpu.castBatch(poses);
       ASSERT_EQ(a.size(), b.size());
-      std::size_t flag = 0, both = 0, out = 0;
-      for (std::size_t i = 0; i < a.size(); ++i) {
-        if (a.hit[i] != b.hit[i]) {
-          ++flag;
-          continue;
-        }
-        if (!a.hit[i]) continue;
-        ++both;
-        out += std::abs(a.range_m[i] - b.range_m[i]) > kRangeTolM;
-      }
+      const auto [flag, both, out] = agreement(a, b);
       std::printf("%s/%s: %zu rays, %zu flag diffs, %zu common hits, %zu range outliers\n", m->info().source.c_str(), sensor,
                   a.size(), flag, both, out);
       EXPECT_LE(double(flag), kMaxFlagMismatchFraction * double(a.size()));
@@ -180,20 +189,9 @@ TEST(RaycastCuda, LowerBrushLimitOnlyEndsRaysSoonerAndMatchesCpu) {
   if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
   const ScanResult cu = test::expectLowerBrushLimitOnlyEndsRaysSooner(Backend::Cuda);
-  RaycastSettings rs;
-  rs.max_brushes = 2;
-  const ScanResult cpu = VirtualScanner(test::hdlTestMap(), SensorModel::preset("os0-128"), Backend::Cpu, rs)
-                             .cast(poseFromXYZRPY(6.0, 0.0, 0.2, 0, 0, 0.5));
+  const ScanResult cpu = test::brushLimitCast(Backend::Cpu, 2);
   ASSERT_EQ(cpu.size(), cu.size());
-  std::size_t flags = 0, both = 0, out = 0;
-  for (std::size_t i = 0; i < cpu.size(); ++i) {
-    if (cpu.hit[i] != cu.hit[i]) {
-      ++flags;
-    } else if (cpu.hit[i]) {
-      ++both;
-      out += std::abs(cpu.range_m[i] - cu.range_m[i]) > kRangeTolM;
-    }
-  }
-  EXPECT_LE(double(flags), kMaxFlagMismatchFraction * double(cpu.size()));
-  EXPECT_LE(double(out), kMaxRangeOutlierFraction * double(both));
+  const Agreement g = agreement(cpu, cu);
+  EXPECT_LE(double(g.flag), kMaxFlagMismatchFraction * double(cpu.size()));
+  EXPECT_LE(double(g.out), kMaxRangeOutlierFraction * double(g.both));
 }
