@@ -371,8 +371,12 @@ struct Tuning {
   bool wfetch = false;     ///< wfetch=1: wavefront march passes with persistent threads (lanes fetch rays)
   /// order=G: the fused refined kernel casts the rays interleaved in G groups (orderedRay; 0 or 1:
   /// in their order). naive_order=1 interleaves the naive baseline's rays the same way (by default
-  /// it casts them in order, as plain NanoVDB code would).
-  int order = 1;
+  /// it casts them in order, as plain NanoVDB code would). 32 by default since session 12 (H100,
+  /// OS0-128, one pose, kernel M rays/s, in order against 32 groups: hdl_map 125.8 against 182.4,
+  /// the sphere 1,040 against 954; the hdl_map submap 0.979 against 0.925 ms wall, 0.817 against
+  /// 0.676 at max_brushes 2; G = 16 and 64 within 3 % of 32). The wavefront (from kWaveMinRays rays)
+  /// keeps the rays in order.
+  int order = 32;
   bool naive_order = false;
 };
 Tuning readTuning() {

@@ -160,30 +160,36 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
 }
 
 // Which invocation casts which ray (VDBLOC_VK_RAYCAST_ORDER=G interleaves each dispatch's rays in G
-// groups) and how many rays one dispatch takes (VDBLOC_VK_RAYCAST_SLICE) change nothing: the same
-// shader code per ray, each ray writing its own slot. 7 does not divide the rays (the last
-// invocations map past the end and cast nothing); slices of 1000 rays split the poses mid-scan.
+// groups; unset: 32 groups for dispatches up to 2^22 rays), how many rays one dispatch takes
+// (VDBLOC_VK_RAYCAST_SLICE) and in how many pieces the outputs come back (VDBLOC_VK_RAYCAST_UNPACK)
+// change nothing: the same shader code per ray, each ray writing its own slot. 7 does not divide the
+// rays (the last invocations map past the end and cast nothing); slices of 1000 rays split the
+// poses mid-scan, pieces of 777 rays split the dispatches.
 TEST(RaycastVulkan, RayOrderAndSlicesChangeNothing) {
   VDBLOC_REQUIRE_VULKAN();
   const SensorModel s = test::smallLidar();
   const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)};
-  const char* names[2] = {"VDBLOC_VK_RAYCAST_ORDER", "VDBLOC_VK_RAYCAST_SLICE"};
-  std::string saved[2];
-  bool had[2];
-  for (int k = 0; k < 2; ++k) {
+  const char* names[3] = {"VDBLOC_VK_RAYCAST_ORDER", "VDBLOC_VK_RAYCAST_SLICE", "VDBLOC_VK_RAYCAST_UNPACK"};
+  std::string saved[3];
+  bool had[3];
+  for (int k = 0; k < 3; ++k) {
     const char* v = std::getenv(names[k]);
     had[k] = v != nullptr;
     saved[k] = v ? v : "";
   }
   auto restore = [&] {
-    for (int k = 0; k < 2; ++k) {
+    for (int k = 0; k < 3; ++k) {
       if (had[k]) ::setenv(names[k], saved[k].c_str(), 1);
       else ::unsetenv(names[k]);
     }
   };
-  auto castWith = [&](const char* order, const char* slice) {
-    ::setenv(names[0], order, 1);
-    ::setenv(names[1], slice, 1);
+  // values: nullptr = unset (the default)
+  auto castWith = [&](const char* order, const char* slice, const char* unpack) {
+    const char* values[3] = {order, slice, unpack};
+    for (int k = 0; k < 3; ++k) {
+      if (values[k]) ::setenv(names[k], values[k], 1);
+      else ::unsetenv(names[k]);
+    }
     ScanResult r;
     try {
       VirtualScanner vk(test::sphereTestMap(), s, Backend::Vulkan);
@@ -195,13 +201,19 @@ TEST(RaycastVulkan, RayOrderAndSlicesChangeNothing) {
     restore();
     return r;
   };
-  const ScanResult a = castWith("1", "16777216");
+  const ScanResult a = castWith("1", "16777216", nullptr);
   ASSERT_GT(a.hitCount(), a.size() / 20);
   ASSERT_GT(a.size(), 2000u);
-  const std::pair<const char*, const char*> variants[] = {{"32", "16777216"}, {"7", "16777216"}, {"1", "1000"}, {"7", "1000"}};
-  for (const auto& [order, slice] : variants) {
-    const ScanResult b = castWith(order, slice);
-    const std::string what = std::string("order ") + order + ", slice " + slice;
+  struct Variant {
+    const char *order, *slice, *unpack;
+  };
+  const Variant variants[] = {{nullptr, nullptr, nullptr}, {"32", "16777216", nullptr}, {"7", "16777216", nullptr},
+                              {"1", "1000", nullptr},      {"7", "1000", nullptr},      {"1", "16777216", "777"},
+                              {nullptr, "1000", "777"}};
+  auto str = [](const char* v) { return std::string(v ? v : "default"); };
+  for (const Variant& v : variants) {
+    const ScanResult b = castWith(v.order, v.slice, v.unpack);
+    const std::string what = "order " + str(v.order) + ", slice " + str(v.slice) + ", unpack " + str(v.unpack);
     EXPECT_EQ(a.hit, b.hit) << what;
     EXPECT_EQ(a.range_m, b.range_m) << what;
     EXPECT_EQ(a.map_point, b.map_point) << what;

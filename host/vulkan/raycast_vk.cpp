@@ -123,7 +123,6 @@ public:
     // dispatch ends with its slowest rays (grazing the ground) running nearly alone, so fewer,
     // larger dispatches leave the device idle less (until session 10 the cap was 2^20 rays)
     const std::size_t slice = std::max<std::size_t>(64, std::min<std::size_t>(slice_, ctx_.maxStorageBufferRange() / 16));
-    std::vector<float> o0, o1, o2;
     steps_sum_ = 0.0;
     steps_max_ = 0.0;
     steps_argmax_ = 0;
@@ -156,9 +155,9 @@ public:
       pc.lower_base = lower_base_;
       pc.use_masks = use_masks_ ? 1u : 0u;
       pc.dist_base = use_masks_ ? dist_base_ : 0u;
-      // the refined cast's rays interleaved in order_ groups (shaders/raycast_common.glsl,
-      // invocationRay); the naive baseline casts them in order, as plain code would
-      pc.order = b.mode == kern::kCastNaive ? 1u : order_;
+      // the refined cast's rays interleaved in groups (shaders/raycast_common.glsl, invocationRay);
+      // the naive baseline casts them in order, as plain code would
+      pc.order = b.mode == kern::kCastNaive ? 1u : orderFor(m);
       const std::size_t slots = pc.order > 1 ? std::size_t(pc.order) * ((m + pc.order - 1) / pc.order) : m;
       vk::Dispatch d;
       // the naive baseline is a separate shader (keeps the main one small for the JIT)
@@ -172,39 +171,47 @@ public:
       d.groups_y = (groups + d.groups_x - 1) / d.groups_x;
       const double ms = ctx_.run({d});
       device_ms = (ms < 0.0 || device_ms < 0.0) ? -1.0 : device_ms + ms;
-      o0.resize(m * 4);
-      out0_.download(o0.data(), m * 16);
-      if (out.p_map || out.p_sensor) {
-        o1.resize(m * 4);
-        out1_.download(o1.data(), m * 16);
-      }
-      if (out.normal) {
-        o2.resize(m * 4);
-        out2_.download(o2.data(), m * 16);
-      }
-      // unpack into the caller's layout, in parallel (linear in the rays; 1.8 M rays per 64-pose VLP-16 batch)
-      if (stats_ && b.mode != kern::kCastNaive) collectStats(o0, first, m);
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 4096), [&](const tbb::blocked_range<std::size_t>& rg) {
-        for (std::size_t j = rg.begin(); j != rg.end(); ++j) {
-          const std::size_t i = first + j;
-          const bool hit = o0[4 * j + 1] > 0.5f;
-          if (out.hit) out.hit[i] = hit ? 1 : 0;
-          if (out.range) out.range[i] = o0[4 * j];
-          if (out.map_point) std::memcpy(&out.map_point[i], &o0[4 * j + 2], 4);
-          if (out.steps) out.steps[i] = o0[4 * j + 3];
-          if (out.p_map)
-            for (int a = 0; a < 4; ++a) out.p_map[4 * i + a] = o1[4 * j + a];
-          if (out.normal)
-            for (int a = 0; a < 4; ++a) out.normal[4 * i + a] = o2[4 * j + a];
-          if (out.p_sensor) {
-            const float* ds = b.dirs + 4 * (i % b.n_rays);
-            const float sl = std::sqrt(ds[0] * ds[0] + ds[1] * ds[1] + ds[2] * ds[2]);
-            const float ts = hit ? o0[4 * j] / sl : 0.f;
-            for (int a = 0; a < 3; ++a) out.p_sensor[4 * i + a] = hit ? ds[a] * ts : 0.f;
-            out.p_sensor[4 * i + 3] = hit ? 1.f : 0.f;
-          }
+      // download and unpack in pieces of at most unpack_ rays (2^20: 16 MB per output binding), into
+      // host copies kept across calls. Downloading a 2^24-ray dispatch whole into fresh vectors
+      // (3 x 256 MB, page faults and zeroing on every call) cost more wall time than the larger
+      // dispatch saved: H100, hdl_map OS0-128 x 64, 230 against 161 ms with 2^20-ray dispatches.
+      for (std::size_t c0 = 0; c0 < m; c0 += unpack_) {
+        const std::size_t mc = std::min(unpack_, m - c0), at = first + c0;
+        o0_.resize(mc * 4);
+        out0_.download(o0_.data(), mc * 16, c0 * 16);
+        if (out.p_map || out.p_sensor) {
+          o1_.resize(mc * 4);
+          out1_.download(o1_.data(), mc * 16, c0 * 16);
         }
-      });
+        if (out.normal) {
+          o2_.resize(mc * 4);
+          out2_.download(o2_.data(), mc * 16, c0 * 16);
+        }
+        const float *o0 = o0_.data(), *o1 = o1_.data(), *o2 = o2_.data();
+        if (stats_ && b.mode != kern::kCastNaive) collectStats(o0_, at, mc);
+        // unpack into the caller's layout, in parallel (linear in the rays; 1.8 M rays per 64-pose VLP-16 batch)
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, mc, 4096), [&](const tbb::blocked_range<std::size_t>& rg) {
+          for (std::size_t j = rg.begin(); j != rg.end(); ++j) {
+            const std::size_t i = at + j;
+            const bool hit = o0[4 * j + 1] > 0.5f;
+            if (out.hit) out.hit[i] = hit ? 1 : 0;
+            if (out.range) out.range[i] = o0[4 * j];
+            if (out.map_point) std::memcpy(&out.map_point[i], &o0[4 * j + 2], 4);
+            if (out.steps) out.steps[i] = o0[4 * j + 3];
+            if (out.p_map)
+              for (int a = 0; a < 4; ++a) out.p_map[4 * i + a] = o1[4 * j + a];
+            if (out.normal)
+              for (int a = 0; a < 4; ++a) out.normal[4 * i + a] = o2[4 * j + a];
+            if (out.p_sensor) {
+              const float* ds = b.dirs + 4 * (i % b.n_rays);
+              const float sl = std::sqrt(ds[0] * ds[0] + ds[1] * ds[1] + ds[2] * ds[2]);
+              const float ts = hit ? o0[4 * j] / sl : 0.f;
+              for (int a = 0; a < 3; ++a) out.p_sensor[4 * i + a] = hit ? ds[a] * ts : 0.f;
+              out.p_sensor[4 * i + 3] = hit ? 1.f : 0.f;
+            }
+          }
+        });
+      }
     }
     if (stats_) printStats(b, n, device_ms);
     // kernel time as the CUDA backend reports it (device timers); the wall time where the queue has none
@@ -263,12 +270,31 @@ private:
     const unsigned long long v = e ? std::strtoull(e, nullptr, 10) : 0ull;
     return std::size_t(v >= 64 && v <= (1ull << 30) ? v : (1ull << 24));
   }();
-  /// VDBLOC_VK_RAYCAST_ORDER=G: the refined cast's rays interleaved in G groups (0 or 1: in order)
-  const std::uint32_t order_ = [] {
+  /// The refined cast's rays interleaved in G groups per dispatch of m rays (0 or 1: in order).
+  /// VDBLOC_VK_RAYCAST_ORDER=G sets G for every dispatch; by default G = kOrderGroups for dispatches
+  /// up to kOrderMaxRays rays, else 1 (as the CUDA backend's fused kernel; docs/benchmarks.md,
+  /// session 12). H100, OS0-128, kernel M rays/s, in order against 32 groups: hdl_map one pose 73.8
+  /// against 103.4, the sphere 412 against 380, the one-pose hdl_map submap kernel 1.82 against
+  /// 1.70 ms; 64 poses in one 2^24-ray dispatch 332 against 182 (hdl_map).
+  std::uint32_t orderFor(std::size_t m) const {
+    if (order_env_ >= 0) return std::uint32_t(order_env_);
+    return m <= kOrderMaxRays ? kOrderGroups : 1u;
+  }
+  static constexpr std::uint32_t kOrderGroups = 32;
+  static constexpr std::size_t kOrderMaxRays = std::size_t(1) << 22;
+  const long order_env_ = [] {
     const char* e = std::getenv("VDBLOC_VK_RAYCAST_ORDER");
-    const long v = e ? std::strtol(e, nullptr, 10) : 1;
-    return std::uint32_t(v > 1 && v < 65536 ? v : 1);
+    if (!e) return -1L;
+    const long v = std::strtol(e, nullptr, 10);
+    return v > 1 && v < 65536 ? v : 1L;
   }();
+  /// VDBLOC_VK_RAYCAST_UNPACK: rays per download-and-unpack piece (2^20 by default)
+  const std::size_t unpack_ = [] {
+    const char* e = std::getenv("VDBLOC_VK_RAYCAST_UNPACK");
+    const unsigned long long v = e ? std::strtoull(e, nullptr, 10) : 0ull;
+    return std::size_t(v >= 64 && v <= (1ull << 30) ? v : (1ull << 20));
+  }();
+  std::vector<float> o0_, o1_, o2_;  ///< host copies of one piece of the outputs (reused across calls)
   double steps_sum_ = 0.0, steps_max_ = 0.0;
   std::size_t steps_argmax_ = 0;
   ResidentDirections dirs_resident_;

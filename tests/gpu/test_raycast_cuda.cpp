@@ -163,7 +163,7 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
     auto ref = scanner("wave=0,order=1");
     const ScanResult a = ref->castBatch(poses);
     const Submap sa = ref->extractSubmap(poses[1]);
-    for (const char* v : {"wave=0,order=32", "wave=0,order=7", "wave=0,order=128,persist=1"}) {
+    for (const char* v : {"wave=0", "wave=0,order=32", "wave=0,order=7", "wave=0,order=128,persist=1"}) {  // "wave=0": the default order
       auto other = scanner(v);
       const ScanResult b = other->castBatch(poses);
       ASSERT_EQ(a.size(), b.size()) << v;
