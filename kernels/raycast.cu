@@ -342,10 +342,25 @@ constexpr std::array<CastKernelFn, sizeof...(I)> castKernels(std::index_sequence
   return {&castKernel<kShapes[I].threads, kShapes[I].min_blocks, Mode, Persistent>...};
 }
 constexpr std::size_t kNumShapes = sizeof(kShapes) / sizeof(kShapes[0]);
+/// The index of the shape {threads, min_blocks} in kShapes (kNumShapes if absent).
+constexpr std::size_t shapeIndex(int threads, int min_blocks) {
+  for (std::size_t k = 0; k < kNumShapes; ++k)
+    if (kShapes[k].threads == threads && kShapes[k].min_blocks == min_blocks) return k;
+  return kNumShapes;
+}
+static_assert(shapeIndex(256, 2) < kNumShapes && shapeIndex(128, 0) < kNumShapes, "the default launch shapes are in kShapes");
 
 /// Parses VDBLOC_CUDA_RAYCAST; unknown shapes fall back to the default with a warning.
 struct Tuning {
-  std::size_t shape = 0;
+  /// The refined fused kernel's launch shape (index into kShapes): 256 threads, at least 2 blocks
+  /// per SM since session 12. H100, one OS0-128 pose with 32 ray groups, two repetitions, kernel
+  /// M rays/s against {128, 0}: hdl_map 197.3-197.8 against 182.4, the sphere 1,154-1,155 against
+  /// 948-951, hdl_map submap 0.874-0.878 against 0.927-0.929 ms wall (128/4: 186.6-187.0, 1,083;
+  /// 64/8: 177.4-177.5, 1,024-1,029; 128/6: 150.4-150.8; persist=1: 156.4-156.6).
+  std::size_t shape = shapeIndex(256, 2);
+  /// The naive baseline's shape: {128, 0}, a plain launch, as in every earlier measurement.
+  /// threads=T,minblocks=B set both.
+  std::size_t naive_shape = shapeIndex(128, 0);
   bool masks = true;
   /// Persistent threads in the fused kernel (persist=1; clock=1 needs them) or one ray per thread
   /// (the default since session 9). H100, one OS0-128 pose, two repetitions: hdl_map 125.7-126.4
@@ -410,9 +425,10 @@ Tuning readTuning() {
   num("order=", t.order);
   flag("naive_order=", t.naive_order);
   t.tail = tail;
-  bool found = false;
-  for (std::size_t k = 0; k < kNumShapes; ++k)
-    if (kShapes[k].threads == threads && kShapes[k].min_blocks == minb) t.shape = k, found = true;
+  const std::size_t k = shapeIndex(threads, minb);
+  const bool found = k < kNumShapes;
+  if (found) t.shape = k;
+  if (found && (s.find("threads=") != std::string::npos || s.find("minblocks=") != std::string::npos)) t.naive_shape = k;
   if (!found) std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST: no kernel shape threads=%d minblocks=%d; using the default\n", threads, minb);
   return t;
 }
@@ -591,8 +607,9 @@ public:
     static const auto shell_p = castKernels<kern::kCastShell, true>(std::make_index_sequence<kNumShapes>());
     static const auto naive = castKernels<kern::kCastNaive, false>(std::make_index_sequence<kNumShapes>());
     const bool naive_mode = b.mode == kern::kCastNaive, persist = tuning_.persist && !naive_mode;
-    const CastKernelFn fn = (naive_mode ? naive : (persist ? shell_p : shell))[tuning_.shape];
-    const int threads = kShapes[tuning_.shape].threads;
+    const std::size_t shape = naive_mode ? tuning_.naive_shape : tuning_.shape;
+    const CastKernelFn fn = (naive_mode ? naive : (persist ? shell_p : shell))[shape];
+    const int threads = kShapes[shape].threads;
     const std::uint32_t groups =
         (naive_mode && !tuning_.naive_order) || tuning_.order <= 1 ? 1u : std::uint32_t(tuning_.order);
     const std::uint64_t slots = orderedSlots(n, groups);

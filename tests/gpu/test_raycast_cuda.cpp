@@ -144,7 +144,8 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
 // Which thread casts which ray (VDBLOC_CUDA_RAYCAST order=G interleaves the rays in G groups, also
 // through the persistent threads' counter) changes nothing: every ray runs the same code of the same
 // kernel and writes its own slot, so the results are equal bit for bit, including a group count
-// that does not divide the rays (the last slots map past the end) and the submap.
+// that does not divide the rays (the last slots map past the end) and the submap. The launch shape
+// (threads=128,minblocks=0 against the default 256 / 2) changes nothing either.
 TEST(RaycastCuda, RayOrderChangesNothing) {
   if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
   std::vector<const LevelSetMap*> maps = {&test::sphereTestMap()};
@@ -163,7 +164,7 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
     auto ref = scanner("wave=0,order=1");
     const ScanResult a = ref->castBatch(poses);
     const Submap sa = ref->extractSubmap(poses[1]);
-    for (const char* v : {"wave=0", "wave=0,order=32", "wave=0,order=7", "wave=0,order=128,persist=1"}) {  // "wave=0": the default order
+    for (const char* v : {"wave=0", "wave=0,threads=128,minblocks=0", "wave=0,order=32", "wave=0,order=7", "wave=0,order=128,persist=1"}) {  // "wave=0": the default order and shape
       auto other = scanner(v);
       const ScanResult b = other->castBatch(poses);
       ASSERT_EQ(a.size(), b.size()) << v;
