@@ -2,7 +2,8 @@
 // split-buffer PNanoVDB reader and leaf helpers. Include after #version.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
-layout(local_size_x = 64) in;
+// The workgroup width is specialization constant 0 (64 unless the host sets it: VDBLOC_VK_RAYCAST_WG)
+layout(local_size_x = 64, local_size_x_id = 0) in;
 
 layout(std430, set = 0, binding = 0) readonly buffer G0 { uint g0[]; };
 layout(std430, set = 0, binding = 1) readonly buffer G1 { uint g1[]; };

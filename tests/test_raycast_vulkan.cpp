@@ -161,38 +161,43 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
 
 // Which invocation casts which ray (VDBLOC_VK_RAYCAST_ORDER=G interleaves each dispatch's rays in G
 // groups; unset: 32 groups for dispatches up to 2^22 rays), how many rays one dispatch takes
-// (VDBLOC_VK_RAYCAST_SLICE) and in how many pieces the outputs come back (VDBLOC_VK_RAYCAST_UNPACK)
-// change nothing: the same shader code per ray, each ray writing its own slot. 7 does not divide the
+// (VDBLOC_VK_RAYCAST_SLICE), in how many pieces the outputs come back (VDBLOC_VK_RAYCAST_UNPACK)
+// and the workgroup width (VDBLOC_VK_RAYCAST_WG, the shader's specialization constant) change nothing: the same shader code per ray, each ray writing its own slot. 7 does not divide the
 // rays (the last invocations map past the end and cast nothing); slices of 1000 rays split the
 // poses mid-scan, pieces of 777 rays split the dispatches.
 TEST(RaycastVulkan, RayOrderAndSlicesChangeNothing) {
   VDBLOC_REQUIRE_VULKAN();
   const SensorModel s = test::smallLidar();
   const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)};
-  const char* names[3] = {"VDBLOC_VK_RAYCAST_ORDER", "VDBLOC_VK_RAYCAST_SLICE", "VDBLOC_VK_RAYCAST_UNPACK"};
-  std::string saved[3];
-  bool had[3];
-  for (int k = 0; k < 3; ++k) {
+  const char* names[4] = {"VDBLOC_VK_RAYCAST_ORDER", "VDBLOC_VK_RAYCAST_SLICE", "VDBLOC_VK_RAYCAST_UNPACK",
+                          "VDBLOC_VK_RAYCAST_WG"};
+  std::string saved[4];
+  bool had[4];
+  for (int k = 0; k < 4; ++k) {
     const char* v = std::getenv(names[k]);
     had[k] = v != nullptr;
     saved[k] = v ? v : "";
   }
   auto restore = [&] {
-    for (int k = 0; k < 3; ++k) {
+    for (int k = 0; k < 4; ++k) {
       if (had[k]) ::setenv(names[k], saved[k].c_str(), 1);
       else ::unsetenv(names[k]);
     }
   };
   // values: nullptr = unset (the default)
-  auto castWith = [&](const char* order, const char* slice, const char* unpack) {
-    const char* values[3] = {order, slice, unpack};
-    for (int k = 0; k < 3; ++k) {
+  auto castWith = [&](const char* order, const char* slice, const char* unpack, const char* wg = nullptr) {
+    const char* values[4] = {order, slice, unpack, wg};
+    for (int k = 0; k < 4; ++k) {
       if (values[k]) ::setenv(names[k], values[k], 1);
       else ::unsetenv(names[k]);
     }
     ScanResult r;
     try {
       VirtualScanner vk(test::sphereTestMap(), s, Backend::Vulkan);
+      // other poses first, so that a ray the variant failed to cast would leave their output in
+      // the reused device buffers, not this cast's (fresh buffers may hold an earlier variant's)
+      (void)vk.castBatch({poseFromXYZRPY(1.5, -2.0, 0.1, 0.1, 0, 2.5), poseFromXYZRPY(-1.0, 1.2, 0.6, 0, -0.1, -1.0),
+                          poseFromXYZRPY(0.3, 0.3, -0.2, 0, 0, 1.0)});
       r = vk.castBatch(poses);
     } catch (...) {
       restore();
@@ -205,15 +210,18 @@ TEST(RaycastVulkan, RayOrderAndSlicesChangeNothing) {
   ASSERT_GT(a.hitCount(), a.size() / 20);
   ASSERT_GT(a.size(), 2000u);
   struct Variant {
-    const char *order, *slice, *unpack;
+    const char *order, *slice, *unpack, *wg;
   };
-  const Variant variants[] = {{nullptr, nullptr, nullptr}, {"32", "16777216", nullptr}, {"7", "16777216", nullptr},
-                              {"1", "1000", nullptr},      {"7", "1000", nullptr},      {"1", "16777216", "777"},
-                              {nullptr, "1000", "777"}};
+  const Variant variants[] = {{nullptr, nullptr, nullptr, nullptr}, {"32", "16777216", nullptr, nullptr},
+                              {"7", "16777216", nullptr, nullptr}, {"1", "1000", nullptr, nullptr},
+                              {"7", "1000", nullptr, nullptr},     {"1", "16777216", "777", nullptr},
+                              {nullptr, "1000", "777", nullptr},   {nullptr, nullptr, nullptr, "256"},
+                              {"7", "1000", nullptr, "32"}};
   auto str = [](const char* v) { return std::string(v ? v : "default"); };
   for (const Variant& v : variants) {
-    const ScanResult b = castWith(v.order, v.slice, v.unpack);
-    const std::string what = "order " + str(v.order) + ", slice " + str(v.slice) + ", unpack " + str(v.unpack);
+    const ScanResult b = castWith(v.order, v.slice, v.unpack, v.wg);
+    const std::string what = "order " + str(v.order) + ", slice " + str(v.slice) + ", unpack " + str(v.unpack) +
+                             ", workgroup " + str(v.wg);
     EXPECT_EQ(a.hit, b.hit) << what;
     EXPECT_EQ(a.range_m, b.range_m) << what;
     EXPECT_EQ(a.map_point, b.map_point) << what;

@@ -172,6 +172,7 @@ Context::Context() {
   cpu_device_ = props.deviceType == VK_PHYSICAL_DEVICE_TYPE_CPU;
   max_storage_range_ = props.limits.maxStorageBufferRange;
   max_groups_x_ = props.limits.maxComputeWorkGroupCount[0];
+  max_local_x_ = std::min(props.limits.maxComputeWorkGroupSize[0], props.limits.maxComputeWorkGroupInvocations);
   vkGetPhysicalDeviceMemoryProperties(phys_, &mem_props_);
 
   const float prio = 1.0f;
@@ -348,9 +349,14 @@ void Context::copyBuffer(VkBuffer src, VkBuffer dst, std::size_t bytes, std::siz
   endSubmitAndFree(cb);
 }
 
-Kernel& Context::kernel(const std::string& name, std::uint32_t num_buffers, std::uint32_t push_bytes) {
+Kernel& Context::kernel(const std::string& name, std::uint32_t num_buffers, std::uint32_t push_bytes,
+                        std::uint32_t local_size_x) {
   std::lock_guard<std::recursive_mutex> lock(mutex_);
-  auto it = kernels_.find(name);
+  if (local_size_x > max_local_x_)
+    throw InvalidInput("vulkan: workgroup width " + std::to_string(local_size_x) + " for '" + name + "' exceeds " +
+                       device_name_ + "'s limit of " + std::to_string(max_local_x_));
+  const std::string key = local_size_x ? name + "@" + std::to_string(local_size_x) : name;
+  auto it = kernels_.find(key);
   if (it != kernels_.end()) {
     if (it->second->num_buffers != num_buffers || it->second->push_bytes != push_bytes)
       throw Error("vulkan: kernel '" + name + "' requested with a different layout");
@@ -391,10 +397,13 @@ Kernel& Context::kernel(const std::string& name, std::uint32_t num_buffers, std:
   cpi.stage.stage = VK_SHADER_STAGE_COMPUTE_BIT;
   cpi.stage.module = k->module;
   cpi.stage.pName = "main";
+  const VkSpecializationMapEntry spec_entry{0u, 0u, sizeof(std::uint32_t)};
+  VkSpecializationInfo spec{1u, &spec_entry, sizeof(std::uint32_t), &local_size_x};
+  if (local_size_x) cpi.stage.pSpecializationInfo = &spec;
   cpi.layout = k->layout;
   check(vkCreateComputePipelines(device_, VK_NULL_HANDLE, 1, &cpi, nullptr, &k->pipeline), "vkCreateComputePipelines");
   Kernel& ref = *k;
-  kernels_[name] = std::move(k);
+  kernels_[key] = std::move(k);
   return ref;
 }
 

@@ -93,8 +93,11 @@ public:
   std::uint32_t maxWorkgroupCountX() const noexcept { return max_groups_x_; }
 
   Buffer createBuffer(std::size_t bytes);
-  /// Pipeline for the embedded shader `name` (file shaders/<name>.comp), cached.
-  Kernel& kernel(const std::string& name, std::uint32_t num_buffers, std::uint32_t push_bytes);
+  /// Pipeline for the embedded shader `name` (file shaders/<name>.comp), cached. local_size_x > 0
+  /// sets the workgroup width of a shader that declares it as specialization constant 0
+  /// (`layout(local_size_x = N, local_size_x_id = 0) in;`); 0 keeps the shader's N.
+  Kernel& kernel(const std::string& name, std::uint32_t num_buffers, std::uint32_t push_bytes,
+                 std::uint32_t local_size_x = 0);
   /// Records the dispatches into one command buffer with compute->compute barriers between them,
   /// submits, and waits. Thread-safe (serialised). Returns the device time of the sequence from
   /// timestamps written before the first and after the last dispatch [ms], or -1 where the queue
@@ -137,6 +140,7 @@ private:
   bool cpu_device_ = false;
   std::size_t max_storage_range_ = 0;
   std::uint32_t max_groups_x_ = 65535;
+  std::uint32_t max_local_x_ = 128;  ///< widest workgroup (min of maxComputeWorkGroupSize[0] and ...Invocations)
   std::map<std::string, std::unique_ptr<Kernel>> kernels_;
   Buffer staging_;  ///< reused by Buffer::upload/download (see staging())
   mutable std::recursive_mutex mutex_;

@@ -163,10 +163,11 @@ public:
       // the naive baseline is a separate shader (keeps the main one small for the JIT)
       // grids in one binding: the variant without the per-read buffer selection (same results)
       const std::string name = std::string(b.mode == kern::kCastNaive ? "raycast_naive" : "raycast") + (num_chunks_ == 1 ? "_one" : "");
-      d.kernel = &ctx_.kernel(name, 10, sizeof(RaycastPush));
+      const std::uint32_t wg = b.mode == kern::kCastNaive ? 64u : wg_;  // the naive baseline: the shader's 64
+      d.kernel = &ctx_.kernel(name, 10, sizeof(RaycastPush), wg == 64u ? 0u : wg);
       d.buffers = {&chunks_[0], &chunks_[1], &chunks_[2], &chunks_[3], &dirs_, &poses_, &out0_, &out1_, &out2_, &masks_};
       d.setPush(pc);
-      const std::uint32_t groups = std::uint32_t((slots + 63) / 64);
+      const std::uint32_t groups = std::uint32_t((slots + wg - 1) / wg);
       d.groups_x = std::min(groups, ctx_.maxWorkgroupCountX());
       d.groups_y = (groups + d.groups_x - 1) / d.groups_x;
       const double ms = ctx_.run({d});
@@ -287,6 +288,13 @@ private:
     if (!e) return -1L;
     const long v = std::strtol(e, nullptr, 10);
     return v > 1 && v < 65536 ? v : 1L;
+  }();
+  /// VDBLOC_VK_RAYCAST_WG: the refined shader's workgroup width (32, 64, 128, 256 or 512; 64 by
+  /// default), set through the shader's specialization constant 0
+  const std::uint32_t wg_ = [] {
+    const char* e = std::getenv("VDBLOC_VK_RAYCAST_WG");
+    const long v = e ? std::strtol(e, nullptr, 10) : 64;
+    return std::uint32_t(v == 32 || v == 128 || v == 256 || v == 512 ? v : 64);
   }();
   /// VDBLOC_VK_RAYCAST_UNPACK: rays per download-and-unpack piece (2^20 by default)
   const std::size_t unpack_ = [] {
