@@ -162,9 +162,10 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
 // Which invocation casts which ray (VDBLOC_VK_RAYCAST_ORDER=G interleaves each dispatch's rays in G
 // groups; unset: 32 groups for dispatches up to 2^22 rays), how many rays one dispatch takes
 // (VDBLOC_VK_RAYCAST_SLICE), in how many pieces the outputs come back (VDBLOC_VK_RAYCAST_UNPACK)
-// and the workgroup width (VDBLOC_VK_RAYCAST_WG, the shader's specialization constant) change nothing: the same shader code per ray, each ray writing its own slot. 7 does not divide the
-// rays (the last invocations map past the end and cast nothing); slices of 1000 rays split the
-// poses mid-scan, pieces of 777 rays split the dispatches.
+// and the workgroup width (VDBLOC_VK_RAYCAST_WG, the shader's specialization constant) change
+// nothing: the same shader code per ray, each ray writing its own slot. 7 does not divide the rays
+// (the last invocations map past the end and cast nothing); slices of 1000 rays split the poses
+// mid-scan, pieces of 777 rays split the dispatches.
 TEST(RaycastVulkan, RayOrderAndSlicesChangeNothing) {
   VDBLOC_REQUIRE_VULKAN();
   const SensorModel s = test::smallLidar();

@@ -174,7 +174,7 @@ public:
       device_ms = (ms < 0.0 || device_ms < 0.0) ? -1.0 : device_ms + ms;
       // download and unpack in pieces of at most unpack_ rays (2^20: 16 MB per output binding), into
       // host copies kept across calls. Downloading a 2^24-ray dispatch whole into fresh vectors
-      // (3 x 256 MB, page faults and zeroing on every call) cost more wall time than the larger
+      // (3 x 134 MB, page faults and zeroing on every call) cost more wall time than the larger
       // dispatch saved: H100, hdl_map OS0-128 x 64, 230 against 161 ms with 2^20-ray dispatches.
       for (std::size_t c0 = 0; c0 < m; c0 += unpack_) {
         const std::size_t mc = std::min(unpack_, m - c0), at = first + c0;
