@@ -188,6 +188,9 @@ struct WaveArgs {
   float min_r, max_r;
   kern::MarchMasks mm;
   KernelOut o;
+  /// The fresh march pass's ray order: each pose's rays interleaved in this many groups
+  /// (orderedRay within the pose; Tuning::wave_order); 1: in order.
+  std::uint32_t groups = 1;
 };
 
 /// The ray of flat index i, set up for the march (false: it cannot hit).
@@ -240,8 +243,15 @@ __device__ __forceinline__ void marchWaveRay(const WaveArgs& A, bool valid, std:
                                              kern::ParkedRay* out, unsigned* n_out, unsigned lanes) {
   bool park = false;
   kern::ParkedRay e;
+  std::uint64_t i = 0;
+  if (valid && Fresh && A.groups > 1) {  // slot j: pose j / sp, ray orderedRay(j % sp) of that pose
+    const std::uint64_t sp = orderedSlots(A.n_rays, A.groups), r = orderedRay(j % sp, A.n_rays, A.groups);
+    valid = r < A.n_rays;
+    i = (j / sp) * A.n_rays + r;
+  } else if (valid) {
+    i = Fresh ? j : std::uint64_t(in[j].ray);
+  }
   if (valid) {
-    const std::uint64_t i = Fresh ? j : std::uint64_t(in[j].ray);
     float ds[3];
     nanovdb::Vec3f o, d;
     kern::RaySetup S;
@@ -393,6 +403,9 @@ struct Tuning {
   /// keeps the rays in order.
   int order = 32;
   bool naive_order = false;
+  /// wave_order=G: the wavefront's first march pass takes each pose's rays interleaved in G groups
+  /// (1: in order, the default; measured in session 12, docs/benchmarks.md).
+  int wave_order = 1;
 };
 Tuning readTuning() {
   Tuning t;
@@ -400,9 +413,12 @@ Tuning readTuning() {
   if (!e) return t;
   int threads = kShapes[t.shape].threads, minb = kShapes[t.shape].min_blocks, tail = -1;
   const std::string s(e);
-  auto num = [&](const char* key, int& v) {
-    const auto at = s.find(key);
-    if (at != std::string::npos) v = std::atoi(s.c_str() + at + std::strlen(key));
+  auto num = [&](const char* key, int& v) {  // key at the start or after a comma ("order=" is not "naive_order=")
+    for (std::size_t at = s.find(key); at != std::string::npos; at = s.find(key, at + 1))
+      if (at == 0 || s[at - 1] == ',') {
+        v = std::atoi(s.c_str() + at + std::strlen(key));
+        return;
+      }
   };
   auto flag = [&](const char* key, bool& v) {  // key=0 / key=1, absent: v as it is
     int i = v ? 1 : 0;
@@ -424,6 +440,7 @@ Tuning readTuning() {
   flag("wfetch=", t.wfetch);
   num("order=", t.order);
   flag("naive_order=", t.naive_order);
+  num("wave_order=", t.wave_order);
   t.tail = tail;
   const std::size_t k = shapeIndex(threads, minb);
   const bool found = k < kNumShapes;
@@ -514,7 +531,7 @@ public:
     auto* cnt = wave_count_.as<unsigned>();  // [0]: rays parked for refinement, [1]: for the march
     const WaveArgs A{grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(), b.params,
                      poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(), b.n_rays, b.min_range, b.max_range,
-                     mm_, o};
+                     mm_, o, std::uint32_t(std::max(1, tuning_.wave_order))};
     auto blocks = [](std::uint64_t k) { return unsigned((k + kWaveThreads - 1) / kWaveThreads); };
     auto read = [&](int k) {
       unsigned v = 0;
@@ -553,7 +570,9 @@ public:
       return unsigned(std::min<std::uint64_t>(blocks(k), std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_)));
     };
     unsigned long long* next = tuning_.wfetch ? next_.as<unsigned long long>() : nullptr;
-    march_fresh<<<marchBlocks(march_fresh, n), kWaveThreads>>>(A, n, nullptr, to_refine, cnt, next);
+    // the fresh pass's slots: every ray, or with wave_order=G each pose's rays interleaved
+    const std::uint64_t fresh_slots = A.groups > 1 ? std::uint64_t(b.n_poses) * orderedSlots(b.n_rays, A.groups) : n;
+    march_fresh<<<marchBlocks(march_fresh, fresh_slots), kWaveThreads>>>(A, fresh_slots, nullptr, to_refine, cnt, next);
     check(cudaGetLastError(), "waveMarchKernel launch");
     mark("march");
     for (int round = 0;; ++round) {
