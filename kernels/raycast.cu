@@ -404,7 +404,10 @@ struct Tuning {
   int order = 32;
   bool naive_order = false;
   /// wave_order=G: the wavefront's first march pass takes each pose's rays interleaved in G groups
-  /// (1: in order, the default; measured in session 12, docs/benchmarks.md).
+  /// (1: in order, the default). Slower on the H100 (session 12, OS0-128 x 64, two repetitions):
+  /// hdl_map 542-547 M rays/s in order against 450-452 (G = 8), 399 (32) and 469-471 (128); the
+  /// sphere 2,105-2,106 against 1,577-1,831. Neighbouring rays march through the same nodes, and
+  /// a march-only pass has no refinement to diverge on.
   int wave_order = 1;
 };
 Tuning readTuning() {
