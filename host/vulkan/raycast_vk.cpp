@@ -39,6 +39,13 @@ static_assert(sizeof(RaycastPush) == 108, "push constant layout");
 
 constexpr int kMaxChunks = 4;
 
+/// A ray count from the environment variable `name`: 64..2^30, else (unset or out of range) dflt.
+std::size_t rayCountFromEnv(const char* name, std::size_t dflt) {
+  const char* e = std::getenv(name);
+  const unsigned long long v = e ? std::strtoull(e, nullptr, 10) : 0ull;
+  return v >= 64 && v <= (1ull << 30) ? std::size_t(v) : dflt;
+}
+
 class VulkanRaycast final : public RaycastDevice {
 public:
   VulkanRaycast(const void* grid, std::size_t gb, const void* igrid, std::size_t ib, std::size_t n_points)
@@ -266,11 +273,7 @@ private:
   std::uint32_t first_leaf_ = 0, first_lower_ = 0, lower_base_ = 0, dist_base_ = 0;
   bool use_masks_ = false;
   const bool stats_ = std::getenv("VDBLOC_VK_RAYCAST_STATS") != nullptr;
-  const std::size_t slice_ = [] {
-    const char* e = std::getenv("VDBLOC_VK_RAYCAST_SLICE");
-    const unsigned long long v = e ? std::strtoull(e, nullptr, 10) : 0ull;
-    return std::size_t(v >= 64 && v <= (1ull << 30) ? v : (1ull << 24));
-  }();
+  const std::size_t slice_ = rayCountFromEnv("VDBLOC_VK_RAYCAST_SLICE", std::size_t(1) << 24);
   /// The refined cast's rays interleaved in G groups per dispatch of m rays (0 or 1: in order).
   /// VDBLOC_VK_RAYCAST_ORDER=G sets G for every dispatch; by default G = kOrderGroups for dispatches
   /// up to kOrderMaxRays rays, else 1 (as the CUDA backend's fused kernel; docs/benchmarks.md,
@@ -297,11 +300,7 @@ private:
     return std::uint32_t(v == 32 || v == 128 || v == 256 || v == 512 ? v : 64);
   }();
   /// VDBLOC_VK_RAYCAST_UNPACK: rays per download-and-unpack piece (2^20 by default)
-  const std::size_t unpack_ = [] {
-    const char* e = std::getenv("VDBLOC_VK_RAYCAST_UNPACK");
-    const unsigned long long v = e ? std::strtoull(e, nullptr, 10) : 0ull;
-    return std::size_t(v >= 64 && v <= (1ull << 30) ? v : (1ull << 20));
-  }();
+  const std::size_t unpack_ = rayCountFromEnv("VDBLOC_VK_RAYCAST_UNPACK", std::size_t(1) << 20);
   std::vector<float> o0_, o1_, o2_;  ///< host copies of one piece of the outputs (reused across calls)
   double steps_sum_ = 0.0, steps_max_ = 0.0;
   std::size_t steps_argmax_ = 0;
