@@ -70,6 +70,14 @@ inline void expectResidentDirectionTableFollowsTheCalls(Backend backend) {
   }
 }
 
+/// Casts three poses unlike the order tests' own on scanner s, so that a ray a variant then fails to
+/// cast leaves their output in the reused device buffers, not a copy of the expected one (fresh
+/// buffers may hold an earlier variant's identical output).
+inline void castOtherPosesFirst(const VirtualScanner& s) {
+  (void)s.castBatch({poseFromXYZRPY(1.5, -2.0, 0.1, 0.1, 0, 2.5), poseFromXYZRPY(-1.0, 1.2, 0.6, 0, -0.1, -1.0),
+                     poseFromXYZRPY(0.3, 0.3, -0.2, 0, 0, 1.0)});
+}
+
 /// The brush-limit tests' cast: hdl_map at 10 cm, OS0-128 at a pose 1.9 m above the ground (grazing
 /// ground rays brush the shell), RaycastSettings::max_brushes = max_brushes, on `backend`.
 inline ScanResult brushLimitCast(Backend backend, int max_brushes) {

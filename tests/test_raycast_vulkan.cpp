@@ -195,10 +195,7 @@ TEST(RaycastVulkan, RayOrderAndSlicesChangeNothing) {
     ScanResult r;
     try {
       VirtualScanner vk(test::sphereTestMap(), s, Backend::Vulkan);
-      // other poses first, so that a ray the variant failed to cast would leave their output in
-      // the reused device buffers, not this cast's (fresh buffers may hold an earlier variant's)
-      (void)vk.castBatch({poseFromXYZRPY(1.5, -2.0, 0.1, 0.1, 0, 2.5), poseFromXYZRPY(-1.0, 1.2, 0.6, 0, -0.1, -1.0),
-                          poseFromXYZRPY(0.3, 0.3, -0.2, 0, 0, 1.0)});
+      test::castOtherPosesFirst(vk);
       r = vk.castBatch(poses);
     } catch (...) {
       restore();

@@ -169,10 +169,7 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
     for (const char* v : {"wave=0", "wave=0,threads=128,minblocks=0", "wave=0,order=32", "wave=0,order=7",
                           "wave=0,order=128,persist=1", "wave=1,wave_order=32", "wave=1,wave_order=7,wfetch=1"}) {
       auto other = scanner(v);
-      // other poses first, so that a ray the variant failed to cast would leave their output in the
-      // reused device buffers, not this cast's
-      (void)other->castBatch({poseFromXYZRPY(1.5, -2.0, 0.1, 0.1, 0, 2.5), poseFromXYZRPY(-1.0, 1.2, 0.6, 0, -0.1, -1.0),
-                              poseFromXYZRPY(0.3, 0.3, -0.2, 0, 0, 1.0)});
+      test::castOtherPosesFirst(*other);
       const ScanResult b = other->castBatch(poses);
       ASSERT_EQ(a.size(), b.size()) << v;
       std::size_t diff = 0, hits = 0;
