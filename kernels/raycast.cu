@@ -40,9 +40,22 @@ struct KernelOut {
   std::int32_t* map_point;
   std::uint8_t* flags;         // submap: per map point
   unsigned long long* hits;    // submap: hit counter
-  unsigned* ray_clk = nullptr;             // clock=1: SM cycles per ray (fused persistent kernel)
+  unsigned* ray_clk = nullptr;             // clock=1: SM cycles per ray (fused kernel)
   unsigned long long* lane_ns = nullptr;   // clock=1: per thread, globaltimer at its start and its end
+  unsigned* lane_sm = nullptr;             // clock=1: per thread, the SM it ran on
 };
+
+/// The SM the calling thread runs on, and the global nanosecond timer (clock=1 diagnostics).
+__device__ __forceinline__ unsigned smId() {
+  unsigned id;
+  asm volatile("mov.u32 %0, %%smid;" : "=r"(id));
+  return id;
+}
+__device__ __forceinline__ unsigned long long globalNs() {
+  unsigned long long t;
+  asm volatile("mov.u64 %0, %%globaltimer;" : "=l"(t));
+  return t;
+}
 
 /// Launch shapes of the cast kernel. Registers bound occupancy (the unbounded refined kernel takes
 /// ~160 registers: 3 blocks of 128 per SM); the masks (kern::MarchMasks, device copies) replace the
@@ -98,7 +111,7 @@ __device__ __forceinline__ std::uint64_t nextRay(unsigned long long* next, unsig
 /// (OS0-128, 32 groups: the same azimuth, every 4th beam) instead of 32 neighbours of one beam.
 /// The costliest rays (grazing the ground along one beam) then no longer fill whole warps. Slots
 /// run to groups * m; the last few map past n and cast nothing. groups <= 1: j itself.
-__device__ __forceinline__ std::uint64_t orderedRay(std::uint64_t j, std::uint64_t n, std::uint32_t groups) {
+__host__ __device__ __forceinline__ std::uint64_t orderedRay(std::uint64_t j, std::uint64_t n, std::uint32_t groups) {
   if (groups <= 1) return j;
   const std::uint64_t m = (n + groups - 1) / groups;
   const std::uint64_t g = j % groups, r = g * m + j / groups;
@@ -128,7 +141,10 @@ __device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nan
 }
 
 // One kernel per method (Mode: kern::kCastShell or kCastNaive), so that each gets its own registers.
-template <int Threads, int MinBlocks, int Mode, bool Persistent>
+// Timed (clock=1 without persist=1; one instance, the default shape): one ray per thread that also
+// records its ray's SM cycles and the thread's start, end and SM, so that the one-pose cast's
+// timeline shows what bounds it (the persistent kernel's clock changes how rays share warps).
+template <int Threads, int MinBlocks, int Mode, bool Persistent, bool Timed = false>
 __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
     castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid, kern::CastParams P,
                const kern::Rigid3f* poses, const float4* dirs, std::uint64_t n_rays, std::uint64_t n_total,
@@ -139,12 +155,25 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
   if (!Persistent) {
     const std::uint64_t j = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
     const std::uint64_t i = j < n_slots ? orderedRay(j, n_total, groups) : ~std::uint64_t(0);
+    unsigned long long t_start = 0;
+    long long c0 = 0;
+    if constexpr (Timed) {
+      t_start = globalNs();
+      c0 = clock64();
+    }
     if (i < n_total) hits = castOne<Mode>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
+    if constexpr (Timed) {
+      const long long c1 = clock64();
+      if (i < n_total) o.ray_clk[i] = unsigned(c1 - c0);
+      o.lane_ns[2 * j] = t_start;
+      o.lane_ns[2 * j + 1] = globalNs();
+      o.lane_sm[j] = smId();
+    }
     countHits(o, hits != 0);
     return;
   }
   unsigned long long t_start = 0;
-  if (o.lane_ns) asm volatile("mov.u64 %0, %%globaltimer;" : "=l"(t_start));
+  if (o.lane_ns) t_start = globalNs();
   while (true) {
     const std::uint64_t j = nextRay(next);
     if (j >= n_slots) break;
@@ -156,11 +185,10 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
   }
   if (o.hits && hits) atomicAdd(o.hits, hits);
   if (o.lane_ns) {
-    unsigned long long t_end = 0;
-    asm volatile("mov.u64 %0, %%globaltimer;" : "=l"(t_end));
     const std::uint64_t tid = std::uint64_t(blockIdx.x) * blockDim.x + threadIdx.x;
     o.lane_ns[2 * tid] = t_start;
-    o.lane_ns[2 * tid + 1] = t_end;
+    o.lane_ns[2 * tid + 1] = globalNs();
+    o.lane_sm[tid] = smId();
   }
 }
 
@@ -359,6 +387,8 @@ constexpr std::size_t shapeIndex(int threads, int min_blocks) {
   return kNumShapes;
 }
 static_assert(shapeIndex(256, 2) < kNumShapes && shapeIndex(128, 0) < kNumShapes, "the default launch shapes are in kShapes");
+/// The shape of the timed fused kernel (clock=1 without persist=1): the default one.
+constexpr std::size_t kTimedShape = shapeIndex(256, 2);
 
 /// Parses VDBLOC_CUDA_RAYCAST; unknown shapes fall back to the default with a warning.
 struct Tuning {
@@ -372,7 +402,7 @@ struct Tuning {
   /// threads=T,minblocks=B set both.
   std::size_t naive_shape = shapeIndex(128, 0);
   bool masks = true;
-  /// Persistent threads in the fused kernel (persist=1; clock=1 needs them) or one ray per thread
+  /// Persistent threads in the fused kernel (persist=1) or one ray per thread
   /// (the default since session 9). H100, one OS0-128 pose, two repetitions: hdl_map 125.7-126.4
   /// against 122.8-123.2 M rays/s, the sphere 1,031 against 952-953, submap kernel 0.908 against
   /// 0.925 ms (the fused kernel casts batches below kWaveMinRays; the wavefront takes the rest).
@@ -390,7 +420,9 @@ struct Tuning {
   /// against 533-537 / 1,999-2,005 M rays/s (and on the H200 in run 4, 447 against 417 on hdl_map).
   int march_blocks = 8;
   int brushes = -1;        ///< brushes=N: CastParams::max_brushes for experiments (-1: kMaxBrushes)
-  bool clock = false;      ///< clock=1 (with persist=1): the fused persistent kernel times every ray and thread (stderr summary)
+  /// clock=1: the fused kernel times every ray and thread (stderr summary, printClock): one ray per
+  /// thread in the default shape (the timed instance), or the persistent kernel with persist=1.
+  bool clock = false;
   bool dist = true;        ///< dist=0: the march without the cell distances (kern::MarchMasks::lower_dist)
   bool ileaf = true;       ///< ileaf=0: map points by the index grid's accessor (not MarchMasks::index_first_leaf)
   bool wfetch = false;     ///< wfetch=1: wavefront march passes with persistent threads (lanes fetch rays)
@@ -629,8 +661,14 @@ public:
     static const auto shell_p = castKernels<kern::kCastShell, true>(std::make_index_sequence<kNumShapes>());
     static const auto naive = castKernels<kern::kCastNaive, false>(std::make_index_sequence<kNumShapes>());
     const bool naive_mode = b.mode == kern::kCastNaive, persist = tuning_.persist && !naive_mode;
-    const std::size_t shape = naive_mode ? tuning_.naive_shape : tuning_.shape;
-    const CastKernelFn fn = (naive_mode ? naive : (persist ? shell_p : shell))[shape];
+    const bool clocked = tuning_.clock && !naive_mode;
+    std::size_t shape = naive_mode ? tuning_.naive_shape : tuning_.shape;
+    CastKernelFn fn = (naive_mode ? naive : (persist ? shell_p : shell))[shape];
+    if (clocked && !persist) {  // the timed instance has the default shape only
+      if (shape != kTimedShape) std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST clock=1: timing the default shape 256/2\n");
+      shape = kTimedShape;
+      fn = &castKernel<kShapes[kTimedShape].threads, kShapes[kTimedShape].min_blocks, kern::kCastShell, false, true>;
+    }
     const int threads = kShapes[shape].threads;
     const std::uint32_t groups =
         (naive_mode && !tuning_.naive_order) || tuning_.order <= 1 ? 1u : std::uint32_t(tuning_.order);
@@ -642,54 +680,102 @@ public:
       blocks = std::min<std::uint64_t>(blocks, std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_));
       check(cudaMemsetAsync(next_.ptr, 0, sizeof(unsigned long long)), "cudaMemset");
     }
-    const bool clocked = persist && tuning_.clock;
+    const std::size_t n_threads = std::size_t(blocks) * threads;
     if (clocked) {
       clk_.alloc(std::size_t(n) * sizeof(unsigned));
-      lane_.alloc(std::size_t(blocks) * threads * 2 * sizeof(unsigned long long));
+      lane_.alloc(n_threads * 2 * sizeof(unsigned long long));
+      lane_sm_.alloc(n_threads * sizeof(unsigned));
       check(cudaMemsetAsync(lane_.ptr, 0, lane_.count), "cudaMemset");
       o.ray_clk = clk_.as<unsigned>();
       o.lane_ns = lane_.as<unsigned long long>();
+      o.lane_sm = lane_sm_.as<unsigned>();
     }
     fn<<<unsigned(blocks), unsigned(threads)>>>(grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(),
                                                 b.params, poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(),
                                                 b.n_rays, n, b.min_range, b.max_range, mm_, o,
                                                 next_.as<unsigned long long>(), groups);
     check(cudaGetLastError(), "castKernel launch");
-    if (clocked) printClock(n, std::size_t(blocks) * threads);
+    if (clocked) printClock(n, b.n_rays, n_threads, persist ? 0u : groups, threads);
   }
 
-  /// clock=1: where the time of a fused cast goes, to stderr: the SM cycles of the rays (quantiles,
-  /// the costliest rays by flat index) and when the threads finished relative to the first start.
-  void printClock(std::uint64_t n, std::size_t n_threads) {
-    std::vector<unsigned> clk(n);
+  /// clock=1: where the time of a fused cast goes, to stderr. The SM cycles of the rays (quantiles,
+  /// the costliest rays by flat index), when the threads started and ended relative to the first
+  /// start, when each SM's last thread ended, how many threads were still running at fractions of
+  /// the span, and (one ray per thread: groups > 0) the costliest rays' threads: start, end, SM.
+  void printClock(std::uint64_t n, std::uint64_t n_rays, std::size_t n_threads, std::uint32_t groups, int threads) {
+    std::vector<unsigned> clk(n), sm(n_threads);
     std::vector<unsigned long long> lane(2 * n_threads);
     check(cudaMemcpy(clk.data(), clk_.ptr, clk.size() * sizeof(unsigned), cudaMemcpyDeviceToHost), "download clock");
     check(cudaMemcpy(lane.data(), lane_.ptr, lane.size() * sizeof(unsigned long long), cudaMemcpyDeviceToHost), "download clock");
+    check(cudaMemcpy(sm.data(), lane_sm_.ptr, sm.size() * sizeof(unsigned), cudaMemcpyDeviceToHost), "download clock");
     std::vector<std::uint32_t> order(n);
     for (std::uint64_t i = 0; i < n; ++i) order[i] = std::uint32_t(i);
     std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return clk[a] > clk[b]; });
     double sum = 0;
     for (unsigned c : clk) sum += c;
     auto q = [&](double f) { return clk[order[std::min<std::uint64_t>(n - 1, std::uint64_t(double(n) * (1.0 - f)))]]; };
+    unsigned long long t0 = ~0ull, t_last = 0;
+    for (std::size_t k = 0; k < n_threads; ++k)
+      if (lane[2 * k]) {
+        t0 = std::min(t0, lane[2 * k]);
+        t_last = std::max(t_last, lane[2 * k + 1]);
+      }
+    const double span = t_last > t0 ? double(t_last - t0) * 1e-3 : 0.0;  // us
+    std::vector<double> starts, ends;
+    unsigned n_sm = 0;
+    for (std::size_t k = 0; k < n_threads; ++k)
+      if (lane[2 * k]) {
+        starts.push_back(double(lane[2 * k] - t0) * 1e-3);
+        ends.push_back(double(lane[2 * k + 1] - t0) * 1e-3);
+        n_sm = std::max(n_sm, sm[k] + 1);
+      }
+    std::vector<double> sm_end(n_sm, 0.0);
+    for (std::size_t k = 0; k < n_threads; ++k)
+      if (lane[2 * k]) sm_end[sm[k]] = std::max(sm_end[sm[k]], double(lane[2 * k + 1] - t0) * 1e-3);
+    auto qs = [](std::vector<double> v, double f) {
+      if (v.empty()) return 0.0;
+      std::sort(v.begin(), v.end());
+      return v[std::min(v.size() - 1, std::size_t(double(v.size()) * f))];
+    };
+    std::string alive;
+    for (double f : {0.1, 0.25, 0.5, 0.75, 0.9, 0.99}) {
+      std::size_t a = 0;
+      for (std::size_t k = 0; k < starts.size(); ++k) a += starts[k] <= f * span && ends[k] > f * span ? 1 : 0;
+      alive += " " + std::to_string(int(f * 100)) + "%:" + std::to_string(a);
+    }
     std::string top;
-    for (std::size_t k = 0; k < std::min<std::size_t>(12, n); ++k)
-      top += " " + std::to_string(order[k]) + ":" + std::to_string(clk[order[k]]);
-    unsigned long long t0 = ~0ull;
-    std::vector<double> ends;
-    for (std::size_t k = 0; k < n_threads; ++k)
-      if (lane[2 * k]) t0 = std::min(t0, lane[2 * k]);
-    for (std::size_t k = 0; k < n_threads; ++k)
-      if (lane[2 * k]) ends.push_back(double(lane[2 * k + 1] - t0) * 1e-3);
-    std::sort(ends.begin(), ends.end());
-    auto e = [&](double f) { return ends.empty() ? 0.0 : ends[std::min(ends.size() - 1, std::size_t(double(ends.size()) * f))]; };
+    std::vector<std::int64_t> thread_of;
+    if (groups > 0) {  // one ray per thread: slot j casts orderedRay(j)
+      thread_of.assign(n, -1);
+      for (std::size_t j = 0; j < n_threads; ++j) {
+        const std::uint64_t i = j < orderedSlots(n, groups) ? orderedRay(j, n, groups) : ~std::uint64_t(0);
+        if (i < n) thread_of[i] = std::int64_t(j);
+      }
+    }
+    for (std::size_t k = 0; k < std::min<std::size_t>(12, n); ++k) {
+      const std::uint32_t i = order[k];
+      char b[128];
+      std::snprintf(b, sizeof b, " %llu/%llu:%u", (unsigned long long)(i / n_rays), (unsigned long long)(i % n_rays), clk[i]);
+      top += b;
+      if (!thread_of.empty() && thread_of[i] >= 0) {
+        const std::size_t j = std::size_t(thread_of[i]);
+        std::snprintf(b, sizeof b, "[%.1f-%.1f us sm %u blk %zu]", double(lane[2 * j] - t0) * 1e-3,
+                      double(lane[2 * j + 1] - t0) * 1e-3, sm[j], j / std::size_t(threads));
+        top += b;
+      }
+    }
     int khz = 0, dev = 0;
     cudaGetDevice(&dev);
     cudaDeviceGetAttribute(&khz, cudaDevAttrClockRate, dev);
     std::fprintf(stderr,
-                 "vdbloc cuda clock: %llu rays, %zu threads, SM clock %d MHz; ray cycles mean %.0f p50 %u p90 %u p99 %u "
-                 "p99.9 %u max %u; costliest (ray:cycles)%s; thread end us p10 %.1f p50 %.1f p90 %.1f p99 %.1f max %.1f\n",
-                 (unsigned long long)n, ends.size(), khz / 1000, sum / double(n), q(0.5), q(0.9), q(0.99), q(0.999),
-                 clk[order[0]], top.c_str(), e(0.1), e(0.5), e(0.9), e(0.99), ends.empty() ? 0.0 : ends.back());
+                 "vdbloc cuda clock: %llu rays, %zu threads, %u SMs, SM clock %d MHz, span %.1f us; ray cycles mean %.0f "
+                 "p50 %u p90 %u p99 %u p99.9 %u max %u; thread start us p50 %.1f p90 %.1f p99 %.1f max %.1f; "
+                 "thread end us p10 %.1f p50 %.1f p90 %.1f p99 %.1f max %.1f; SM last end us min %.1f p10 %.1f "
+                 "p50 %.1f p90 %.1f max %.1f; threads running at%s; costliest (pose/ray:cycles[thread])%s\n",
+                 (unsigned long long)n, ends.size(), n_sm, khz / 1000, span, sum / double(n), q(0.5), q(0.9), q(0.99),
+                 q(0.999), clk[order[0]], qs(starts, 0.5), qs(starts, 0.9), qs(starts, 0.99), qs(starts, 1.0),
+                 qs(ends, 0.1), qs(ends, 0.5), qs(ends, 0.9), qs(ends, 0.99), qs(ends, 1.0), qs(sm_end, 0.0),
+                 qs(sm_end, 0.1), qs(sm_end, 0.5), qs(sm_end, 0.9), qs(sm_end, 1.0), alive.c_str(), top.c_str());
   }
 
   void cast(const RayBatch& b, const RayOutputs& out) override {
@@ -778,7 +864,7 @@ private:
   DevBuf leaf_neg_, lower_neg_, lower_dist_, next_;
   int sms_ = 1;
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
-  DevBuf queue_[2], wave_count_, clk_, lane_;
+  DevBuf queue_[2], wave_count_, clk_, lane_, lane_sm_;
   ResidentDirections dirs_resident_;
   PinBuf counts_host_;
   cudaEvent_t ev0_ = nullptr, ev1_ = nullptr;

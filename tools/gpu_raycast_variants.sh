@@ -6,11 +6,15 @@
 # kernel's time goes (the persistent fused kernel: per-ray cycles, thread end times).
 # Usage there:
 #   bash tools/gpu_raycast_variants.sh [-n REPS] [-o OLD_LIB_DIR] [-r ROWS_REGEX] [-c "CLOCK_VARIANT ..."]
-#                                      [-v "VK_VARIANT ..."] CUDA_VARIANT...
+#                                      [-p "PROFILE_VARIANT ..."] [-v "VK_VARIANT ..."] CUDA_VARIANT...
 # CUDA_VARIANT: a VDBLOC_CUDA_RAYCAST value, or "old" (the libvdbloc.so.0 in OLD_LIB_DIR, default
 # tuning). VK_VARIANT: KEY=V[,KEY=V] for VDBLOC_VK_RAYCAST_KEY (ORDER, SLICE, DIST), "-" for none,
-# or "old". CLOCK_VARIANT: a VDBLOC_CUDA_RAYCAST value with persist=1,clock=1, run once for the
-# one-pose hdl_map rows with the per-ray clock. e.g.
+# or "old". CLOCK_VARIANT: a VDBLOC_CUDA_RAYCAST value with clock=1, run once for the one-pose
+# hdl_map rows with the per-ray clock and thread timeline (printClock in kernels/raycast.cu).
+# PROFILE_VARIANT: a VDBLOC_CUDA_RAYCAST value ("-": the default) under which Nsight Compute (where
+# installed) profiles one fused cast of the hdl_map submap: occupancy, scheduler and warp state
+# statistics, the SMs' active cycles (min / avg / max: how evenly the SMs are loaded) and the
+# source lines that stall most (SourceCounters; with -lineinfo builds they name CUDA lines). e.g.
 #   bash tools/gpu_raycast_variants.sh -o liboldd -v "old - ORDER=32 SLICE=1048576" old order=1 order=32
 # Everything also lands in $OUT/all.txt.
 source "$(dirname "$0")/gpu_env.sh"
@@ -18,9 +22,11 @@ ROWS='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/(refined|naive)|BM_Subma
 VK=""
 OLD=""
 CLOCK=""
+PROFILE=""
 REPS="1 2"
-while getopts "c:n:o:r:v:" o; do
+while getopts "c:n:o:p:r:v:" o; do
   case $o in
+    p) PROFILE=$OPTARG ;;
     n) REPS=$(seq 1 "$OPTARG") ;;
     c) CLOCK=$OPTARG ;;
     o) OLD=$(cd "$OPTARG" && pwd):$PWD/gpu/lib ;;
@@ -48,8 +54,19 @@ for v in $CLOCK; do
   for f in 'BM_Raycast/hdl/os0-128/poses:1/cuda/refined' 'BM_Submap/hdl/os0-128/raycast/cuda'; do
     echo "== clock $f ($v)"
     VDBLOC_CUDA_RAYCAST=$v timeout 20 "$BIN/vdbloc_bench" --benchmark_filter="$f" --benchmark_min_time=0.01 2>&1 |
-      grep -E 'clock|^BM_' | tail -2 | cut -c1-900
+      grep -E 'clock|^BM_' | tail -2 | cut -c1-4000
   done
+done
+NCU=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu /usr/local/cuda/bin/ncu 2>/dev/null | head -1)
+for v in $PROFILE; do
+  [ -z "$NCU" ] && { echo "no ncu on this machine"; break; }
+  [ "$v" = - ] && v=""
+  echo "== ncu BM_Submap/hdl/os0-128/raycast/cuda castKernel (${v:-default})"
+  VDBLOC_CUDA_RAYCAST=$v timeout 120 "$NCU" --kernel-name regex:castKernel --launch-skip 3 --launch-count 1 \
+    --section LaunchStats --section Occupancy --section SchedulerStats --section WarpStateStats --section SourceCounters \
+    --metrics sm__cycles_active.min,sm__cycles_active.avg,sm__cycles_active.max,smsp__thread_inst_executed_per_inst_executed.ratio,gpu__time_duration.sum \
+    "$BIN/vdbloc_bench" --benchmark_filter='BM_Submap/hdl/os0-128/raycast/cuda$' --benchmark_min_time=0.01 2>&1 |
+    grep -vE '^(BM_|\s*$)' | cut -c1-300 | head -150
 done
 VR=${VK_ROWS:-'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined|BM_Submap/hdl/os0-128/raycast/vulkan'}
 for rep in $REPS; do
