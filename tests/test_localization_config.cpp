@@ -36,6 +36,7 @@ TEST(LocalizationConfig, YamlRoundTrip) {
   c.submap = SubmapMode::Radius;
   c.submap_radius_m = 25.0;
   c.max_jump_m = 0.7;
+  c.raycast_max_brushes = 3;
   c.registration.method = RegistrationMethod::Ndt;
   c.registration.ndt_resolution_m = 1.5;
   const auto dir = test::scratchDir("loc_cfg");
@@ -44,6 +45,7 @@ TEST(LocalizationConfig, YamlRoundTrip) {
   EXPECT_EQ(r.submap, SubmapMode::Radius);
   EXPECT_DOUBLE_EQ(r.submap_radius_m, 25.0);
   EXPECT_DOUBLE_EQ(r.max_jump_m, 0.7);
+  EXPECT_EQ(r.raycast_max_brushes, 3);
   EXPECT_EQ(r.registration.method, RegistrationMethod::Ndt);
   EXPECT_DOUBLE_EQ(r.registration.ndt_resolution_m, 1.5);
 }

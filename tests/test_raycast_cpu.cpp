@@ -3,6 +3,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <iterator>
 #include <random>
 
 #include "raycast/raycast_backends.hpp"
@@ -321,6 +323,31 @@ TEST(RaycastCpu, SubmapOnTheRealMap) {
   EXPECT_TRUE(std::includes(crop.indices.begin(), crop.indices.end(), sub.indices.begin(), sub.indices.end()));
   const Submap small = radiusCropSubmap(m, T, 5.f);
   for (auto k : small.indices) ASSERT_LE((m.points().point(k) - T.translation().cast<float>()).norm(), 5.f);
+}
+
+// RaycastSettings::refine = false holds for the submap too: the nearest map points of each ray's
+// first shell voxel, the same points the voxel-level cast gives per ray. It differs from the
+// refined submap (grazing rays end at their first brush instead of the surface they reach; near
+// the ground most of them within the minimum range, so they are misses).
+TEST(RaycastCpu, VoxelLevelSubmapIsTheVoxelLevelCastsMapPoints) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  const LevelSetMap& m = test::hdlTestMap();
+  RaycastSettings voxel;
+  voxel.refine = false;
+  VirtualScanner vr(m, SensorModel::preset("vlp16"), Backend::Cpu), vv(m, SensorModel::preset("vlp16"), Backend::Cpu, voxel);
+  const Pose3 T = poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4);
+  const Submap sv = vv.extractSubmap(T), sr = vr.extractSubmap(T);
+  const ScanResult r = vv.cast(T);
+  std::vector<std::uint32_t> expect;
+  for (std::size_t i = 0; i < r.size(); ++i)
+    if (r.hit[i] && r.map_point[i] >= 0) expect.push_back(std::uint32_t(r.map_point[i]));
+  std::sort(expect.begin(), expect.end());
+  expect.erase(std::unique(expect.begin(), expect.end()), expect.end());
+  ASSERT_GT(expect.size(), 100u);
+  EXPECT_EQ(sv.hits, r.hitCount());
+  EXPECT_EQ(sv.indices, expect);
+  EXPECT_NE(sv.indices, sr.indices);
+  EXPECT_LT(sv.hits, sr.hits);
 }
 
 // The CPU march reads bit masks (kern::MarchMasks) instead of leaf headers and voxel values; the

@@ -90,6 +90,17 @@ TEST(RaycastVulkan, RealMapParityAndSubmap) {
   std::set_intersection(sa.indices.begin(), sa.indices.end(), sb.indices.begin(), sb.indices.end(), std::back_inserter(common));
   EXPECT_GE(double(common.size()), 0.995 * double(sa.indices.size()));
   EXPECT_EQ(sb.backend, Backend::Vulkan);
+  // the voxel-level submap (RaycastSettings::refine = false): the same on both, and not the refined one
+  RaycastSettings voxel;
+  voxel.refine = false;
+  VirtualScanner cpu_v(m, s, Backend::Cpu, voxel), vk_v(m, s, Backend::Vulkan, voxel);
+  const Submap va = cpu_v.extractSubmap(poses[0]), vb = vk_v.extractSubmap(poses[0]);
+  ASSERT_GT(va.indices.size(), 100u);
+  EXPECT_NE(va.indices, sa.indices);
+  common.clear();
+  std::set_intersection(va.indices.begin(), va.indices.end(), vb.indices.begin(), vb.indices.end(), std::back_inserter(common));
+  EXPECT_GE(double(common.size()), 0.995 * double(va.indices.size()));
+  EXPECT_EQ(va.hits, vb.hits);
 }
 
 TEST(RaycastVulkan, GridSplitOverSeveralBuffersGivesIdenticalResults) {

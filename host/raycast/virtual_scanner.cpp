@@ -375,7 +375,6 @@ Submap VirtualScanner::extractSubmap(const Pose3& T) const {
     std::vector<std::int32_t> mp(impl_->dirs.size(), -1);
     std::vector<std::uint8_t> hit(impl_->dirs.size(), 0);
     std::vector<float> range(impl_->dirs.size(), 0.f);
-    b.params.refine = 1;
     detail::RayOutputs o;
     o.hit = hit.data();
     o.range = range.data();

@@ -69,6 +69,18 @@ TEST(RaycastCuda, ParityWithCpuOnSphereAndRealMap) {
                             std::back_inserter(common));
       EXPECT_GE(double(common.size()), 0.995 * double(sa.indices.size()));
       EXPECT_NEAR(double(sa.hits), double(sb.hits), kMaxFlagMismatchFraction * double(sa.rays));
+      // the voxel-level submap (RaycastSettings::refine = false): the same on both, not the refined one
+      RaycastSettings voxel;
+      voxel.refine = false;
+      VirtualScanner cpu_v(*m, SensorModel::preset(sensor), Backend::Cpu, voxel),
+          gpu_v(*m, SensorModel::preset(sensor), Backend::Cuda, voxel);
+      const Submap va = cpu_v.extractSubmap(poses[1]), vb = gpu_v.extractSubmap(poses[1]);
+      EXPECT_NE(va.indices, sa.indices);
+      common.clear();
+      std::set_intersection(va.indices.begin(), va.indices.end(), vb.indices.begin(), vb.indices.end(),
+                            std::back_inserter(common));
+      EXPECT_GE(double(common.size()), 0.995 * double(va.indices.size()));
+      EXPECT_NEAR(double(va.hits), double(vb.hits), kMaxFlagMismatchFraction * double(va.rays));
     }
   }
 }

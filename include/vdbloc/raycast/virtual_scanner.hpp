@@ -23,8 +23,13 @@ namespace vdbloc {
 
 /// What the raycaster computes and returns.
 struct RaycastSettings {
-  bool refine = true;          ///< sub-voxel zero crossing + shell correction (false: voxel-level hit, the
-                               ///< naive NanoVDB ZeroCrossing-equivalent result, for comparison)
+  /// Sub-voxel zero crossing + shell correction. false: voxel-level hits, the naive NanoVDB
+  /// ZeroCrossing-equivalent result: every ray ends at the first shell voxel it enters (grazing
+  /// rays are not resolved). It holds for the submap too, on every backend: a voxel-level submap is
+  /// the nearest map points of those voxels. Near the ground most rays then end at a brush of the
+  /// shell within the minimum range (hdl_map, OS0-128 at the bench's poses: 253 submap points
+  /// against 6,985 refined), so it is a baseline, not a cheaper submap.
+  bool refine = true;
   bool want_points = true;     ///< fill point_sensor / point_map
   bool want_normals = true;    ///< fill normal_map
   bool want_map_points = true; ///< fill map_point (nearest map point index per hit)
