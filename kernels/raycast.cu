@@ -424,6 +424,12 @@ struct Tuning {
   /// thread in the default shape (the timed instance), or the persistent kernel with persist=1.
   bool clock = false;
   bool dist = true;        ///< dist=0: the march without the cell distances (kern::MarchMasks::lower_dist)
+  /// The march with the voxel distances in leaves (kern::MarchMasks::leaf_dist; vdist=0: without,
+  /// as before session 13). On since session 13: H200, OS0-128, two repetitions each, kernel M rays/s
+  /// with against without: hdl_map one pose 195.8 against 185.7-186.1, 64 poses 593.7-594.4 against
+  /// 529.6-533.9; the sphere 1,323-1,324 against 1,137-1,141, 64 poses 2,473-2,474 against 2,030;
+  /// the hdl_map submap 0.820 against 0.856-0.858 ms kernel. Same results (RayOrderChangesNothing).
+  bool vdist = true;
   bool ileaf = true;       ///< ileaf=0: map points by the index grid's accessor (not MarchMasks::index_first_leaf)
   bool wfetch = false;     ///< wfetch=1: wavefront march passes with persistent threads (lanes fetch rays)
   /// order=G: the fused refined kernel casts the rays interleaved in G groups (orderedRay; 0 or 1:
@@ -471,6 +477,7 @@ Tuning readTuning() {
   num("brushes=", t.brushes);
   flag("clock=", t.clock);
   flag("dist=", t.dist);
+  flag("vdist=", t.vdist);
   flag("ileaf=", t.ileaf);
   flag("wfetch=", t.wfetch);
   num("order=", t.order);
@@ -503,7 +510,7 @@ public:
     if (tuning_.masks) {
       // the march masks (host/raycast/virtual_scanner.cpp), with node pointers rebased to the device grid
       MarchMaskStore ms;
-      buildMarchMasks(grid, ms, tuning_.ileaf ? igrid : nullptr, tuning_.dist);
+      buildMarchMasks(grid, ms, tuning_.ileaf ? igrid : nullptr, tuning_.dist, tuning_.vdist);
       if (ms.masks.leaf_neg) {
         leaf_neg_.alloc(ms.leaf_neg.size() * 8);
         lower_neg_.alloc(ms.lower_neg.size() * 8);
@@ -518,6 +525,11 @@ public:
           check(cudaMemcpy(lower_dist_.ptr, ms.lower_dist.data(), ms.lower_dist.size(), cudaMemcpyHostToDevice),
                 "upload masks");
           mm_.lower_dist = lower_dist_.as<const std::uint8_t>();
+        }
+        if (ms.masks.leaf_dist) {  // built only with vdist=1
+          leaf_dist_.alloc(ms.leaf_dist.size());
+          check(cudaMemcpy(leaf_dist_.ptr, ms.leaf_dist.data(), ms.leaf_dist.size(), cudaMemcpyHostToDevice), "upload masks");
+          mm_.leaf_dist = leaf_dist_.as<const std::uint8_t>();
         }
         mm_.first_leaf = db + (static_cast<const char*>(ms.masks.first_leaf) - hb);
         mm_.first_lower = db + (static_cast<const char*>(ms.masks.first_lower) - hb);
@@ -861,7 +873,7 @@ private:
   Tuning tuning_ = readTuning();
   std::size_t n_points_;
   kern::MarchMasks mm_;
-  DevBuf leaf_neg_, lower_neg_, lower_dist_, next_;
+  DevBuf leaf_neg_, lower_neg_, lower_dist_, leaf_dist_, next_;
   int sms_ = 1;
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
   DevBuf queue_[2], wave_count_, clk_, lane_, lane_sm_;

@@ -17,7 +17,8 @@ layout(std430, set = 0, binding = 8) writeonly buffer Out2 { vec4 out2[]; };  //
 // March masks (kern::MarchMasks as 32-bit words, read when pc.use_masks != 0): 16 words per leaf
 // (bit n of word 16 l + n / 32: value n of leaf l < 0), then from word pc.lower_base 128 words per
 // lower node (bit n: child leaf n exists with minimum < 0), then from word pc.dist_base (where not
-// 0) 1024 words per lower node: byte n (little-endian in its word) = kern::MarchMasks::lower_dist.
+// 0) 1024 words per lower node: byte n (little-endian in its word) = kern::MarchMasks::lower_dist,
+// and from word pc.vdist_base (where not 0) 128 words per leaf: byte n = kern::MarchMasks::leaf_dist.
 // Node l = (byte offset - first node offset) / node size, the position in the grid's contiguous
 // leaf / lower array.
 layout(std430, set = 0, binding = 9) readonly buffer Masks { uint masks[]; };
@@ -44,6 +45,7 @@ layout(push_constant) uniform PC {
   uint order;        // > 1: the slice's rays interleaved in this many groups (invocationRay)
   uint dist_base;    // word index of the cell distances in masks[] (1024 words per lower node); 0: none
   int max_brushes;   // CastParams::max_brushes (RaycastSettings; kern::kMaxBrushes = 8 by default)
+  uint vdist_base;   // word index of the voxel distances in masks[] (128 words per leaf); 0: none
 } pc;
 
 #define PNANOVDB_GLSL

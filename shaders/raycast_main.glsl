@@ -428,6 +428,7 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
   pnanovdb_leaf_handle_t leaf;
   leaf.address.byte_offset = 0u;
   uint lm = 0u;   // masks: first word of the leaf's value mask
+  uint lv = 0u;   // voxel distances: first word of the leaf's 512 distance bytes (0: none)
   vec3 tm = vec3(0.0);  // M_VOXEL: exit times of voxel c per axis
   ivec3 l = ivec3(0);   // M_CELL: the lower node (16^3 cells) per axis
   int D = 1;            // M_CELL: Chebyshev distance of C from the nearest cell that may hold the shell
@@ -443,6 +444,7 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
           voxel_known = true;
         }
         if (use_masks) lm = leafMaskWord(leaf);
+        lv = (use_masks && pc.vdist_base != 0u) ? pc.vdist_base + 8u * lm : 0u;  // lm = 16 words per leaf
         tm = crossAt(o, inv, c + sp);
         mode = M_VOXEL;
       } else {
@@ -464,7 +466,9 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
     }
     if (mode == M_VOXEL) {
       const uint off = leafOffset(c);
-      const bool neg = use_masks ? maskBit(lm, off) : leafValue(leaf, off) < 0.0;
+      // Dv: the Chebyshev distance of c from the leaf's nearest negative voxel (MarchMasks::leaf_dist)
+      const int Dv = lv != 0u ? int((masks[lv + (off >> 2u)] >> (8u * (off & 3u))) & 255u) : 1;
+      const bool neg = lv != 0u ? Dv == 0 : (use_masks ? maskBit(lm, off) : leafValue(leaf, off) < 0.0);
       if (neg) {
         if (armed && t >= t_skip) {  // a candidate: resolveCandidate, then on from the next voxel
           float tw;
@@ -482,13 +486,22 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
       } else {
         armed = true;
       }
-      // step to the next voxel (HDDA's tie order); leaving the leaf steps the cell DDA too
-      const int a = argMin3(tm);
+      int a;
+      if (Dv >= 2) {
+        // the cube of voxels within Dv - 1 (clipped to the leaf) holds no negative voxel: out of it in one step
+        const ivec3 b0 = c & ivec3(~7);
+        if (!leaveBox(o, d, inv, s, max(c - (Dv - 1), b0), min(c + (Dv - 1), b0 + 7), t1, t, a, c)) return false;
+        tm = crossAt(o, inv, c + sp);
+      } else {
+        // step to the next voxel (HDDA's tie order); leaving the leaf steps the cell DDA too
+        a = argMin3(tm);
+        const bvec3 sel1 = equal(ivec3(a), ivec3(0, 1, 2));
+        t = comp3(tm, a);
+        c += ivec3(sel1) * s;
+        tm = mix(tm, crossAt(o, inv, c + sp), sel1);
+        if (!(t <= t1)) return false;
+      }
       const bvec3 sel = equal(ivec3(a), ivec3(0, 1, 2));
-      t = comp3(tm, a);
-      c += ivec3(sel) * s;
-      tm = mix(tm, crossAt(o, inv, c + sp), sel);
-      if (!(t <= t1)) return false;
       const ivec3 Cn = c >> 3;
       if (Cn != C) {
         C = Cn;

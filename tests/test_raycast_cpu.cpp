@@ -355,10 +355,15 @@ TEST(RaycastCpu, VoxelLevelSubmapIsTheVoxelLevelCastsMapPoints) {
 namespace {
 void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const Pose3& T) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
-  detail::MarchMaskStore store;
+  detail::MarchMaskStore store, vstore;
   detail::buildMarchMasks(m.gridData(), store, m.indexGridData());
+  // with the voxel distances in leaves (the CUDA and Vulkan default): the march jumps over empty
+  // cubes of voxels inside leaves that may hold the shell, with the same results
+  detail::buildMarchMasks(m.gridData(), vstore, m.indexGridData(), true, true);
   ASSERT_NE(store.masks.leaf_neg, nullptr);
   ASSERT_NE(store.masks.lower_dist, nullptr);
+  ASSERT_EQ(store.masks.leaf_dist, nullptr);
+  ASSERT_NE(vstore.masks.leaf_dist, nullptr);
   // the index grid is built over the float grid's voxels: the map points come through its leaves
   ASSERT_NE(store.masks.index_first_leaf, nullptr);
   const kern::CastParams p = detail::castParamsOf(m);
@@ -368,13 +373,18 @@ void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const
   std::size_t hits = 0, with_point = 0;
   for (const Eigen::Vector3f& d : s.directions()) {
     const float dir[3] = {d.x(), d.y(), d.z()};
-    kern::RayOut a, b;
+    kern::RayOut a, b, v;
     kern::castSensorRay(*grid, acc, &iacc, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, a, nullptr);
     kern::castSensorRay(*grid, acc, &iacc, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, b, &store.masks);
+    kern::castSensorRay(*grid, acc, &iacc, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, v, &vstore.masks);
     ASSERT_EQ(a.hit, b.hit);
     ASSERT_EQ(a.range, b.range);
     for (int k = 0; k < 3; ++k) ASSERT_EQ(a.n_map[k], b.n_map[k]);
     ASSERT_EQ(a.map_point, b.map_point);
+    ASSERT_EQ(a.hit, v.hit);
+    ASSERT_EQ(a.range, v.range);
+    for (int k = 0; k < 3; ++k) ASSERT_EQ(a.n_map[k], v.n_map[k]);
+    ASSERT_EQ(a.map_point, v.map_point);
     hits += std::size_t(a.hit);
     with_point += std::size_t(a.hit && a.map_point >= 0);
   }

@@ -146,24 +146,32 @@ TEST(RaycastVulkan, GridSplitOverSeveralBuffersGivesIdenticalResults) {
 TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
   VDBLOC_REQUIRE_VULKAN();
   const SensorModel s = test::smallLidar();
+  // the default masks (with the cell and voxel distances) against no masks and against the masks
+  // without the voxel distances
+  auto castWith = [&](const LevelSetMap& m, const std::vector<Pose3>& poses, const char* env) {
+    ::setenv(env, "0", 1);
+    ScanResult r;
+    try {
+      VirtualScanner vs(m, s, Backend::Vulkan);
+      r = vs.castBatch(poses);
+    } catch (...) {
+      ::unsetenv(env);
+      throw;
+    }
+    ::unsetenv(env);
+    return r;
+  };
   auto check = [&](const LevelSetMap& m, const std::vector<Pose3>& poses, const char* what) {
     VirtualScanner with(m, s, Backend::Vulkan);
     const ScanResult a = with.castBatch(poses);
-    ::setenv("VDBLOC_VK_RAYCAST_MASKS", "0", 1);
-    ScanResult b;
-    try {
-      VirtualScanner without(m, s, Backend::Vulkan);
-      b = without.castBatch(poses);
-    } catch (...) {
-      ::unsetenv("VDBLOC_VK_RAYCAST_MASKS");
-      throw;
+    for (const char* env : {"VDBLOC_VK_RAYCAST_MASKS", "VDBLOC_VK_RAYCAST_VDIST"}) {
+      const ScanResult b = castWith(m, poses, env);
+      ASSERT_GT(a.hitCount(), a.size() / 20) << what;
+      EXPECT_EQ(a.hit, b.hit) << what << " " << env;
+      EXPECT_EQ(a.range_m, b.range_m) << what << " " << env;
+      EXPECT_EQ(a.map_point, b.map_point) << what << " " << env;
+      EXPECT_EQ(a.normal_map, b.normal_map) << what << " " << env;
     }
-    ::unsetenv("VDBLOC_VK_RAYCAST_MASKS");
-    ASSERT_GT(a.hitCount(), a.size() / 20) << what;
-    EXPECT_EQ(a.hit, b.hit) << what;
-    EXPECT_EQ(a.range_m, b.range_m) << what;
-    EXPECT_EQ(a.map_point, b.map_point) << what;
-    EXPECT_EQ(a.normal_map, b.normal_map) << what;
   };
   check(test::sphereTestMap(), {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)}, "sphere");
   if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))

@@ -45,13 +45,15 @@ struct RayBatch {
 struct MarchMaskStore {
   std::vector<std::uint64_t> leaf_neg, lower_neg;
   std::vector<std::uint8_t> lower_dist;  ///< kern::MarchMasks::lower_dist (4096 per lower node)
+  std::vector<std::uint8_t> leaf_dist;   ///< kern::MarchMasks::leaf_dist (512 per leaf)
   kern::MarchMasks masks;
 };
 /// index_grid (optional, an Int32Grid): sets masks.index_first_leaf when its leaves are the float
 /// grid's (same count and origins in the same order). distances = false leaves lower_dist empty and
 /// masks.lower_dist null (a march that does not use them: the GLSL twin, CUDA with dist=0).
+/// voxel_distances = true also builds masks.leaf_dist (512 bytes per leaf).
 void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid = nullptr,
-                     bool distances = true);
+                     bool distances = true, bool voxel_distances = false);
 
 /// The direction table a device holds: a host copy and the owner's key (RayBatch::dirs_key).
 struct ResidentDirections {

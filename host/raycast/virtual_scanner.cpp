@@ -4,6 +4,7 @@
 #include <tbb/parallel_for.h>
 
 #include <atomic>
+#include <cstdlib>
 #include <chrono>
 #include <cmath>
 
@@ -35,13 +36,15 @@ constexpr std::size_t kMaxRaysPerCall = std::size_t(1) << 31;
 }  // namespace
 
 namespace detail {
-void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid, bool distances) {
+void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid, bool distances,
+                     bool voxel_distances) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(float_grid);
   const auto& tree = grid->tree();
   const std::size_t n_leaf = tree.nodeCount(0), n_lower = tree.nodeCount(1);
   out.leaf_neg.assign(8 * n_leaf, 0);
   out.lower_neg.assign(64 * n_lower, 0);
   out.lower_dist.assign(distances ? 4096 * n_lower : 0, 255);
+  out.leaf_dist.assign(voxel_distances ? 512 * n_leaf : 0, 255);
   out.masks = kern::MarchMasks();
   if (n_leaf == 0 || n_lower == 0) return;
   const auto* leaf0 = tree.getFirstLeaf();
@@ -51,6 +54,34 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
       std::uint64_t* w = &out.leaf_neg[8 * l];
       for (std::uint32_t n = 0; n < 512; ++n)
         if (leaf0[l].getValue(n) < 0.0f) w[n >> 6] |= std::uint64_t(1) << (n & 63);
+      if (!voxel_distances) continue;
+      // Chebyshev distance (in voxels, within the leaf) to the nearest negative voxel, by repeated
+      // 3x3x3 dilation: rows of 8 voxels along z (voxel n = x << 6 | y << 3 | z; row x * 8 + y)
+      std::uint8_t cur[64], grown[64], tmp[64], seen[64] = {};
+      bool any = false;
+      for (int r = 0; r < 64; ++r) {
+        cur[r] = std::uint8_t(w[r >> 3] >> ((r & 7) * 8));
+        any = any || cur[r] != 0;
+      }
+      if (!any) continue;
+      std::uint8_t* dist = &out.leaf_dist[512 * l];
+      for (int k = 0; k < 8; ++k) {
+        bool full = true;
+        for (int r = 0; r < 64; ++r) {
+          for (std::uint32_t b = std::uint32_t(cur[r] & ~seen[r]); b != 0; b &= b - 1)
+            dist[(r << 3) | __builtin_ctz(b)] = std::uint8_t(k);
+          seen[r] = cur[r];
+          full = full && cur[r] == 0xFFu;
+        }
+        if (full) break;
+        for (int r = 0; r < 64; ++r) tmp[r] = std::uint8_t(cur[r] | (cur[r] << 1) | (cur[r] >> 1));
+        for (int x = 0; x < 8; ++x)
+          for (int y = 0; y < 8; ++y)
+            grown[x * 8 + y] = std::uint8_t(tmp[x * 8 + y] | (y > 0 ? tmp[x * 8 + y - 1] : 0) | (y < 7 ? tmp[x * 8 + y + 1] : 0));
+        for (int x = 0; x < 8; ++x)
+          for (int y = 0; y < 8; ++y)
+            cur[x * 8 + y] = std::uint8_t(grown[x * 8 + y] | (x > 0 ? grown[(x - 1) * 8 + y] : 0) | (x < 7 ? grown[(x + 1) * 8 + y] : 0));
+      }
     }
   });
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_lower, 4), [&](const tbb::blocked_range<std::size_t>& r) {
@@ -97,6 +128,7 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
   out.masks.leaf_neg = out.leaf_neg.data();
   out.masks.lower_neg = out.lower_neg.data();
   out.masks.lower_dist = out.lower_dist.empty() ? nullptr : out.lower_dist.data();
+  out.masks.leaf_dist = out.leaf_dist.empty() ? nullptr : out.leaf_dist.data();
   out.masks.first_leaf = leaf0;
   out.masks.first_lower = lower0;
   if (index_grid) {  // the index grid's leaves at the float grid's positions: same count, same origins
@@ -278,7 +310,13 @@ VirtualScanner::VirtualScanner(LevelSetMap map, SensorModel sensor, Backend back
   impl_->dirs_key = next_dirs_key.fetch_add(1);
   impl_->backend = resolveBackend(backend);
   const LevelSetMap& m = impl_->map;
-  if (impl_->backend == Backend::Cpu && !m.empty()) detail::buildMarchMasks(m.gridData(), impl_->masks, m.indexGridData());
+  if (impl_->backend == Backend::Cpu && !m.empty()) {
+    // the voxel distances in leaves (kern::MarchMasks::leaf_dist) only with VDBLOC_RAYCAST_VOXEL_DIST=1:
+    // on the 2-core CPU they gain nothing (hdl_map 5 cm, OS0-128 x 4 poses: 133.2 against 133.6 ms;
+    // 2.5x fewer voxel steps, but 8x the mask bytes per leaf) while CUDA and Vulkan use them
+    const char* e = std::getenv("VDBLOC_RAYCAST_VOXEL_DIST");
+    detail::buildMarchMasks(m.gridData(), impl_->masks, m.indexGridData(), true, e && std::atoi(e) != 0);
+  }
   if (impl_->backend == Backend::Cuda && !m.empty()) {
 #if VDBLOC_WITH_CUDA
     try {

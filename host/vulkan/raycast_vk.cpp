@@ -34,8 +34,9 @@ struct RaycastPush {  // matches the push-constant block of shaders/raycast.comp
   std::uint32_t first_leaf, first_lower, lower_base, use_masks;
   std::uint32_t order, dist_base;
   std::int32_t max_brushes;
+  std::uint32_t vdist_base;
 };
-static_assert(sizeof(RaycastPush) == 108, "push constant layout");
+static_assert(sizeof(RaycastPush) == 112, "push constant layout");
 
 constexpr int kMaxChunks = 4;
 
@@ -86,25 +87,34 @@ public:
     masks_ = ctx_.createBuffer(16);
     const char* e = std::getenv("VDBLOC_VK_RAYCAST_MASKS");
     if (e && std::string(e) == "0") return;
+    // the voxel distances in leaves (VDBLOC_VK_RAYCAST_VDIST=0: without them, as before session 13)
+    const char* ve = std::getenv("VDBLOC_VK_RAYCAST_VDIST");
+    const bool vdist = !(ve && std::string(ve) == "0");
     MarchMaskStore ms;
-    buildMarchMasks(grid, ms, nullptr, true);
+    buildMarchMasks(grid, ms, nullptr, true, vdist);
     if (!ms.masks.leaf_neg) return;
     const std::size_t lw = ms.leaf_neg.size() * 8, nw = ms.lower_neg.size() * 8;
-    // the cell distances (VDBLOC_VK_RAYCAST_DIST=0: without them, as before session 10) where the
-    // binding holds them too
+    // the cell distances (VDBLOC_VK_RAYCAST_DIST=0: without them, as before session 10), then the
+    // voxel distances, where the binding holds them too (the voxel distances go first)
     const char* de = std::getenv("VDBLOC_VK_RAYCAST_DIST");
-    const std::size_t dw = (de && std::string(de) == "0") ? 0 : ms.lower_dist.size();
-    std::size_t bytes = lw + nw + dw;
-    if (bytes > range || bytes / 4 >= (std::size_t(1) << 32)) {
-      if (lw + nw > range) return;
-      bytes = lw + nw;
-    }
-    masks_ = ctx_.createBuffer(bytes);
+    std::size_t dw = (de && std::string(de) == "0") ? 0 : ms.lower_dist.size();
+    std::size_t vw = ms.leaf_dist.size();
+    auto fits = [&](std::size_t bytes) { return bytes <= range && bytes / 4 < (std::size_t(1) << 32); };
+    if (lw + nw > range) return;
+    if (!fits(lw + nw + dw + vw)) dw = 0;
+    if (!fits(lw + nw + dw + vw)) vw = 0;
+    if (!fits(lw + nw + dw + vw)) dw = ms.lower_dist.size();
+    if (!fits(lw + nw + dw + vw)) dw = 0;
+    masks_ = ctx_.createBuffer(lw + nw + dw + vw);
     masks_.upload(ms.leaf_neg.data(), lw);
     masks_.upload(ms.lower_neg.data(), nw, lw);
-    if (bytes > lw + nw) {
+    if (dw > 0) {
       masks_.upload(ms.lower_dist.data(), dw, lw + nw);
       dist_base_ = std::uint32_t((lw + nw) / 4);
+    }
+    if (vw > 0) {
+      masks_.upload(ms.leaf_dist.data(), vw, lw + nw + dw);
+      vdist_base_ = std::uint32_t((lw + nw + dw) / 4);
     }
     const char* base = static_cast<const char*>(grid);
     first_leaf_ = std::uint32_t(static_cast<const char*>(ms.masks.first_leaf) - base);
@@ -162,6 +172,7 @@ public:
       pc.lower_base = lower_base_;
       pc.use_masks = use_masks_ ? 1u : 0u;
       pc.dist_base = use_masks_ ? dist_base_ : 0u;
+      pc.vdist_base = use_masks_ ? vdist_base_ : 0u;
       // the refined cast's rays interleaved in groups (shaders/raycast_common.glsl, invocationRay);
       // the naive baseline casts them in order, as plain code would
       pc.order = b.mode == kern::kCastNaive ? 1u : orderFor(m);
@@ -270,7 +281,7 @@ private:
   std::size_t n_points_;
   VkBuf chunks_[kMaxChunks];
   VkBuf poses_, dirs_, out0_, out1_, out2_, masks_;
-  std::uint32_t first_leaf_ = 0, first_lower_ = 0, lower_base_ = 0, dist_base_ = 0;
+  std::uint32_t first_leaf_ = 0, first_lower_ = 0, lower_base_ = 0, dist_base_ = 0, vdist_base_ = 0;
   bool use_masks_ = false;
   const bool stats_ = std::getenv("VDBLOC_VK_RAYCAST_STATS") != nullptr;
   const std::size_t slice_ = rayCountFromEnv("VDBLOC_VK_RAYCAST_SLICE", std::size_t(1) << 24);

@@ -158,7 +158,9 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
 // kernel and writes its own slot, so the results are equal bit for bit, including a group count
 // that does not divide the rays (the last slots map past the end) and the submap. The launch shape
 // (threads=128,minblocks=0 against the default 256 / 2) changes nothing either, nor the order of the
-// wavefront's first march pass (wave_order=G, also with persistent march threads).
+// wavefront's first march pass (wave_order=G, also with persistent march threads), nor the march
+// without the voxel distances in leaves (vdist=0, fused and wavefront: the jumps over empty cubes of
+// voxels visit no other candidate).
 TEST(RaycastCuda, RayOrderChangesNothing) {
   if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
   std::vector<const LevelSetMap*> maps = {&test::sphereTestMap()};
@@ -179,7 +181,8 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
     const Submap sa = ref->extractSubmap(poses[1]);
     // "wave=0": the default order and shape
     for (const char* v : {"wave=0", "wave=0,threads=128,minblocks=0", "wave=0,order=32", "wave=0,order=7",
-                          "wave=0,order=128,persist=1", "wave=1,wave_order=32", "wave=1,wave_order=7,wfetch=1"}) {
+                          "wave=0,order=128,persist=1", "wave=1,wave_order=32", "wave=1,wave_order=7,wfetch=1",
+                          "wave=0,vdist=0", "wave=1,vdist=0"}) {
       auto other = scanner(v);
       test::castOtherPosesFirst(*other);
       const ScanResult b = other->castBatch(poses);

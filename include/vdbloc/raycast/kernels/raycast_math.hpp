@@ -361,6 +361,12 @@ struct MarchMasks {
   /// from child slot n to the nearest slot of the same node whose lower_neg bit is set (0: set;
   /// 255: none in the node). The march jumps over the empty cube this guarantees.
   const uint8_t* lower_dist = nullptr;
+  /// Optional, with leaf_neg: 512 bytes per leaf, byte n = Chebyshev distance in voxels from voxel n
+  /// to the nearest voxel of the same leaf with phi < 0 (0: negative itself; 255: none in the
+  /// leaf). Inside a leaf that may hold the shell the march then jumps over the empty cube of
+  /// voxels this guarantees (a grazing ray above a floor leaf, most of whose voxels are empty)
+  /// instead of stepping voxel by voxel.
+  const uint8_t* leaf_dist = nullptr;
   /// Optional: the index grid's first leaf when its tree has the float grid's topology (the same
   /// leaves in the same order, checked when the masks are built). The map point of a hit voxel is
   /// then read from the index leaf at the float leaf's position (found through the accessor that
@@ -552,6 +558,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
   // of voxel c along each axis
   const typename MarchCursor<AccT>::LeafT* leaf = nullptr;
   const uint64_t* lm = nullptr;
+  const uint8_t* lv = nullptr;  // the leaf's voxel distances (MarchMasks::leaf_dist), null without them
   int wx = -1;
   uint64_t word = 0;
   float tm0 = 0.0f, tm1 = 0.0f, tm2 = 0.0f;
@@ -591,6 +598,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
           voxel_known = true;
         }
         lm = mm ? mm->leaf_neg + 8 * nodeIndex(leaf, mm->first_leaf) : nullptr;
+        lv = (mm && mm->leaf_dist) ? mm->leaf_dist + 512 * nodeIndex(leaf, mm->first_leaf) : nullptr;
         wx = -1;
         tm0 = crossAt(o, inv, 0, c[0] + (s[0] > 0 ? 1 : 0));
         tm1 = crossAt(o, inv, 1, c[1] + (s[1] > 0 ? 1 : 0));
@@ -626,12 +634,16 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
     if (mode == kVoxel) {
       int x = c[0], y = c[1], z = c[2];  // c again when the block is left
       do {
+        int Dv = 1;  // Chebyshev distance of voxel (x, y, z) from the leaf's nearest negative voxel (>= 1: it is not one)
         if (skip_first) {
           skip_first = false;
         } else {
           const uint32_t off = (uint32_t(x & 7) << 6) | (uint32_t(y & 7) << 3) | uint32_t(z & 7);
           bool neg;
-          if (lm) {
+          if (lv) {
+            Dv = lv[off];
+            neg = Dv == 0;
+          } else if (lm) {
             if ((x & 7) != wx) {
               wx = x & 7;
               word = lm[wx];
@@ -653,25 +665,45 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& /*acc: cur reads it*/, co
             armed = true;
           }
         }
-        // step to the next voxel (HDDA's tie order); leaving the leaf steps the cell DDA too
         int a;
-        if (tm0 < tm1 && tm0 < tm2) {
-          a = 0;
-          t = tm0;
-          x += s[0];
+        if (Dv >= 2) {
+          // the cube of voxels within Dv - 1 (clipped to the leaf) holds no negative voxel: go to
+          // where the ray leaves it, as the cell DDA does over empty cells
+          const int vc[3] = {x, y, z};
+          int lo_v[3], hi_v[3], e[3];
+          VDBLOC_UNROLL
+          for (int k = 0; k < 3; ++k) {
+            const int b0 = vc[k] & ~7;
+            lo_v[k] = vc[k] - (Dv - 1) < b0 ? b0 : vc[k] - (Dv - 1);
+            hi_v[k] = vc[k] + (Dv - 1) > b0 + 7 ? b0 + 7 : vc[k] + (Dv - 1);
+          }
+          if (!leaveBox(o, d, inv, s, lo_v, hi_v, t1, t, a, e)) return false;
+          x = e[0];
+          y = e[1];
+          z = e[2];
           tm0 = crossAt(o, inv, 0, x + (s[0] > 0 ? 1 : 0));
-        } else if (tm1 < tm2) {
-          a = 1;
-          t = tm1;
-          y += s[1];
           tm1 = crossAt(o, inv, 1, y + (s[1] > 0 ? 1 : 0));
-        } else {
-          a = 2;
-          t = tm2;
-          z += s[2];
           tm2 = crossAt(o, inv, 2, z + (s[2] > 0 ? 1 : 0));
+        } else {
+          // step to the next voxel (HDDA's tie order); leaving the leaf steps the cell DDA too
+          if (tm0 < tm1 && tm0 < tm2) {
+            a = 0;
+            t = tm0;
+            x += s[0];
+            tm0 = crossAt(o, inv, 0, x + (s[0] > 0 ? 1 : 0));
+          } else if (tm1 < tm2) {
+            a = 1;
+            t = tm1;
+            y += s[1];
+            tm1 = crossAt(o, inv, 1, y + (s[1] > 0 ? 1 : 0));
+          } else {
+            a = 2;
+            t = tm2;
+            z += s[2];
+            tm2 = crossAt(o, inv, 2, z + (s[2] > 0 ? 1 : 0));
+          }
+          if (!(t <= t1)) return false;
         }
-        if (!(t <= t1)) return false;
         const int q = a == 0 ? x : (a == 1 ? y : z);
         withAxis(a, [&](auto A) {
           if ((q >> 3) != C[A]) {
