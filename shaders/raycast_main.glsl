@@ -26,6 +26,19 @@ struct Corners {
   vec4 lo, hi;
 };
 void loadCorners(ivec3 ijk, out Corners vals) {
+  // fast path, as the C++ loadCorners: a cell inside one leaf is one descent and 8 independent
+  // reads (the loop below waits for each corner's read before the next one's)
+  if ((ijk.x & 7) != 7 && (ijk.y & 7) != 7 && (ijk.z & 7) != 7) {
+    uint level0 = 0u;
+    pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk, level0);
+    if (level0 == 0u) {
+      const pnanovdb_leaf_handle_t lf = acc.leaf;
+      const uint n = leafOffset(ijk);
+      vals.lo = vec4(leafValue(lf, n), leafValue(lf, n + 64u), leafValue(lf, n + 8u), leafValue(lf, n + 72u));
+      vals.hi = vec4(leafValue(lf, n + 1u), leafValue(lf, n + 65u), leafValue(lf, n + 9u), leafValue(lf, n + 73u));
+      return;
+    }
+  }
   vals.lo = vec4(0.0);
   vals.hi = vec4(0.0);
   bool have = false;

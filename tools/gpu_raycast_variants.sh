@@ -65,7 +65,7 @@ for v in $PROFILE; do
   VDBLOC_CUDA_RAYCAST=$v timeout 120 "$NCU" --kernel-name regex:castKernel --launch-skip 3 --launch-count 1 \
     --section LaunchStats --section Occupancy --section SchedulerStats --section WarpStateStats --section SourceCounters \
     --metrics sm__cycles_active.min,sm__cycles_active.avg,sm__cycles_active.max,smsp__thread_inst_executed_per_inst_executed.ratio,gpu__time_duration.sum \
-    "$BIN/vdbloc_bench" --benchmark_filter='BM_Submap/hdl/os0-128/raycast/cuda$' --benchmark_min_time=0.01 2>&1 |
+    "$BIN/vdbloc_bench" --benchmark_filter='BM_Submap/hdl/os0-128/raycast/cuda/real_time' --benchmark_min_time=0.01 2>&1 |
     grep -vE '^(BM_|\s*$)' | cut -c1-300 | head -150
 done
 VR=${VK_ROWS:-'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined|BM_Submap/hdl/os0-128/raycast/vulkan'}
