@@ -25,10 +25,18 @@ uint g_steps = 0u;
 struct Corners {
   vec4 lo, hi;
 };
+// Corner dq of cell ijk when the cell straddles two leaves across axis e (a unit vector): from leaf
+// b where dq steps across, else from leaf a.
+float cornerValue(pnanovdb_leaf_handle_t a, pnanovdb_leaf_handle_t b, ivec3 ijk, ivec3 e, ivec3 dq) {
+  const pnanovdb_leaf_handle_t lf = dot(e, dq) != 0 ? b : a;
+  return leafValue(lf, leafOffset(ijk + dq));
+}
 void loadCorners(ivec3 ijk, out Corners vals) {
   // fast path, as the C++ loadCorners: a cell inside one leaf is one descent and 8 independent
   // reads (the loop below waits for each corner's read before the next one's)
-  if ((ijk.x & 7) != 7 && (ijk.y & 7) != 7 && (ijk.z & 7) != 7) {
+  const bvec3 st = equal(ijk & ivec3(7), ivec3(7));  // the cell straddles the leaves along these axes
+  const int n_st = int(st.x) + int(st.y) + int(st.z);
+  if (n_st == 0) {
     uint level0 = 0u;
     pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk, level0);
     if (level0 == 0u) {
@@ -36,6 +44,21 @@ void loadCorners(ivec3 ijk, out Corners vals) {
       const uint n = leafOffset(ijk);
       vals.lo = vec4(leafValue(lf, n), leafValue(lf, n + 64u), leafValue(lf, n + 8u), leafValue(lf, n + 72u));
       vals.hi = vec4(leafValue(lf, n + 1u), leafValue(lf, n + 65u), leafValue(lf, n + 9u), leafValue(lf, n + 73u));
+      return;
+    }
+  } else if (n_st == 1) {
+    // two leaves (a and b, across the one straddled axis e): two descents, then 8 independent reads
+    const ivec3 e = ivec3(st);
+    uint la = 0u, lb = 0u;
+    pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk, la);
+    const pnanovdb_leaf_handle_t a = acc.leaf;
+    pnanovdb_readaccessor_get_value_address_and_level(GT, buf, acc, ijk + e, lb);
+    const pnanovdb_leaf_handle_t b = acc.leaf;
+    if (la == 0u && lb == 0u) {
+      vals.lo = vec4(cornerValue(a, b, ijk, e, ivec3(0, 0, 0)), cornerValue(a, b, ijk, e, ivec3(1, 0, 0)),
+                     cornerValue(a, b, ijk, e, ivec3(0, 1, 0)), cornerValue(a, b, ijk, e, ivec3(1, 1, 0)));
+      vals.hi = vec4(cornerValue(a, b, ijk, e, ivec3(0, 0, 1)), cornerValue(a, b, ijk, e, ivec3(1, 0, 1)),
+                     cornerValue(a, b, ijk, e, ivec3(0, 1, 1)), cornerValue(a, b, ijk, e, ivec3(1, 1, 1)));
       return;
     }
   }
