@@ -25,6 +25,9 @@ uint g_steps = 0u;
 struct Corners {
   vec4 lo, hi;
 };
+// Specialization constant 1: the two-leaf corner reads below (the host turns them off for large
+// dispatches, where the extra code costs more than the overlapped reads gain).
+layout(constant_id = 1) const bool kStraddle = true;
 // Corner dq of cell ijk when the cell straddles two leaves across axis e (a unit vector): from leaf
 // b where dq steps across, else from leaf a.
 float cornerValue(pnanovdb_leaf_handle_t a, pnanovdb_leaf_handle_t b, ivec3 ijk, ivec3 e, ivec3 dq) {
@@ -46,7 +49,7 @@ void loadCorners(ivec3 ijk, out Corners vals) {
       vals.hi = vec4(leafValue(lf, n + 1u), leafValue(lf, n + 65u), leafValue(lf, n + 9u), leafValue(lf, n + 73u));
       return;
     }
-  } else if (n_st == 1) {
+  } else if (kStraddle && n_st == 1) {
     // two leaves (a and b, across the one straddled axis e): two descents, then 8 independent reads
     const ivec3 e = ivec3(st);
     uint la = 0u, lb = 0u;

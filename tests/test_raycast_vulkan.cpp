@@ -181,33 +181,34 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
 // Which invocation casts which ray (VDBLOC_VK_RAYCAST_ORDER=G interleaves each dispatch's rays in G
 // groups; unset: 32 groups for dispatches up to 2^22 rays), how many rays one dispatch takes
 // (VDBLOC_VK_RAYCAST_SLICE), in how many pieces the outputs come back (VDBLOC_VK_RAYCAST_UNPACK)
-// and the workgroup width (VDBLOC_VK_RAYCAST_WG, the shader's specialization constant) change
-// nothing: the same shader code per ray, each ray writing its own slot. 7 does not divide the rays
+// the workgroup width (VDBLOC_VK_RAYCAST_WG, the shader's specialization constant 0) and the
+// two-leaf corner reads (VDBLOC_VK_RAYCAST_STRADDLE, specialization constant 1) change nothing: the same shader code per ray, each ray writing its own slot. 7 does not divide the rays
 // (the last invocations map past the end and cast nothing); slices of 1000 rays split the poses
 // mid-scan, pieces of 777 rays split the dispatches.
 TEST(RaycastVulkan, RayOrderAndSlicesChangeNothing) {
   VDBLOC_REQUIRE_VULKAN();
   const SensorModel s = test::smallLidar();
   const std::vector<Pose3> poses = {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)};
-  const char* names[4] = {"VDBLOC_VK_RAYCAST_ORDER", "VDBLOC_VK_RAYCAST_SLICE", "VDBLOC_VK_RAYCAST_UNPACK",
-                          "VDBLOC_VK_RAYCAST_WG"};
-  std::string saved[4];
-  bool had[4];
-  for (int k = 0; k < 4; ++k) {
+  const char* names[5] = {"VDBLOC_VK_RAYCAST_ORDER", "VDBLOC_VK_RAYCAST_SLICE", "VDBLOC_VK_RAYCAST_UNPACK",
+                          "VDBLOC_VK_RAYCAST_WG", "VDBLOC_VK_RAYCAST_STRADDLE"};
+  std::string saved[5];
+  bool had[5];
+  for (int k = 0; k < 5; ++k) {
     const char* v = std::getenv(names[k]);
     had[k] = v != nullptr;
     saved[k] = v ? v : "";
   }
   auto restore = [&] {
-    for (int k = 0; k < 4; ++k) {
+    for (int k = 0; k < 5; ++k) {
       if (had[k]) ::setenv(names[k], saved[k].c_str(), 1);
       else ::unsetenv(names[k]);
     }
   };
   // values: nullptr = unset (the default)
-  auto castWith = [&](const char* order, const char* slice, const char* unpack, const char* wg = nullptr) {
-    const char* values[4] = {order, slice, unpack, wg};
-    for (int k = 0; k < 4; ++k) {
+  auto castWith = [&](const char* order, const char* slice, const char* unpack, const char* wg = nullptr,
+                      const char* straddle = nullptr) {
+    const char* values[5] = {order, slice, unpack, wg, straddle};
+    for (int k = 0; k < 5; ++k) {
       if (values[k]) ::setenv(names[k], values[k], 1);
       else ::unsetenv(names[k]);
     }
@@ -227,18 +228,19 @@ TEST(RaycastVulkan, RayOrderAndSlicesChangeNothing) {
   ASSERT_GT(a.hitCount(), a.size() / 20);
   ASSERT_GT(a.size(), 2000u);
   struct Variant {
-    const char *order, *slice, *unpack, *wg;
+    const char *order, *slice, *unpack, *wg, *straddle;
   };
-  const Variant variants[] = {{nullptr, nullptr, nullptr, nullptr}, {"32", "16777216", nullptr, nullptr},
-                              {"7", "16777216", nullptr, nullptr}, {"1", "1000", nullptr, nullptr},
-                              {"7", "1000", nullptr, nullptr},     {"1", "16777216", "777", nullptr},
-                              {nullptr, "1000", "777", nullptr},   {nullptr, nullptr, nullptr, "256"},
-                              {"7", "1000", nullptr, "32"}};
+  const Variant variants[] = {{nullptr, nullptr, nullptr, nullptr, nullptr}, {"32", "16777216", nullptr, nullptr, nullptr},
+                              {"7", "16777216", nullptr, nullptr, nullptr}, {"1", "1000", nullptr, nullptr, nullptr},
+                              {"7", "1000", nullptr, nullptr, nullptr},     {"1", "16777216", "777", nullptr, nullptr},
+                              {nullptr, "1000", "777", nullptr, nullptr},   {nullptr, nullptr, nullptr, "256", nullptr},
+                              {"7", "1000", nullptr, "32", nullptr},        {nullptr, nullptr, nullptr, nullptr, "0"},
+                              {"7", "1000", nullptr, "128", "1"}};
   auto str = [](const char* v) { return std::string(v ? v : "default"); };
   for (const Variant& v : variants) {
-    const ScanResult b = castWith(v.order, v.slice, v.unpack, v.wg);
+    const ScanResult b = castWith(v.order, v.slice, v.unpack, v.wg, v.straddle);
     const std::string what = "order " + str(v.order) + ", slice " + str(v.slice) + ", unpack " + str(v.unpack) +
-                             ", workgroup " + str(v.wg);
+                             ", workgroup " + str(v.wg) + ", straddle " + str(v.straddle);
     EXPECT_EQ(a.hit, b.hit) << what;
     EXPECT_EQ(a.range_m, b.range_m) << what;
     EXPECT_EQ(a.map_point, b.map_point) << what;

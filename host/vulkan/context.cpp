@@ -350,12 +350,13 @@ void Context::copyBuffer(VkBuffer src, VkBuffer dst, std::size_t bytes, std::siz
 }
 
 Kernel& Context::kernel(const std::string& name, std::uint32_t num_buffers, std::uint32_t push_bytes,
-                        std::uint32_t local_size_x) {
+                        std::uint32_t local_size_x, const std::vector<std::uint32_t>& spec) {
   std::lock_guard<std::recursive_mutex> lock(mutex_);
   if (local_size_x > max_local_x_)
     throw InvalidInput("vulkan: workgroup width " + std::to_string(local_size_x) + " for '" + name + "' exceeds " +
                        device_name_ + "'s limit of " + std::to_string(max_local_x_));
-  const std::string key = local_size_x ? name + "@" + std::to_string(local_size_x) : name;
+  std::string key = local_size_x ? name + "@" + std::to_string(local_size_x) : name;
+  for (std::size_t i = 0; i < spec.size(); ++i) key += "#" + std::to_string(i + 1) + "=" + std::to_string(spec[i]);
   auto it = kernels_.find(key);
   if (it != kernels_.end()) {
     if (it->second->num_buffers != num_buffers || it->second->push_bytes != push_bytes)
@@ -397,9 +398,17 @@ Kernel& Context::kernel(const std::string& name, std::uint32_t num_buffers, std:
   cpi.stage.stage = VK_SHADER_STAGE_COMPUTE_BIT;
   cpi.stage.module = k->module;
   cpi.stage.pName = "main";
-  const VkSpecializationMapEntry spec_entry{0u, 0u, sizeof(std::uint32_t)};
-  VkSpecializationInfo spec{1u, &spec_entry, sizeof(std::uint32_t), &local_size_x};
-  if (local_size_x) cpi.stage.pSpecializationInfo = &spec;
+  // specialization constants: 0 = the workgroup width (when given), 1.. = spec
+  std::vector<std::uint32_t> spec_data(1 + spec.size(), local_size_x);
+  std::vector<VkSpecializationMapEntry> spec_entries;
+  if (local_size_x) spec_entries.push_back({0u, 0u, sizeof(std::uint32_t)});
+  for (std::size_t i = 0; i < spec.size(); ++i) {
+    spec_data[i + 1] = spec[i];
+    spec_entries.push_back({std::uint32_t(i + 1), std::uint32_t(4 * (i + 1)), sizeof(std::uint32_t)});
+  }
+  VkSpecializationInfo spec_info{std::uint32_t(spec_entries.size()), spec_entries.data(), spec_data.size() * 4,
+                                 spec_data.data()};
+  if (!spec_entries.empty()) cpi.stage.pSpecializationInfo = &spec_info;
   cpi.layout = k->layout;
   check(vkCreateComputePipelines(device_, VK_NULL_HANDLE, 1, &cpi, nullptr, &k->pipeline), "vkCreateComputePipelines");
   Kernel& ref = *k;

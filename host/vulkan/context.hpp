@@ -95,9 +95,10 @@ public:
   Buffer createBuffer(std::size_t bytes);
   /// Pipeline for the embedded shader `name` (file shaders/<name>.comp), cached. local_size_x > 0
   /// sets the workgroup width of a shader that declares it as specialization constant 0
-  /// (`layout(local_size_x = N, local_size_x_id = 0) in;`); 0 keeps the shader's N.
+  /// (`layout(local_size_x = N, local_size_x_id = 0) in;`); 0 keeps the shader's N. spec[i] is the
+  /// value of the shader's specialization constant i + 1 (32-bit: uint, int or bool).
   Kernel& kernel(const std::string& name, std::uint32_t num_buffers, std::uint32_t push_bytes,
-                 std::uint32_t local_size_x = 0);
+                 std::uint32_t local_size_x = 0, const std::vector<std::uint32_t>& spec = {});
   /// Records the dispatches into one command buffer with compute->compute barriers between them,
   /// submits, and waits. Thread-safe (serialised). Returns the device time of the sequence from
   /// timestamps written before the first and after the last dispatch [ms], or -1 where the queue

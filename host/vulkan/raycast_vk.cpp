@@ -182,7 +182,9 @@ public:
       // grids in one binding: the variant without the per-read buffer selection (same results)
       const std::string name = std::string(b.mode == kern::kCastNaive ? "raycast_naive" : "raycast") + (num_chunks_ == 1 ? "_one" : "");
       const std::uint32_t wg = b.mode == kern::kCastNaive ? 64u : wg_;  // the naive baseline: the shader's 64
-      d.kernel = &ctx_.kernel(name, 10, sizeof(RaycastPush), wg == 64u ? 0u : wg);
+      const std::vector<std::uint32_t> spec =
+          b.mode == kern::kCastNaive ? std::vector<std::uint32_t>{} : std::vector<std::uint32_t>{straddleFor(m) ? 1u : 0u};
+      d.kernel = &ctx_.kernel(name, 10, sizeof(RaycastPush), wg == 64u ? 0u : wg, spec);
       d.buffers = {&chunks_[0], &chunks_[1], &chunks_[2], &chunks_[3], &dirs_, &poses_, &out0_, &out1_, &out2_, &masks_};
       d.setPush(pc);
       const std::uint32_t groups = std::uint32_t((slots + wg - 1) / wg);
@@ -302,6 +304,17 @@ private:
     if (!e) return -1L;
     const long v = std::strtol(e, nullptr, 10);
     return v > 1 && v < 65536 ? v : 1L;
+  }();
+  /// The refined shader's two-leaf corner reads (specialization constant 1, kStraddle in
+  /// shaders/raycast_main.glsl) for dispatches of m rays: on up to kOrderMaxRays rays, off above
+  /// (VDBLOC_VK_RAYCAST_STRADDLE=0 / 1 sets it for every dispatch). H200, OS0-128, kernel M rays/s,
+  /// with against without (session 13, same call): one pose hdl_map 157.0 against 151.5, the sphere
+  /// 634-636 against 597, the hdl_map submap kernel 0.97-1.00 against 1.15-1.20 ms; 64 poses (one
+  /// 2^24-ray dispatch) hdl_map 459 against 474-477, the sphere 877-878 against 1,072.
+  bool straddleFor(std::size_t m) const { return straddle_env_ >= 0 ? straddle_env_ != 0 : m <= kOrderMaxRays; }
+  const int straddle_env_ = [] {
+    const char* e = std::getenv("VDBLOC_VK_RAYCAST_STRADDLE");
+    return e ? (std::atoi(e) != 0 ? 1 : 0) : -1;
   }();
   /// VDBLOC_VK_RAYCAST_WG: the refined shader's workgroup width (32, 64, 128, 256 or 512; 64 by
   /// default), set through the shader's specialization constant 0
