@@ -179,7 +179,7 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
 }
 
 // Which invocation casts which ray (VDBLOC_VK_RAYCAST_ORDER=G interleaves each dispatch's rays in G
-// groups; unset: 32 groups for dispatches up to 2^22 rays), how many rays one dispatch takes
+// groups; unset: 8 groups for dispatches up to 2^22 rays), how many rays one dispatch takes
 // (VDBLOC_VK_RAYCAST_SLICE), in how many pieces the outputs come back (VDBLOC_VK_RAYCAST_UNPACK)
 // the workgroup width (VDBLOC_VK_RAYCAST_WG, the shader's specialization constant 0) and the
 // two-leaf corner reads (VDBLOC_VK_RAYCAST_STRADDLE, specialization constant 1) change nothing: the same shader code per ray, each ray writing its own slot. 7 does not divide the rays

@@ -289,15 +289,18 @@ private:
   const std::size_t slice_ = rayCountFromEnv("VDBLOC_VK_RAYCAST_SLICE", std::size_t(1) << 24);
   /// The refined cast's rays interleaved in G groups per dispatch of m rays (0 or 1: in order).
   /// VDBLOC_VK_RAYCAST_ORDER=G sets G for every dispatch; by default G = kOrderGroups for dispatches
-  /// up to kOrderMaxRays rays, else 1 (as the CUDA backend's fused kernel; docs/benchmarks.md,
-  /// session 12). H100, OS0-128, kernel M rays/s, in order against 32 groups: hdl_map one pose 73.8
-  /// against 103.4, the sphere 412 against 380, the one-pose hdl_map submap kernel 1.82 against
-  /// 1.70 ms; 64 poses in one 2^24-ray dispatch 332 against 182 (hdl_map).
+  /// up to kOrderMaxRays rays, else 1 (docs/benchmarks.md, sessions 12 and 13). H100, OS0-128,
+  /// kernel M rays/s, session 13 (two repetitions, same call), G = 8 against 32 / 16 / 4 / 1:
+  /// hdl_map one pose 171.2-171.4 against 156.6-156.9 / 168.0-168.4 / 146.1-146.5 / 112.4, the
+  /// sphere 682-683 against 636 / 628 / 642 / 724-725, the one-pose hdl_map submap kernel 0.90
+  /// against 0.97-0.99 / 0.92 / 0.91 / 1.01 ms (8 is best on all three but the sphere in order;
+  /// the CUDA fused kernel keeps 32, its best on hdl_map). Session 12: 64 poses in one 2^24-ray
+  /// dispatch 332 in order against 182 with 32 groups (hdl_map).
   std::uint32_t orderFor(std::size_t m) const {
     if (order_env_ >= 0) return std::uint32_t(order_env_);
     return m <= kOrderMaxRays ? kOrderGroups : 1u;
   }
-  static constexpr std::uint32_t kOrderGroups = 32;
+  static constexpr std::uint32_t kOrderGroups = 8;
   static constexpr std::size_t kOrderMaxRays = std::size_t(1) << 22;
   const long order_env_ = [] {
     const char* e = std::getenv("VDBLOC_VK_RAYCAST_ORDER");
