@@ -11,8 +11,9 @@ layout(std430, set = 0, binding = 2) readonly buffer G2 { uint g2[]; };
 layout(std430, set = 0, binding = 3) readonly buffer G3 { uint g3[]; };
 layout(std430, set = 0, binding = 4) readonly buffer Dirs { vec4 dirs[]; };
 layout(std430, set = 0, binding = 5) readonly buffer Poses { vec4 poses[]; };  // 3 rows of [R | t] per pose
-layout(std430, set = 0, binding = 6) writeonly buffer Out0 { vec4 out0[]; };  // range, hit, map_point (bits), steps (refined) / 0
-layout(std430, set = 0, binding = 7) writeonly buffer Out1 { vec4 out1[]; };  // hit point, map frame
+// Out0 and Out1 are read too by the second pass of a two-pass cast (shaders/raycast_main.glsl, kPass)
+layout(std430, set = 0, binding = 6) buffer Out0 { vec4 out0[]; };  // range, hit, map_point (bits), steps (refined) / 0
+layout(std430, set = 0, binding = 7) buffer Out1 { vec4 out1[]; };  // hit point, map frame
 layout(std430, set = 0, binding = 8) writeonly buffer Out2 { vec4 out2[]; };  // normal, map frame
 // March masks (kern::MarchMasks as 32-bit words, read when pc.use_masks != 0): 16 words per leaf
 // (bit n of word 16 l + n / 32: value n of leaf l < 0), then from word pc.lower_base 128 words per

@@ -430,6 +430,15 @@ bool leaveBox(vec3 o, vec3 d, vec3 inv, ivec3 s, ivec3 lo, ivec3 hi, float t1, o
 // at a time >= t_skip) is resolved by refineMachine where the march stands, which then goes on
 // from the next voxel (the C++ march's resume).
 const int M_PROBE = 0, M_VOXEL = 1, M_CELL = 2;
+// Specialization constant 2, the pass. 0: the whole cast, march and refinement alternating. 1: the
+// march to the ray's first candidate only, parked in the outputs (out0.y = -1, out1 = the voxel and
+// its entry time); the march alone needs fewer registers, so more rays run at once. 2: the parked
+// rays go on from there with the same steps (the march state at a first candidate is its voxel and
+// time, armed, no brush yet). Passes 1 then 2 give the results of 0 bit for bit.
+layout(constant_id = 2) const int kPass = 0;
+bool g_parked = false;  // pass 1: the ray stopped at its first candidate ...
+ivec3 g_c = ivec3(0);   // ... in this voxel (pass 2: where it goes on)
+float g_t = 0.0;        // ... entered at this index time
 bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out vec3 n) {
   t_m = 0.0;
   n = vec3(0.0);
@@ -452,6 +461,11 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
   float t_skip = t0;
   bool armed = t0 > t_first + 1e-4;  // entered the box from outside: nothing behind us
   int brushes = 0;                    // pc.max_brushes of them end the ray
+  if (kPass == 2) {  // resume at the parked first candidate
+    c = g_c;
+    t = g_t;
+    armed = true;
+  }
   Cursor cur;
   cur.up_valid = false;
   cur.lo_valid = false;
@@ -510,6 +524,12 @@ bool castRay(vec3 o_w, vec3 d_w, float tmin_m, float tmax_m, out float t_m, out 
       const bool neg = lv != 0u ? Dv == 0 : (use_masks ? maskBit(lm, off) : leafValue(leaf, off) < 0.0);
       if (neg) {
         if (armed && t >= t_skip) {  // a candidate: resolveCandidate, then on from the next voxel
+          if (kPass == 1) {  // park it for pass 2
+            g_parked = true;
+            g_c = c;
+            g_t = t;
+            return false;
+          }
           float tw;
           const int r = refineMachine(o, d, c, t, t0, pc.refine != 0, t_m, n, tw);
           if (r == 1) return t_m >= tmin_m && t_m <= tmax_m;
@@ -580,9 +600,22 @@ void main() {
   uint li;
   vec3 o, d;
   if (!invocationRay(li, o, d)) return;
+  if (kPass == 2) {
+    const vec4 s0 = out0[li];
+    if (s0.y != -1.0) return;  // ended in pass 1
+    const vec4 s1 = out1[li];
+    g_c = ivec3(s1.xyz);  // voxel coordinates as floats: exact below 2^24
+    g_t = s1.w;
+    g_steps = uint(s0.w);
+  }
   float t = 0.0;
   vec3 n = vec3(0.0);
   const bool hit = castRay(o, d, pc.min_r, pc.max_r, t, n);
+  if (kPass == 1 && g_parked) {
+    out0[li] = vec4(0.0, -1.0, 0.0, float(g_steps));
+    out1[li] = vec4(vec3(g_c), g_t);
+    return;
+  }
   int mp = -1;
   vec3 pm = vec3(0.0);
   if (hit) {

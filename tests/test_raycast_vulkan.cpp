@@ -178,6 +178,44 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
     check(test::hdlTestMap(), {poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), poseFromXYZRPY(-6, 3, 0.5, 0.02, -0.01, 2.0)}, "hdl_map");
 }
 
+// The two-pass cast (VDBLOC_VK_RAYCAST_PASSES=2: the march to each ray's first candidate, then the
+// rest from there; specialization constant 2 of the shader) gives the one-pass results bit for bit:
+// on the sphere (one candidate per ray) and on hdl_map, whose grazing rays go on past brushes.
+TEST(RaycastVulkan, TwoPassCastGivesTheOnePassResults) {
+  VDBLOC_REQUIRE_VULKAN();
+  const SensorModel s = test::smallLidar();
+  auto castWith = [&](const LevelSetMap& m, const std::vector<Pose3>& poses, const char* passes) {
+    const char* old = std::getenv("VDBLOC_VK_RAYCAST_PASSES");
+    const std::string saved = old ? old : "";
+    ::setenv("VDBLOC_VK_RAYCAST_PASSES", passes, 1);
+    ScanResult r;
+    try {
+      VirtualScanner vk(m, s, Backend::Vulkan);
+      test::castOtherPosesFirst(vk);
+      r = vk.castBatch(poses);
+    } catch (...) {
+      if (old) ::setenv("VDBLOC_VK_RAYCAST_PASSES", saved.c_str(), 1);
+      else ::unsetenv("VDBLOC_VK_RAYCAST_PASSES");
+      throw;
+    }
+    if (old) ::setenv("VDBLOC_VK_RAYCAST_PASSES", saved.c_str(), 1);
+    else ::unsetenv("VDBLOC_VK_RAYCAST_PASSES");
+    return r;
+  };
+  auto check = [&](const LevelSetMap& m, const std::vector<Pose3>& poses, const char* what) {
+    const ScanResult a = castWith(m, poses, "1"), b = castWith(m, poses, "2");
+    ASSERT_GT(a.hitCount(), a.size() / 20) << what;
+    EXPECT_EQ(a.hit, b.hit) << what;
+    EXPECT_EQ(a.range_m, b.range_m) << what;
+    EXPECT_EQ(a.map_point, b.map_point) << what;
+    EXPECT_EQ(a.normal_map, b.normal_map) << what;
+    EXPECT_EQ(a.point_map, b.point_map) << what;
+  };
+  check(test::sphereTestMap(), {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)}, "sphere");
+  if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))
+    check(test::hdlTestMap(), {poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), poseFromXYZRPY(-6, 3, 0.5, 0.02, -0.01, 2.0)}, "hdl_map");
+}
+
 // Which invocation casts which ray (VDBLOC_VK_RAYCAST_ORDER=G interleaves each dispatch's rays in G
 // groups; unset: 8 groups for dispatches up to 2^22 rays), how many rays one dispatch takes
 // (VDBLOC_VK_RAYCAST_SLICE), in how many pieces the outputs come back (VDBLOC_VK_RAYCAST_UNPACK)

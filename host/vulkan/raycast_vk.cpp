@@ -182,15 +182,29 @@ public:
       // grids in one binding: the variant without the per-read buffer selection (same results)
       const std::string name = std::string(b.mode == kern::kCastNaive ? "raycast_naive" : "raycast") + (num_chunks_ == 1 ? "_one" : "");
       const std::uint32_t wg = b.mode == kern::kCastNaive ? 64u : wg_;  // the naive baseline: the shader's 64
-      const std::vector<std::uint32_t> spec =
-          b.mode == kern::kCastNaive ? std::vector<std::uint32_t>{} : std::vector<std::uint32_t>{straddleFor(m) ? 1u : 0u};
-      d.kernel = &ctx_.kernel(name, 10, sizeof(RaycastPush), wg == 64u ? 0u : wg, spec);
+      // specialization constants: 1 = the two-leaf corner reads, 2 = the pass (two passes: the
+      // march to the first candidate, then the rest; shaders/raycast_main.glsl, kPass)
+      const bool two_pass = b.mode != kern::kCastNaive && passesFor(m) == 2;
+      std::vector<std::uint32_t> spec;
+      if (b.mode != kern::kCastNaive) spec.push_back(straddleFor(m) ? 1u : 0u);
       d.buffers = {&chunks_[0], &chunks_[1], &chunks_[2], &chunks_[3], &dirs_, &poses_, &out0_, &out1_, &out2_, &masks_};
       d.setPush(pc);
       const std::uint32_t groups = std::uint32_t((slots + wg - 1) / wg);
       d.groups_x = std::min(groups, ctx_.maxWorkgroupCountX());
       d.groups_y = (groups + d.groups_x - 1) / d.groups_x;
-      const double ms = ctx_.run({d});
+      std::vector<vk::Dispatch> seq;
+      if (two_pass) {
+        for (std::uint32_t pass : {1u, 2u}) {
+          std::vector<std::uint32_t> sp = spec;
+          sp.push_back(pass);
+          d.kernel = &ctx_.kernel(name, 10, sizeof(RaycastPush), wg == 64u ? 0u : wg, sp);
+          seq.push_back(d);
+        }
+      } else {
+        d.kernel = &ctx_.kernel(name, 10, sizeof(RaycastPush), wg == 64u ? 0u : wg, spec);
+        seq.push_back(d);
+      }
+      const double ms = ctx_.run(seq);
       device_ms = (ms < 0.0 || device_ms < 0.0) ? -1.0 : device_ms + ms;
       // download and unpack in pieces of at most unpack_ rays (2^20: 16 MB per output binding), into
       // host copies kept across calls. Downloading a 2^24-ray dispatch whole into fresh vectors
@@ -318,6 +332,14 @@ private:
   const int straddle_env_ = [] {
     const char* e = std::getenv("VDBLOC_VK_RAYCAST_STRADDLE");
     return e ? (std::atoi(e) != 0 ? 1 : 0) : -1;
+  }();
+  /// The refined cast of a dispatch of m rays in one pass (1) or two (2: the march to each ray's
+  /// first candidate, then the rest; specialization constant 2, kPass). VDBLOC_VK_RAYCAST_PASSES=1 / 2
+  /// sets it for every dispatch; by default one pass.
+  int passesFor(std::size_t /*m*/) const { return passes_env_ == 2 ? 2 : 1; }
+  const int passes_env_ = [] {
+    const char* e = std::getenv("VDBLOC_VK_RAYCAST_PASSES");
+    return e ? std::atoi(e) : 0;
   }();
   /// VDBLOC_VK_RAYCAST_WG: the refined shader's workgroup width (32, 64, 128, 256 or 512; 64 by
   /// default), set through the shader's specialization constant 0
