@@ -333,10 +333,14 @@ private:
     const char* e = std::getenv("VDBLOC_VK_RAYCAST_STRADDLE");
     return e ? (std::atoi(e) != 0 ? 1 : 0) : -1;
   }();
-  /// The refined cast of a dispatch of m rays in one pass (1) or two (2: the march to each ray's
-  /// first candidate, then the rest; specialization constant 2, kPass). VDBLOC_VK_RAYCAST_PASSES=1 / 2
-  /// sets it for every dispatch; by default one pass.
-  int passesFor(std::size_t /*m*/) const { return passes_env_ == 2 ? 2 : 1; }
+  /// The refined cast of a dispatch of m rays in one pass (1) or two (2, the default since session
+  /// 13: the march to each ray's first candidate with the march's registers only, then the rest;
+  /// specialization constant 2, kPass). VDBLOC_VK_RAYCAST_PASSES=1 / 2 sets it. H100, OS0-128, kernel
+  /// M rays/s, two against one pass (same call, two repetitions): hdl_map one pose 188.7-189.2
+  /// against 169.3-170.2, 64 poses 569-570 against 469-472; the sphere 1,464 against 679, 64 poses
+  /// 2,448-2,449 against 1,065; the hdl_map submap kernel 0.84 against 0.90 ms; balm 64 poses
+  /// VLP-16 262 against 144, OS0-128 354 against 251.
+  int passesFor(std::size_t /*m*/) const { return passes_env_ == 1 ? 1 : 2; }
   const int passes_env_ = [] {
     const char* e = std::getenv("VDBLOC_VK_RAYCAST_PASSES");
     return e ? std::atoi(e) : 0;
