@@ -372,6 +372,65 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
   countHits(A.o, hit);
 }
 
+// ---- two-pass cast (Tuning::passes = 2): the march to each ray's first candidate in a kernel with
+// the march's registers only (kWaveThreads, capped for 8 blocks per SM), parked in the ray's own
+// slot, then the fused cast from there for every ray in the same slot order (no queue: the rays keep
+// the interleaved order, so the grazing ones stay one or two per warp). The same results as the
+// fused kernel (the per-ray functions of the wavefront passes, in the same order).
+/// Marks a slot that holds no parked ray (the ray ended in the first pass).
+constexpr std::uint32_t kNotParked = 0xffffffffu;
+
+__global__ void __launch_bounds__(kWaveThreads, 8) slotMarchKernel(WaveArgs A, std::uint64_t n_total, kern::ParkedRay* park) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+  const std::uint64_t i = j < orderedSlots(n_total, A.groups) ? orderedRay(j, n_total, A.groups) : ~std::uint64_t(0);
+  if (i >= n_total) return;
+  float ds[3];
+  nanovdb::Vec3f o, d;
+  kern::RaySetup S;
+  kern::MarchState st;
+  bool parked = false;
+  if (setupWaveRay(A, i, ds, o, d, S, st)) {
+    auto acc = A.grid->getAccessor();
+    parked = kern::marchRay(acc, S, st, A.mm.leaf_neg ? &A.mm : nullptr);
+  }
+  kern::ParkedRay e;
+  if (parked) {
+    e = kern::parkRay(std::uint32_t(i), st);
+  } else {
+    e.ray = kNotParked;
+    storeRay(A.o, i, kern::RayOut());
+  }
+  park[i] = e;
+}
+
+template <int Threads, int MinBlocks>
+__global__ void __launch_bounds__(Threads, MinBlocks) slotFinishKernel(WaveArgs A, std::uint64_t n_total,
+                                                                        const kern::ParkedRay* park) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * Threads + threadIdx.x;
+  const std::uint64_t i = j < orderedSlots(n_total, A.groups) ? orderedRay(j, n_total, A.groups) : ~std::uint64_t(0);
+  bool hit = false;
+  if (i < n_total) {
+    const kern::ParkedRay e = park[i];
+    if (e.ray != kNotParked) {
+      float ds[3];
+      nanovdb::Vec3f o, d;
+      kern::RaySetup S;
+      kern::MarchState st;
+      setupWaveRay(A, i, ds, o, d, S, st);  // true: the ray was parked
+      kern::unparkRay(e, false, st);        // its first candidate, not yet resolved
+      auto acc = A.grid->getAccessor();
+      kern::MarchCursor<decltype(acc)> cur(&acc.root(), A.mm.leaf_neg ? &A.mm : nullptr);
+      float t = 0.f;
+      nanovdb::Vec3f n(0.f);
+      bool end = kern::resolveCandidate(acc, A.P, S, st, t, n);
+      while (!end && kern::marchRay(acc, S, st, cur)) end = kern::resolveCandidate(acc, A.P, S, st, t, n);
+      hit = end && t >= A.min_r && t <= A.max_r;
+      storeEnd(A, acc, i, ds, o, d, hit, t, n);
+    }
+  }
+  countHits(A.o, hit);
+}
+
 using CastKernelFn = void (*)(const nanovdb::FloatGrid*, const nanovdb::Int32Grid*, kern::CastParams,
                               const kern::Rigid3f*, const float4*, std::uint64_t, std::uint64_t, float, float,
                               kern::MarchMasks, KernelOut, unsigned long long*, std::uint32_t);
@@ -447,6 +506,9 @@ struct Tuning {
   /// sphere 2,105-2,106 against 1,577-1,831. Neighbouring rays march through the same nodes, and
   /// a march-only pass has no refinement to diverge on.
   int wave_order = 1;
+  /// passes=2: the fused cast as two kernels, the march to each ray's first candidate (march
+  /// registers) and then the rest (slotMarchKernel, slotFinishKernel; the fused kernel's ray order).
+  int passes = 1;
 };
 Tuning readTuning() {
   Tuning t;
@@ -483,6 +545,7 @@ Tuning readTuning() {
   num("order=", t.order);
   flag("naive_order=", t.naive_order);
   num("wave_order=", t.wave_order);
+  num("passes=", t.passes);
   t.tail = tail;
   const std::size_t k = shapeIndex(threads, minb);
   const bool found = k < kNumShapes;
@@ -570,6 +633,23 @@ public:
 
   /// Refined casts as wavefront rounds (see waveMarchKernel): the host reads each queue's length
   /// (one 4-byte copy per pass) to size the next launch.
+  /// Tuning::passes = 2: slotMarchKernel then slotFinishKernel over the rays interleaved as the fused
+  /// kernel's (order=G), the parked rays in one slot per ray.
+  void launchTwoPass(const RayBatch& b, const KernelOut& o) {
+    const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
+    queue_[0].alloc(std::size_t(n) * sizeof(kern::ParkedRay));
+    auto* park = queue_[0].as<kern::ParkedRay>();
+    const std::uint32_t groups = tuning_.order <= 1 ? 1u : std::uint32_t(tuning_.order);
+    const WaveArgs A{grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(), b.params,
+                     poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(), b.n_rays, b.min_range, b.max_range,
+                     mm_, o, groups};
+    const std::uint64_t slots = orderedSlots(n, groups);
+    slotMarchKernel<<<unsigned((slots + kWaveThreads - 1) / kWaveThreads), kWaveThreads>>>(A, n, park);
+    check(cudaGetLastError(), "slotMarchKernel launch");
+    slotFinishKernel<256, 2><<<unsigned((slots + 255) / 256), 256>>>(A, n, park);
+    check(cudaGetLastError(), "slotFinishKernel launch");
+  }
+
   void launchWavefront(const RayBatch& b, const KernelOut& o) {
     const std::uint64_t n = std::uint64_t(b.n_poses) * b.n_rays;
     for (auto& q : queue_) q.alloc(std::size_t(n) * sizeof(kern::ParkedRay));
@@ -669,6 +749,9 @@ public:
     if (b.mode != kern::kCastNaive && wave && n < (std::uint64_t(1) << 32)) return launchWavefront(b, o);
     // the naive baseline runs as plain NanoVDB code would: one ray per thread (castSensorRay's
     // naive mode reads the grid, never the masks)
+    if (b.mode != kern::kCastNaive && tuning_.passes == 2 && !tuning_.persist && !tuning_.clock &&
+        n < std::uint64_t(kNotParked))
+      return launchTwoPass(b, o);
     static const auto shell = castKernels<kern::kCastShell, false>(std::make_index_sequence<kNumShapes>());
     static const auto shell_p = castKernels<kern::kCastShell, true>(std::make_index_sequence<kNumShapes>());
     static const auto naive = castKernels<kern::kCastNaive, false>(std::make_index_sequence<kNumShapes>());
