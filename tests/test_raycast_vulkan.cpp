@@ -7,6 +7,7 @@
 #include <limits>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "raycast/raycast_backends.hpp"
 #include "raycast_maps.hpp"
@@ -49,6 +50,34 @@ Parity compare(const ScanResult& a, const ScanResult& b) {
   }
   return p;
 }
+/// The Vulkan cast of `poses` by a scanner made while environment variable `env` is `value` (unset
+/// after, also on a throw; it must be unset before); other poses are cast first, so that a ray the
+/// variant leaves uncast cannot show an earlier cast's output.
+ScanResult castVulkanWithEnv(const LevelSetMap& m, const SensorModel& s, const std::vector<Pose3>& poses,
+                             const char* env, const char* value) {
+  ::setenv(env, value, 1);
+  ScanResult r;
+  try {
+    VirtualScanner vk(m, s, Backend::Vulkan);
+    test::castOtherPosesFirst(vk);
+    r = vk.castBatch(poses);
+  } catch (...) {
+    ::unsetenv(env);
+    throw;
+  }
+  ::unsetenv(env);
+  return r;
+}
+/// Every output of a and b equal, bit for bit.
+void expectIdentical(const ScanResult& a, const ScanResult& b, const std::string& what) {
+  ASSERT_GT(a.hitCount(), a.size() / 20) << what;
+  EXPECT_EQ(a.hit, b.hit) << what;
+  EXPECT_EQ(a.range_m, b.range_m) << what;
+  EXPECT_EQ(a.map_point, b.map_point) << what;
+  EXPECT_EQ(a.normal_map, b.normal_map) << what;
+  EXPECT_EQ(a.point_map, b.point_map) << what;
+}
+
 void expectParity(const Parity& p, const char* what) {
   std::printf("%s: %zu rays, %zu flag diffs, %zu common hits, %zu range outliers, %zu normal outliers, %zu map-point diffs\n",
               what, p.rays, p.flag_diff, p.both, p.range_out, p.normal_out, p.mp_diff);
@@ -148,30 +177,11 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
   const SensorModel s = test::smallLidar();
   // the default masks (with the cell and voxel distances) against no masks and against the masks
   // without the voxel distances
-  auto castWith = [&](const LevelSetMap& m, const std::vector<Pose3>& poses, const char* env) {
-    ::setenv(env, "0", 1);
-    ScanResult r;
-    try {
-      VirtualScanner vs(m, s, Backend::Vulkan);
-      r = vs.castBatch(poses);
-    } catch (...) {
-      ::unsetenv(env);
-      throw;
-    }
-    ::unsetenv(env);
-    return r;
-  };
   auto check = [&](const LevelSetMap& m, const std::vector<Pose3>& poses, const char* what) {
     VirtualScanner with(m, s, Backend::Vulkan);
     const ScanResult a = with.castBatch(poses);
-    for (const char* env : {"VDBLOC_VK_RAYCAST_MASKS", "VDBLOC_VK_RAYCAST_VDIST"}) {
-      const ScanResult b = castWith(m, poses, env);
-      ASSERT_GT(a.hitCount(), a.size() / 20) << what;
-      EXPECT_EQ(a.hit, b.hit) << what << " " << env;
-      EXPECT_EQ(a.range_m, b.range_m) << what << " " << env;
-      EXPECT_EQ(a.map_point, b.map_point) << what << " " << env;
-      EXPECT_EQ(a.normal_map, b.normal_map) << what << " " << env;
-    }
+    for (const char* env : {"VDBLOC_VK_RAYCAST_MASKS", "VDBLOC_VK_RAYCAST_VDIST"})
+      expectIdentical(a, castVulkanWithEnv(m, s, poses, env, "0"), std::string(what) + " " + env + "=0");
   };
   check(test::sphereTestMap(), {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)}, "sphere");
   if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))
@@ -184,32 +194,9 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
 TEST(RaycastVulkan, TwoPassCastGivesTheOnePassResults) {
   VDBLOC_REQUIRE_VULKAN();
   const SensorModel s = test::smallLidar();
-  auto castWith = [&](const LevelSetMap& m, const std::vector<Pose3>& poses, const char* passes) {
-    const char* old = std::getenv("VDBLOC_VK_RAYCAST_PASSES");
-    const std::string saved = old ? old : "";
-    ::setenv("VDBLOC_VK_RAYCAST_PASSES", passes, 1);
-    ScanResult r;
-    try {
-      VirtualScanner vk(m, s, Backend::Vulkan);
-      test::castOtherPosesFirst(vk);
-      r = vk.castBatch(poses);
-    } catch (...) {
-      if (old) ::setenv("VDBLOC_VK_RAYCAST_PASSES", saved.c_str(), 1);
-      else ::unsetenv("VDBLOC_VK_RAYCAST_PASSES");
-      throw;
-    }
-    if (old) ::setenv("VDBLOC_VK_RAYCAST_PASSES", saved.c_str(), 1);
-    else ::unsetenv("VDBLOC_VK_RAYCAST_PASSES");
-    return r;
-  };
   auto check = [&](const LevelSetMap& m, const std::vector<Pose3>& poses, const char* what) {
-    const ScanResult a = castWith(m, poses, "1"), b = castWith(m, poses, "2");
-    ASSERT_GT(a.hitCount(), a.size() / 20) << what;
-    EXPECT_EQ(a.hit, b.hit) << what;
-    EXPECT_EQ(a.range_m, b.range_m) << what;
-    EXPECT_EQ(a.map_point, b.map_point) << what;
-    EXPECT_EQ(a.normal_map, b.normal_map) << what;
-    EXPECT_EQ(a.point_map, b.point_map) << what;
+    const char* env = "VDBLOC_VK_RAYCAST_PASSES";
+    expectIdentical(castVulkanWithEnv(m, s, poses, env, "1"), castVulkanWithEnv(m, s, poses, env, "2"), what);
   };
   check(test::sphereTestMap(), {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)}, "sphere");
   if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))

@@ -36,6 +36,43 @@ constexpr std::size_t kMaxRaysPerCall = std::size_t(1) << 31;
 }  // namespace
 
 namespace detail {
+namespace {
+/// Chebyshev distances in an N^3 block of cells from its set cells (clipped to the block), by
+/// repeated 3x3x3 dilation. bits: the N^3 cells as a bit set, bit (x * N + y) * N + z (a leaf's or
+/// a lower node's offset order); dist[(x * N + y) * N + z] gets the distance of cell (x, y, z), 0
+/// for a set one. With no cell set dist is left as it is. The dilation works on rows of N bits
+/// along z (row x * N + y).
+template <typename RowT, int N>
+void chebyshevDistances(const std::uint64_t* bits, std::uint8_t* dist) {
+  static_assert(sizeof(RowT) * 8 == N && 64 % N == 0, "one bit per cell of a row");
+  RowT cur[N * N], grown[N * N], tmp[N * N], seen[N * N] = {};
+  bool any = false;
+  for (int r = 0; r < N * N; ++r) {
+    cur[r] = RowT(bits[(r * N) >> 6] >> ((r * N) & 63));
+    any = any || cur[r] != 0;
+  }
+  if (!any) return;
+  for (int k = 0; k < N; ++k) {
+    bool full = true;
+    for (int r = 0; r < N * N; ++r) {
+      for (std::uint32_t b = std::uint32_t(cur[r] & ~seen[r]); b != 0; b &= b - 1)
+        dist[r * N + __builtin_ctz(b)] = std::uint8_t(k);
+      seen[r] = cur[r];
+      full = full && cur[r] == RowT(~RowT(0));
+    }
+    if (full) break;  // every cell has its distance
+    for (int r = 0; r < N * N; ++r) tmp[r] = RowT(cur[r] | (cur[r] << 1) | (cur[r] >> 1));
+    for (int x = 0; x < N; ++x)
+      for (int y = 0; y < N; ++y)
+        grown[x * N + y] = RowT(tmp[x * N + y] | (y > 0 ? tmp[x * N + y - 1] : 0) | (y < N - 1 ? tmp[x * N + y + 1] : 0));
+    for (int x = 0; x < N; ++x)
+      for (int y = 0; y < N; ++y)
+        cur[x * N + y] =
+            RowT(grown[x * N + y] | (x > 0 ? grown[(x - 1) * N + y] : 0) | (x < N - 1 ? grown[(x + 1) * N + y] : 0));
+  }
+}
+}  // namespace
+
 void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* index_grid, bool distances,
                      bool voxel_distances) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(float_grid);
@@ -54,34 +91,8 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
       std::uint64_t* w = &out.leaf_neg[8 * l];
       for (std::uint32_t n = 0; n < 512; ++n)
         if (leaf0[l].getValue(n) < 0.0f) w[n >> 6] |= std::uint64_t(1) << (n & 63);
-      if (!voxel_distances) continue;
-      // Chebyshev distance (in voxels, within the leaf) to the nearest negative voxel, by repeated
-      // 3x3x3 dilation: rows of 8 voxels along z (voxel n = x << 6 | y << 3 | z; row x * 8 + y)
-      std::uint8_t cur[64], grown[64], tmp[64], seen[64] = {};
-      bool any = false;
-      for (int r = 0; r < 64; ++r) {
-        cur[r] = std::uint8_t(w[r >> 3] >> ((r & 7) * 8));
-        any = any || cur[r] != 0;
-      }
-      if (!any) continue;
-      std::uint8_t* dist = &out.leaf_dist[512 * l];
-      for (int k = 0; k < 8; ++k) {
-        bool full = true;
-        for (int r = 0; r < 64; ++r) {
-          for (std::uint32_t b = std::uint32_t(cur[r] & ~seen[r]); b != 0; b &= b - 1)
-            dist[(r << 3) | __builtin_ctz(b)] = std::uint8_t(k);
-          seen[r] = cur[r];
-          full = full && cur[r] == 0xFFu;
-        }
-        if (full) break;
-        for (int r = 0; r < 64; ++r) tmp[r] = std::uint8_t(cur[r] | (cur[r] << 1) | (cur[r] >> 1));
-        for (int x = 0; x < 8; ++x)
-          for (int y = 0; y < 8; ++y)
-            grown[x * 8 + y] = std::uint8_t(tmp[x * 8 + y] | (y > 0 ? tmp[x * 8 + y - 1] : 0) | (y < 7 ? tmp[x * 8 + y + 1] : 0));
-        for (int x = 0; x < 8; ++x)
-          for (int y = 0; y < 8; ++y)
-            cur[x * 8 + y] = std::uint8_t(grown[x * 8 + y] | (x > 0 ? grown[(x - 1) * 8 + y] : 0) | (x < 7 ? grown[(x + 1) * 8 + y] : 0));
-      }
+      // Chebyshev distance (in voxels, within the leaf) to the nearest negative voxel
+      if (voxel_distances) chebyshevDistances<std::uint8_t, 8>(w, &out.leaf_dist[512 * l]);
     }
   });
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_lower, 4), [&](const tbb::blocked_range<std::size_t>& r) {
@@ -93,36 +104,8 @@ void buildMarchMasks(const void* float_grid, MarchMaskStore& out, const void* in
         const auto* leaf = lower.probeChild(lower.offsetToGlobalCoord(n));
         if (leaf && leaf->minimum() < 0.0f) w[n >> 6] |= std::uint64_t(1) << (n & 63);
       }
-      if (!distances) continue;
-      // Chebyshev distance (in leaf cells) to the nearest slot with the bit set, by repeated
-      // 3x3x3 dilation of the slot bits: rows of 16 slots along z (slot n = x << 8 | y << 4 | z)
-      std::uint16_t cur[256], grown[256], tmp[256];
-      bool any = false;
-      for (int r = 0; r < 256; ++r) {
-        cur[r] = std::uint16_t(w[r >> 2] >> ((r & 3) * 16));
-        any = any || cur[r] != 0;
-      }
-      if (!any) continue;
-      std::uint8_t* dist = &out.lower_dist[4096 * l];
-      std::uint16_t seen[256] = {};
-      for (int k = 0; k < 16; ++k) {
-        bool full = true;
-        for (int r = 0; r < 256; ++r) {
-          for (std::uint32_t b = std::uint32_t(cur[r] & ~seen[r]); b != 0; b &= b - 1)
-            dist[(r << 4) | __builtin_ctz(b)] = std::uint8_t(k);
-          seen[r] = cur[r];
-          full = full && cur[r] == 0xFFFFu;
-        }
-        if (full) break;  // every slot has its distance
-        for (int r = 0; r < 256; ++r) tmp[r] = std::uint16_t(cur[r] | (cur[r] << 1) | (cur[r] >> 1));
-        for (int x = 0; x < 16; ++x)
-          for (int y = 0; y < 16; ++y)
-            grown[x * 16 + y] = std::uint16_t(tmp[x * 16 + y] | (y > 0 ? tmp[x * 16 + y - 1] : 0) | (y < 15 ? tmp[x * 16 + y + 1] : 0));
-        for (int x = 0; x < 16; ++x)
-          for (int y = 0; y < 16; ++y)
-            cur[x * 16 + y] = std::uint16_t(grown[x * 16 + y] | (x > 0 ? grown[(x - 1) * 16 + y] : 0) |
-                                            (x < 15 ? grown[(x + 1) * 16 + y] : 0));
-      }
+      // Chebyshev distance (in leaf cells) to the nearest child slot with the bit set
+      if (distances) chebyshevDistances<std::uint16_t, 16>(w, &out.lower_dist[4096 * l]);
     }
   });
   out.masks.leaf_neg = out.leaf_neg.data();
