@@ -78,6 +78,14 @@ void expectIdentical(const ScanResult& a, const ScanResult& b, const std::string
   EXPECT_EQ(a.point_map, b.point_map) << what;
 }
 
+/// Calls check(map, poses, name) for the sphere and, where the data is, for hdl_map (two poses each).
+template <typename F>
+void onSphereAndRealMap(const F& check) {
+  check(test::sphereTestMap(), {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)}, "sphere");
+  if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))
+    check(test::hdlTestMap(), {poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), poseFromXYZRPY(-6, 3, 0.5, 0.02, -0.01, 2.0)}, "hdl_map");
+}
+
 void expectParity(const Parity& p, const char* what) {
   std::printf("%s: %zu rays, %zu flag diffs, %zu common hits, %zu range outliers, %zu normal outliers, %zu map-point diffs\n",
               what, p.rays, p.flag_diff, p.both, p.range_out, p.normal_out, p.mp_diff);
@@ -183,9 +191,7 @@ TEST(RaycastVulkan, MarchMasksGiveIdenticalResults) {
     for (const char* env : {"VDBLOC_VK_RAYCAST_MASKS", "VDBLOC_VK_RAYCAST_VDIST"})
       expectIdentical(a, castVulkanWithEnv(m, s, poses, env, "0"), std::string(what) + " " + env + "=0");
   };
-  check(test::sphereTestMap(), {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)}, "sphere");
-  if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))
-    check(test::hdlTestMap(), {poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), poseFromXYZRPY(-6, 3, 0.5, 0.02, -0.01, 2.0)}, "hdl_map");
+  onSphereAndRealMap(check);
 }
 
 // The two-pass cast (VDBLOC_VK_RAYCAST_PASSES=2: the march to each ray's first candidate, then the
@@ -198,9 +204,7 @@ TEST(RaycastVulkan, TwoPassCastGivesTheOnePassResults) {
     const char* env = "VDBLOC_VK_RAYCAST_PASSES";
     expectIdentical(castVulkanWithEnv(m, s, poses, env, "1"), castVulkanWithEnv(m, s, poses, env, "2"), what);
   };
-  check(test::sphereTestMap(), {poseFromXYZRPY(-3.5, 0.2, 0.3, 0, 0.05, 0.1), poseFromXYZRPY(0.2, -0.1, 0.3, 0, 0, 0)}, "sphere");
-  if (std::filesystem::exists(test::dataDir() / "hdl_map/map2.pcd"))
-    check(test::hdlTestMap(), {poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), poseFromXYZRPY(-6, 3, 0.5, 0.02, -0.01, 2.0)}, "hdl_map");
+  onSphereAndRealMap(check);
 }
 
 // Which invocation casts which ray (VDBLOC_VK_RAYCAST_ORDER=G interleaves each dispatch's rays in G
