@@ -168,13 +168,20 @@ bool backendRunnable(Backend b, std::string* why) {
   return true;
 }
 
-void BM_Raycast(benchmark::State& st, std::string map_name, std::string sensor, int batch, Backend backend, bool naive) {
+/// What a BM_Raycast row casts: the refined cast (the default), plain NanoVDB zero crossing (the
+/// naive baseline), or vdbloc's own march stopped at its first voxel-level candidate (refinement
+/// off, RaycastSettings::refine = false): the march's share of the refined cast, on the same rays
+/// as the naive baseline's march.
+enum class CastMode { Refined, Naive, VoxelLevel };
+
+void BM_Raycast(benchmark::State& st, std::string map_name, std::string sensor, int batch, Backend backend, CastMode mode) {
   std::string why;
   if (!backendRunnable(backend, &why)) return st.SkipWithError(why.c_str());
   const BenchMap& bm = benchMap(map_name);
   if (!bm.error.empty()) return st.SkipWithError(bm.error.c_str());
   RaycastSettings rs;
-  rs.naive_zero_crossing = naive;
+  rs.naive_zero_crossing = mode == CastMode::Naive;
+  rs.refine = mode != CastMode::VoxelLevel;
   rs.want_points = false;  // ranges + normals: what particle filters / scan matching consume
   rs.want_map_points = false;
   VirtualScanner vs(bm.map, SensorModel::preset(sensor), backend, rs);
@@ -273,10 +280,11 @@ struct Registrar {
       for (const auto& [bname, b] : backends)
         for (const char* sensor : {"vlp16", "os0-128"})
           for (int batch : batches)
-            for (bool naive : {false, true}) {
-              const std::string n = "BM_Raycast/" + m + "/" + sensor + "/poses:" + std::to_string(batch) + "/" + bname +
-                                    (naive ? "/naive_zero_crossing" : "/refined");
-              auto* bm = benchmark::RegisterBenchmark(n.c_str(), BM_Raycast, m, std::string(sensor), batch, b, naive);
+            for (const auto& [mname, mode] : {std::pair<const char*, CastMode>{"refined", CastMode::Refined},
+                                               {"naive_zero_crossing", CastMode::Naive},
+                                               {"voxel_level", CastMode::VoxelLevel}}) {
+              const std::string n = "BM_Raycast/" + m + "/" + sensor + "/poses:" + std::to_string(batch) + "/" + bname + "/" + mname;
+              auto* bm = benchmark::RegisterBenchmark(n.c_str(), BM_Raycast, m, std::string(sensor), batch, b, mode);
               bm->Unit(benchmark::kMillisecond)->UseRealTime();
               if (b == Backend::Cpu && batch > 1) bm->Iterations(1);  // 1.8M-8.4M rays: one pass is enough
             }

@@ -95,7 +95,8 @@ public:
     if (!ms.masks.leaf_neg) return;
     const std::size_t lw = ms.leaf_neg.size() * 8, nw = ms.lower_neg.size() * 8;
     // the cell distances (VDBLOC_VK_RAYCAST_DIST=0: without them, as before session 10), then the
-    // voxel distances, where the binding holds them too (the voxel distances go first)
+    // voxel distances, where the binding holds them too (when not all fit, the cell distances are
+    // dropped first; when the voxel distances alone do not fit, the cell distances alone are tried)
     const char* de = std::getenv("VDBLOC_VK_RAYCAST_DIST");
     std::size_t dw = (de && std::string(de) == "0") ? 0 : ms.lower_dist.size();
     std::size_t vw = ms.leaf_dist.size();
