@@ -324,12 +324,16 @@ private:
     return v > 1 && v < 65536 ? v : 1L;
   }();
   /// The refined shader's two-leaf corner reads (specialization constant 1, kStraddle in
-  /// shaders/raycast_main.glsl) for dispatches of m rays: on up to kOrderMaxRays rays, off above
-  /// (VDBLOC_VK_RAYCAST_STRADDLE=0 / 1 sets it for every dispatch). H200, OS0-128, kernel M rays/s,
-  /// with against without (session 13, same call): one pose hdl_map 157.0 against 151.5, the sphere
-  /// 634-636 against 597, the hdl_map submap kernel 0.97-1.00 against 1.15-1.20 ms; 64 poses (one
-  /// 2^24-ray dispatch) hdl_map 459 against 474-477, the sphere 877-878 against 1,072.
-  bool straddleFor(std::size_t m) const { return straddle_env_ >= 0 ? straddle_env_ != 0 : m <= kOrderMaxRays; }
+  /// shaders/raycast_main.glsl) for dispatches of m rays: on for every dispatch of the two-pass
+  /// cast; in one pass on up to kOrderMaxRays rays, off above (VDBLOC_VK_RAYCAST_STRADDLE=0 / 1
+  /// sets it for every dispatch). One pass, H200, OS0-128, kernel M rays/s, with against without
+  /// (session 13, same call): one pose hdl_map 157.0 against 151.5, the sphere 634-636 against 597,
+  /// the hdl_map submap kernel 0.97-1.00 against 1.15-1.20 ms; 64 poses (one 2^24-ray dispatch)
+  /// hdl_map 459 against 474-477, the sphere 877-878 against 1,072. Two passes, 64 poses, H100
+  /// (session 14, docs/benchmarks.md): hdl_map 689 against 571-577, the sphere 2,652 against 2,464.
+  bool straddleFor(std::size_t m) const {
+    return straddle_env_ >= 0 ? straddle_env_ != 0 : (passesFor(m) == 2 || m <= kOrderMaxRays);
+  }
   const int straddle_env_ = [] {
     const char* e = std::getenv("VDBLOC_VK_RAYCAST_STRADDLE");
     return e ? (std::atoi(e) != 0 ? 1 : 0) : -1;
