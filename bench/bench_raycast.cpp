@@ -9,6 +9,7 @@
 // generated, the reference scene; needs no data).
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -21,8 +22,16 @@
 #include <string>
 #include <unordered_map>
 
+#if defined(__x86_64__) || defined(__i386__)
+#include <x86intrin.h>
+#endif
+
+#include <nanovdb/NanoVDB.h>
+
 #include "../tests/raycast_shapes.hpp"
 #include "bench_data.hpp"
+#include "raycast/raycast_backends.hpp"
+#include "vdbloc/raycast/kernels/raycast_math.hpp"
 #include "vdbloc/core/transform.hpp"
 #include "vdbloc/io/point_cloud_io.hpp"
 #include "vdbloc/io/trajectory_io.hpp"
@@ -231,6 +240,89 @@ void BM_Submap(benchmark::State& st, std::string map_name, Backend backend, bool
   st.counters["kernel_ms"] = kernel_ms / double(st.iterations());
 }
 
+/// A cycle counter for BM_RaycastSplit's shares (the TSC on x86; else steady_clock nanoseconds).
+inline std::uint64_t ticks() {
+#if defined(__x86_64__) || defined(__i386__)
+  return __rdtsc();
+#else
+  return std::uint64_t(std::chrono::steady_clock::now().time_since_epoch().count());
+#endif
+}
+
+/// Where the refined CPU cast of OS0-128 at the map's first `batch` poses spends its time, one
+/// thread, ray by ray as kern::castRay casts it: the march to each candidate (kern::marchRay) against
+/// the resolution of the candidates (kern::resolveCandidate: the sub-voxel refinement, the surface
+/// step and, for grazing rays, the shell exit search). Counters: candidates per ray, the share of
+/// candidates whose interpolated field shows no crossing (the march goes on), brushes per ray, the
+/// time shares, and the ray-cost quantiles relative to the median (a one-pose GPU cast lasts about
+/// as long as its costliest rays). Timer ticks cost ~20 cycles each, ~2 % of a median ray.
+void BM_RaycastSplit(benchmark::State& st, std::string map_name, int batch) {
+  const BenchMap& bm = benchMap(map_name);
+  if (!bm.error.empty()) return st.SkipWithError(bm.error.c_str());
+  const auto* grid = static_cast<const nanovdb::FloatGrid*>(bm.map.gridData());
+  const kern::CastParams P = detail::castParamsOf(bm.map);
+  detail::MarchMaskStore masks;  // as the CPU backend casts (cell distances, no voxel distances)
+  detail::buildMarchMasks(bm.map.gridData(), masks, bm.map.indexGridData(), true, false);
+  const SensorModel sensor = SensorModel::preset("os0-128");
+  const std::vector<Eigen::Vector3f> dirs = sensor.directions();
+  std::uint64_t march = 0, resolve = 0, candidates = 0, no_crossing = 0, brushes = 0, hits = 0;
+  std::vector<std::uint64_t> ray_ticks;
+  for (auto _ : st) {
+    march = resolve = candidates = no_crossing = brushes = hits = 0;
+    ray_ticks.clear();
+    auto acc = grid->getAccessor();
+    for (int p = 0; p < batch; ++p) {
+      const kern::Rigid3f T = toRigid3f(bm.poses[std::size_t(p)]);
+      for (const Eigen::Vector3f& ds : dirs) {
+        const float dir_s[3] = {ds.x(), ds.y(), ds.z()};
+        nanovdb::Vec3f o, d;
+        kern::sensorRay(T, dir_s, o, d);
+        const std::uint64_t r0 = ticks();
+        kern::RaySetup S;
+        kern::MarchState ms;
+        if (kern::setupRay(P, o, d, sensor.max_range_m, S, ms)) {
+          kern::MarchCursor<decltype(acc)> cur(&acc.root(), &masks.masks);
+          while (true) {
+            const std::uint64_t t0 = ticks();
+            const bool cand = kern::marchRay(acc, S, ms, cur);
+            const std::uint64_t t1 = ticks();
+            march += t1 - t0;
+            if (!cand) break;
+            ++candidates;
+            const int b0 = ms.brushes;
+            float t_m;
+            nanovdb::Vec3f n;
+            const bool hit = kern::resolveCandidate(acc, P, S, ms, t_m, n);
+            resolve += ticks() - t1;
+            if (hit) {
+              hits += t_m >= sensor.min_range_m && t_m <= sensor.max_range_m;
+              break;
+            }
+            no_crossing += ms.brushes == b0;
+          }
+          brushes += std::uint64_t(ms.brushes);
+        }
+        ray_ticks.push_back(ticks() - r0);
+      }
+    }
+  }
+  const double rays = double(ray_ticks.size());
+  std::sort(ray_ticks.begin(), ray_ticks.end());
+  const auto q = [&](double f) { return double(ray_ticks[std::min(ray_ticks.size() - 1, std::size_t(f * rays))]); };
+  const double med = q(0.5), tot = double(march + resolve);
+  st.counters["rays"] = rays;
+  st.counters["hit_frac"] = double(hits) / rays;
+  st.counters["candidates_per_ray"] = double(candidates) / rays;
+  st.counters["no_crossing_frac"] = double(no_crossing) / double(std::max<std::uint64_t>(candidates, 1));
+  st.counters["brushes_per_ray"] = double(brushes) / rays;
+  st.counters["march_share"] = double(march) / tot;
+  st.counters["resolve_share"] = double(resolve) / tot;
+  st.counters["ray_p90_over_p50"] = q(0.9) / med;
+  st.counters["ray_p99_over_p50"] = q(0.99) / med;
+  st.counters["ray_p999_over_p50"] = q(0.999) / med;
+  st.counters["ray_max_over_p50"] = double(ray_ticks.back()) / med;
+}
+
 void BM_MapBuild(benchmark::State& st, std::string map_name) {
   for (auto _ : st) {
     const BenchMap& bm = benchMap(map_name);  // built once; the time is the first build's
@@ -294,6 +386,8 @@ struct Registrar {
                                 (mb == RaycastSettings().max_brushes ? "" : "/brushes:" + std::to_string(mb));
           benchmark::RegisterBenchmark(n.c_str(), BM_Submap, m, b, false, mb)->Unit(benchmark::kMicrosecond)->UseRealTime();
         }
+      benchmark::RegisterBenchmark(("BM_RaycastSplit/" + m + "/os0-128/poses:4/cpu").c_str(), BM_RaycastSplit, m, 4)
+          ->Unit(benchmark::kMillisecond)->Iterations(1);
       benchmark::RegisterBenchmark(("BM_Submap/" + m + "/radius_crop_20m/cpu").c_str(), BM_Submap, m, Backend::Cpu, true,
                                    RaycastSettings().max_brushes)
           ->Unit(benchmark::kMicrosecond)->UseRealTime();
