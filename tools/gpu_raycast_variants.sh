@@ -6,7 +6,8 @@
 # kernel's time goes (the persistent fused kernel: per-ray cycles, thread end times).
 # Usage there:
 #   bash tools/gpu_raycast_variants.sh [-n REPS] [-o OLD_LIB_DIR] [-r ROWS_REGEX] [-c "CLOCK_VARIANT ..."]
-#                                      [-p "PROFILE_VARIANT ..."] [-v "VK_VARIANT ..."] CUDA_VARIANT...
+#                                      [-p "PROFILE_VARIANT ..."] [-k KERNEL_REGEX] [-f BENCH_NAME]
+#                                      [-v "VK_VARIANT ..."] CUDA_VARIANT...
 # CUDA_VARIANT: a VDBLOC_CUDA_RAYCAST value, or "old" (the libvdbloc.so.0 in OLD_LIB_DIR, default
 # tuning). VK_VARIANT: KEY=V[,KEY=V] for VDBLOC_VK_RAYCAST_KEY (ORDER, SLICE, DIST), "-" for none,
 # or "old". CLOCK_VARIANT: a VDBLOC_CUDA_RAYCAST value with clock=1, run once for the one-pose
@@ -14,7 +15,10 @@
 # PROFILE_VARIANT: a VDBLOC_CUDA_RAYCAST value ("-": the default) under which Nsight Compute (where
 # installed) profiles one fused cast of the hdl_map submap: occupancy, scheduler and warp state
 # statistics, the SMs' active cycles (min / avg / max: how evenly the SMs are loaded) and the
-# source lines that stall most (SourceCounters; with -lineinfo builds they name CUDA lines). e.g.
+# source lines that stall most (SourceCounters; with -lineinfo builds they name CUDA lines). -k and
+# -f profile another kernel of another benchmark instead, e.g. the refinement pass of the 64-pose
+# wavefront: -p - -k waveRefineKernel -f 'BM_Raycast/hdl/os0-128/poses:64/cuda/refined/real_time'
+# (the 4th launch matching KERNEL_REGEX is profiled). e.g.
 #   bash tools/gpu_raycast_variants.sh -o liboldd -v "old - ORDER=32 SLICE=1048576" old order=1 order=32
 # Everything also lands in $OUT/all.txt.
 source "$(dirname "$0")/gpu_env.sh"
@@ -23,10 +27,14 @@ VK=""
 OLD=""
 CLOCK=""
 PROFILE=""
+PKERNEL=castKernel
+PBENCH='BM_Submap/hdl/os0-128/raycast/cuda/real_time'
 REPS="1 2"
-while getopts "c:n:o:p:r:v:" o; do
+while getopts "c:f:k:n:o:p:r:v:" o; do
   case $o in
     p) PROFILE=$OPTARG ;;
+    k) PKERNEL=$OPTARG ;;
+    f) PBENCH=$OPTARG ;;
     n) REPS=$(seq 1 "$OPTARG") ;;
     c) CLOCK=$OPTARG ;;
     o) OLD=$(cd "$OPTARG" && pwd):$PWD/gpu/lib ;;
@@ -61,11 +69,11 @@ NCU=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu /usr/local/cuda/bin/
 for v in $PROFILE; do
   [ -z "$NCU" ] && { echo "no ncu on this machine"; break; }
   [ "$v" = - ] && v=""
-  echo "== ncu BM_Submap/hdl/os0-128/raycast/cuda castKernel (${v:-default})"
-  VDBLOC_CUDA_RAYCAST=$v timeout 120 "$NCU" --kernel-name regex:castKernel --launch-skip 3 --launch-count 1 \
+  echo "== ncu $PBENCH $PKERNEL (${v:-default})"
+  VDBLOC_CUDA_RAYCAST=$v timeout 120 "$NCU" --kernel-name "regex:$PKERNEL" --launch-skip 3 --launch-count 1 \
     --section LaunchStats --section Occupancy --section SchedulerStats --section WarpStateStats --section SourceCounters \
     --metrics sm__cycles_active.min,sm__cycles_active.avg,sm__cycles_active.max,smsp__thread_inst_executed_per_inst_executed.ratio,gpu__time_duration.sum \
-    "$BIN/vdbloc_bench" --benchmark_filter='BM_Submap/hdl/os0-128/raycast/cuda/real_time' --benchmark_min_time=0.01 2>&1 |
+    "$BIN/vdbloc_bench" --benchmark_filter="$PBENCH" --benchmark_min_time=0.01 2>&1 |
     grep -vE '^(BM_|\s*$)' | cut -c1-300 | head -150
 done
 VR=${VK_ROWS:-'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined|BM_Submap/hdl/os0-128/raycast/vulkan'}
