@@ -255,7 +255,8 @@ inline std::uint64_t ticks() {
 /// step and, for grazing rays, the shell exit search). Counters: candidates per ray, the share of
 /// candidates whose interpolated field shows no crossing (the march goes on), brushes per ray, the
 /// time shares, and the ray-cost quantiles relative to the median (a one-pose GPU cast lasts about
-/// as long as its costliest rays). Timer ticks cost ~20 cycles each, ~2 % of a median ray.
+/// as long as its costliest rays; no maximum: one interrupt inside a ray sets it). Timer ticks
+/// cost ~20 cycles each, ~2 % of a median ray.
 void BM_RaycastSplit(benchmark::State& st, std::string map_name, int batch) {
   const BenchMap& bm = benchMap(map_name);
   if (!bm.error.empty()) return st.SkipWithError(bm.error.c_str());
@@ -320,7 +321,6 @@ void BM_RaycastSplit(benchmark::State& st, std::string map_name, int batch) {
   st.counters["ray_p90_over_p50"] = q(0.9) / med;
   st.counters["ray_p99_over_p50"] = q(0.99) / med;
   st.counters["ray_p999_over_p50"] = q(0.999) / med;
-  st.counters["ray_max_over_p50"] = double(ray_ticks.back()) / med;
 }
 
 void BM_MapBuild(benchmark::State& st, std::string map_name) {
