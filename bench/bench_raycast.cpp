@@ -20,6 +20,7 @@
 #include <mutex>
 #include <random>
 #include <string>
+#include <type_traits>
 #include <unordered_map>
 
 #if defined(__x86_64__) || defined(__i386__)
@@ -249,14 +250,98 @@ inline std::uint64_t ticks() {
 #endif
 }
 
+/// The float grid's accessor with a count of its reads: one leaf probe per cell the refinement
+/// loads or per sample it takes (then up to 8 leaf values), a plain value read where a cell's
+/// corner has no leaf. The march reads the tree through its own cursor and the masks, not this.
+struct CountingAccessor {
+  const nanovdb::ReadAccessor<float, 0, 1, 2>* acc;
+  mutable std::uint64_t reads = 0;
+  const nanovdb::NanoRoot<float>& root() const { return acc->root(); }
+  const nanovdb::NanoLeaf<float>* probeLeaf(const nanovdb::Coord& c) const {
+    ++reads;
+    return acc->probeLeaf(c);
+  }
+  float getValue(const nanovdb::Coord& c) const {
+    ++reads;
+    return acc->getValue(c);
+  }
+};
+
+/// What one pass of BM_RaycastSplit adds up. A resolution is one kern::resolveCandidate call; a
+/// steep hit is one whose incidence cosine is >= kern::kMidpointBelowCos (no exit search).
+struct SplitStats {
+  std::uint64_t march = 0, resolve = 0;  // ticks
+  std::uint64_t candidates = 0, hits = 0, steep = 0, no_crossing = 0, brushes = 0;
+  std::uint64_t reads_steep = 0, reads_grazing = 0, reads_no_crossing = 0, reads_brush = 0;
+  std::vector<std::uint64_t> ray_ticks;
+};
+
+/// Casts the rays of `batch` poses one by one as kern::castRay does (march to a candidate, resolve
+/// it, go on), timing the two steps with tick() (a null tick: no timing) and, with a
+/// CountingAccessor, counting the grid reads of each resolution.
+template <typename AccT, typename Tick>
+void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastParams& P, const kern::MarchMasks* mm,
+               const SensorModel& sensor, const std::vector<Eigen::Vector3f>& dirs, Tick tick, SplitStats& S) {
+  auto reads = [&]() -> std::uint64_t {
+    if constexpr (std::is_same_v<AccT, CountingAccessor>) return acc.reads;
+    else return 0;
+  };
+  for (int p = 0; p < batch; ++p) {
+    const kern::Rigid3f T = toRigid3f(bm.poses[std::size_t(p)]);
+    for (const Eigen::Vector3f& ds : dirs) {
+      const float dir_s[3] = {ds.x(), ds.y(), ds.z()};
+      nanovdb::Vec3f o, d;
+      kern::sensorRay(T, dir_s, o, d);
+      const std::uint64_t r0 = tick();
+      kern::RaySetup R;
+      kern::MarchState ms;
+      if (kern::setupRay(P, o, d, sensor.max_range_m, R, ms)) {
+        kern::MarchCursor<AccT> cur(&acc.root(), mm);
+        while (true) {
+          const std::uint64_t t0 = tick();
+          const bool cand = kern::marchRay(acc, R, ms, cur);
+          const std::uint64_t t1 = tick();
+          S.march += t1 - t0;
+          if (!cand) break;
+          ++S.candidates;
+          const int b0 = ms.brushes;
+          const std::uint64_t n0 = reads();
+          float t_m;
+          nanovdb::Vec3f n;
+          const bool hit = kern::resolveCandidate(acc, P, R, ms, t_m, n);
+          S.resolve += tick() - t1;
+          const std::uint64_t dn = reads() - n0;
+          if (hit) {
+            S.hits += t_m >= sensor.min_range_m && t_m <= sensor.max_range_m;
+            const bool steep = -n.dot(R.R.d) >= kern::kMidpointBelowCos;
+            S.steep += steep;
+            (steep ? S.reads_steep : S.reads_grazing) += dn;
+            break;
+          }
+          if (ms.brushes == b0) {
+            ++S.no_crossing;
+            S.reads_no_crossing += dn;
+          } else {
+            S.reads_brush += dn;
+          }
+        }
+        S.brushes += std::uint64_t(ms.brushes);
+      }
+      S.ray_ticks.push_back(tick() - r0);
+    }
+  }
+}
+
 /// Where the refined CPU cast of OS0-128 at the map's first `batch` poses spends its time, one
 /// thread, ray by ray as kern::castRay casts it: the march to each candidate (kern::marchRay) against
 /// the resolution of the candidates (kern::resolveCandidate: the sub-voxel refinement, the surface
-/// step and, for grazing rays, the shell exit search). Counters: candidates per ray, the share of
-/// candidates whose interpolated field shows no crossing (the march goes on), brushes per ray, the
-/// time shares, and the ray-cost quantiles relative to the median (a one-pose GPU cast lasts about
-/// as long as its costliest rays; no maximum: one interrupt inside a ray sets it). Timer ticks
-/// cost ~20 cycles each, ~2 % of a median ray.
+/// step and, for grazing rays, the shell exit search). A first pass times the two (timer ticks
+/// cost ~20 cycles each, ~2 % of a median ray); a second counts the grid reads of each resolution
+/// (CountingAccessor, untimed). Counters: candidates per ray, the share of candidates whose
+/// interpolated field shows no crossing (the march goes on), brushes per ray, the time shares, the
+/// ray-cost quantiles relative to the median (a one-pose GPU cast lasts about as long as its
+/// costliest rays; no maximum: one interrupt inside a ray sets it), the grid reads per resolution
+/// by outcome (a steep hit, a grazing hit, no crossing, a brush) and each outcome's share of them.
 void BM_RaycastSplit(benchmark::State& st, std::string map_name, int batch) {
   const BenchMap& bm = benchMap(map_name);
   if (!bm.error.empty()) return st.SkipWithError(bm.error.c_str());
@@ -266,61 +351,43 @@ void BM_RaycastSplit(benchmark::State& st, std::string map_name, int batch) {
   detail::buildMarchMasks(bm.map.gridData(), masks, bm.map.indexGridData(), true, false);
   const SensorModel sensor = SensorModel::preset("os0-128");
   const std::vector<Eigen::Vector3f> dirs = sensor.directions();
-  std::uint64_t march = 0, resolve = 0, candidates = 0, no_crossing = 0, brushes = 0, hits = 0;
-  std::vector<std::uint64_t> ray_ticks;
+  SplitStats T, C;
   for (auto _ : st) {
-    march = resolve = candidates = no_crossing = brushes = hits = 0;
-    ray_ticks.clear();
-    auto acc = grid->getAccessor();
-    for (int p = 0; p < batch; ++p) {
-      const kern::Rigid3f T = toRigid3f(bm.poses[std::size_t(p)]);
-      for (const Eigen::Vector3f& ds : dirs) {
-        const float dir_s[3] = {ds.x(), ds.y(), ds.z()};
-        nanovdb::Vec3f o, d;
-        kern::sensorRay(T, dir_s, o, d);
-        const std::uint64_t r0 = ticks();
-        kern::RaySetup S;
-        kern::MarchState ms;
-        if (kern::setupRay(P, o, d, sensor.max_range_m, S, ms)) {
-          kern::MarchCursor<decltype(acc)> cur(&acc.root(), &masks.masks);
-          while (true) {
-            const std::uint64_t t0 = ticks();
-            const bool cand = kern::marchRay(acc, S, ms, cur);
-            const std::uint64_t t1 = ticks();
-            march += t1 - t0;
-            if (!cand) break;
-            ++candidates;
-            const int b0 = ms.brushes;
-            float t_m;
-            nanovdb::Vec3f n;
-            const bool hit = kern::resolveCandidate(acc, P, S, ms, t_m, n);
-            resolve += ticks() - t1;
-            if (hit) {
-              hits += t_m >= sensor.min_range_m && t_m <= sensor.max_range_m;
-              break;
-            }
-            no_crossing += ms.brushes == b0;
-          }
-          brushes += std::uint64_t(ms.brushes);
-        }
-        ray_ticks.push_back(ticks() - r0);
-      }
-    }
+    T = SplitStats();
+    const auto acc = grid->getAccessor();
+    splitCast(acc, bm, batch, P, &masks.masks, sensor, dirs, ticks, T);
   }
-  const double rays = double(ray_ticks.size());
-  std::sort(ray_ticks.begin(), ray_ticks.end());
-  const auto q = [&](double f) { return double(ray_ticks[std::min(ray_ticks.size() - 1, std::size_t(f * rays))]); };
-  const double med = q(0.5), tot = double(march + resolve);
+  {
+    const auto acc = grid->getAccessor();
+    const CountingAccessor cacc{&acc};
+    splitCast(cacc, bm, batch, P, &masks.masks, sensor, dirs, [] { return std::uint64_t(0); }, C);
+  }
+  const double rays = double(T.ray_ticks.size());
+  std::sort(T.ray_ticks.begin(), T.ray_ticks.end());
+  const auto q = [&](double f) { return double(T.ray_ticks[std::min(T.ray_ticks.size() - 1, std::size_t(f * rays))]); };
+  const double med = q(0.5), tot = double(T.march + T.resolve);
+  const auto per = [](std::uint64_t a, std::uint64_t b) { return double(a) / double(std::max<std::uint64_t>(b, 1)); };
   st.counters["rays"] = rays;
-  st.counters["hit_frac"] = double(hits) / rays;
-  st.counters["candidates_per_ray"] = double(candidates) / rays;
-  st.counters["no_crossing_frac"] = double(no_crossing) / double(std::max<std::uint64_t>(candidates, 1));
-  st.counters["brushes_per_ray"] = double(brushes) / rays;
-  st.counters["march_share"] = double(march) / tot;
-  st.counters["resolve_share"] = double(resolve) / tot;
+  st.counters["hit_frac"] = double(T.hits) / rays;
+  st.counters["candidates_per_ray"] = double(T.candidates) / rays;
+  st.counters["no_crossing_frac"] = per(T.no_crossing, T.candidates);
+  st.counters["brushes_per_ray"] = double(T.brushes) / rays;
+  st.counters["march_share"] = double(T.march) / tot;
+  st.counters["resolve_share"] = double(T.resolve) / tot;
   st.counters["ray_p90_over_p50"] = q(0.9) / med;
   st.counters["ray_p99_over_p50"] = q(0.99) / med;
   st.counters["ray_p999_over_p50"] = q(0.999) / med;
+  const std::uint64_t grazing = C.hits - C.steep, brush_calls = C.candidates - C.hits - C.no_crossing;
+  const double reads = double(C.reads_steep + C.reads_grazing + C.reads_no_crossing + C.reads_brush);
+  st.counters["reads_per_ray"] = reads / rays;
+  st.counters["reads_steep_hit"] = per(C.reads_steep, C.steep);
+  st.counters["reads_grazing_hit"] = per(C.reads_grazing, grazing);
+  st.counters["reads_no_crossing"] = per(C.reads_no_crossing, C.no_crossing);
+  st.counters["reads_brush"] = per(C.reads_brush, brush_calls);
+  st.counters["share_steep_hit"] = double(C.reads_steep) / reads;
+  st.counters["share_grazing_hit"] = double(C.reads_grazing) / reads;
+  st.counters["share_no_crossing"] = double(C.reads_no_crossing) / reads;
+  st.counters["share_brush"] = double(C.reads_brush) / reads;
 }
 
 void BM_MapBuild(benchmark::State& st, std::string map_name) {
