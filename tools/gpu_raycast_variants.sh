@@ -6,12 +6,16 @@
 # kernel's time goes (the persistent fused kernel: per-ray cycles, thread end times).
 # Usage there:
 #   bash tools/gpu_raycast_variants.sh [-n REPS] [-o OLD_LIB_DIR] [-r ROWS_REGEX] [-c "CLOCK_VARIANT ..."]
+#                                      [-s "STATS_VARIANT ..."]
 #                                      [-p "PROFILE_VARIANT ..."] [-k KERNEL_REGEX] [-f BENCH_NAME]
 #                                      [-v "VK_VARIANT ..."] CUDA_VARIANT...
 # CUDA_VARIANT: a VDBLOC_CUDA_RAYCAST value, or "old" (the libvdbloc.so.0 in OLD_LIB_DIR, default
 # tuning). VK_VARIANT: KEY=V[,KEY=V] for VDBLOC_VK_RAYCAST_KEY (ORDER, SLICE, DIST), "-" for none,
 # or "old". CLOCK_VARIANT: a VDBLOC_CUDA_RAYCAST value with clock=1, run once for the one-pose
 # hdl_map rows with the per-ray clock and thread timeline (printClock in kernels/raycast.cu).
+# STATS_VARIANT: a VDBLOC_CUDA_RAYCAST value ("-": the default) under which the 64-pose hdl_map
+# row runs with stats=1: the wavefront's queue lengths and the time of each march / refinement pass
+# (the last cast's line), i.e. how much of a 64-pose cast the resolution of candidates takes.
 # PROFILE_VARIANT: a VDBLOC_CUDA_RAYCAST value ("-": the default) under which Nsight Compute (where
 # installed) profiles one fused cast of the hdl_map submap: occupancy, scheduler and warp state
 # statistics, the SMs' active cycles (min / avg / max: how evenly the SMs are loaded) and the
@@ -26,12 +30,14 @@ ROWS='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/(refined|naive)|BM_Subma
 VK=""
 OLD=""
 CLOCK=""
+STATS=""
 PROFILE=""
 PKERNEL=castKernel
 PBENCH='BM_Submap/hdl/os0-128/raycast/cuda/real_time'
 REPS="1 2"
-while getopts "c:f:k:n:o:p:r:v:" o; do
+while getopts "c:f:k:n:o:p:r:s:v:" o; do
   case $o in
+    s) STATS=$OPTARG ;;
     p) PROFILE=$OPTARG ;;
     k) PKERNEL=$OPTARG ;;
     f) PBENCH=$OPTARG ;;
@@ -64,6 +70,13 @@ for v in $CLOCK; do
     VDBLOC_CUDA_RAYCAST=$v timeout 20 "$BIN/vdbloc_bench" --benchmark_filter="$f" --benchmark_min_time=0.01 2>&1 |
       grep -E 'clock|^BM_' | tail -2 | cut -c1-4000
   done
+done
+for v in $STATS; do
+  [ "$v" = - ] && v=""
+  f='BM_Raycast/hdl/os0-128/poses:64/cuda/refined'
+  echo "== stats $f (${v:-default})"
+  VDBLOC_CUDA_RAYCAST=${v:+$v,}stats=1 timeout 30 "$BIN/vdbloc_bench" --benchmark_filter="$f" --benchmark_min_time=0.01 2>&1 |
+    grep -E 'wavefront|^BM_' | tail -2 | cut -c1-4000
 done
 NCU=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu /usr/local/cuda/bin/ncu 2>/dev/null | head -1)
 for v in $PROFILE; do
