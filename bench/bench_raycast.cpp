@@ -10,6 +10,7 @@
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -274,7 +275,47 @@ struct SplitStats {
   std::uint64_t candidates = 0, hits = 0, steep = 0, no_crossing = 0, brushes = 0;
   std::uint64_t reads_steep = 0, reads_grazing = 0, reads_no_crossing = 0, reads_brush = 0;
   std::vector<std::uint64_t> ray_ticks;
+  /// Counting pass: the grid reads of each candidate's two stages (kern::resolveStart, then
+  /// kern::resolveGrazing for a grazing crossing: the shell exit search), the candidates of ray r
+  /// at [ray_first[r], ray_first[r + 1]).
+  std::vector<std::array<std::uint32_t, 2>> cand_reads;
+  std::vector<std::uint32_t> ray_first;
 };
+
+/// A SIMT model of the CUDA wavefront's refinement passes from the counting pass's reads: round k
+/// resolves the k-th candidate of every ray that has one, the queue in ray order, 32 lanes to a
+/// warp; a warp waits for its lane with the most reads. `default_`: one pass resolves each candidate
+/// whole (both stages); `exitq`: the refinement pass does the first stage and an exit pass of its
+/// own the grazing crossings' second stage, over the compacted grazing candidates. `ideal`: every
+/// lane busy (the reads / 32). Sums over all rounds, in reads per warp slot.
+struct WarpModel {
+  double default_ = 0, exitq = 0, ideal = 0;
+};
+WarpModel warpModel(const SplitStats& C) {
+  WarpModel M;
+  const std::size_t rays = C.ray_first.empty() ? 0 : C.ray_first.size() - 1;
+  for (std::size_t k = 0;; ++k) {
+    std::vector<std::array<std::uint32_t, 2>> q;
+    for (std::size_t r = 0; r < rays; ++r)
+      if (C.ray_first[r] + k < C.ray_first[r + 1]) q.push_back(C.cand_reads[C.ray_first[r] + k]);
+    if (q.empty()) break;
+    std::vector<std::uint32_t> exits;
+    for (std::size_t w = 0; w < q.size(); w += 32) {
+      std::uint32_t whole = 0, start = 0;
+      for (std::size_t l = w; l < std::min(q.size(), w + 32); ++l) {
+        whole = std::max(whole, q[l][0] + q[l][1]);
+        start = std::max(start, q[l][0]);
+        M.ideal += double(q[l][0] + q[l][1]) / 32.0;
+        if (q[l][1] > 0) exits.push_back(q[l][1]);
+      }
+      M.default_ += whole;
+      M.exitq += start;
+    }
+    for (std::size_t w = 0; w < exits.size(); w += 32)
+      M.exitq += *std::max_element(exits.begin() + std::ptrdiff_t(w), exits.begin() + std::ptrdiff_t(std::min(exits.size(), w + 32)));
+  }
+  return M;
+}
 
 /// Casts the rays of `batch` poses one by one as kern::castRay does (march to a candidate, resolve
 /// it, go on), timing the two steps with tick() (a null tick: no timing) and, with a
@@ -282,8 +323,9 @@ struct SplitStats {
 template <typename AccT, typename Tick>
 void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastParams& P, const kern::MarchMasks* mm,
                const SensorModel& sensor, const std::vector<Eigen::Vector3f>& dirs, Tick tick, SplitStats& S) {
+  constexpr bool counting = std::is_same_v<AccT, CountingAccessor>;
   auto reads = [&]() -> std::uint64_t {
-    if constexpr (std::is_same_v<AccT, CountingAccessor>) return acc.reads;
+    if constexpr (counting) return acc.reads;
     else return 0;
   };
   for (int p = 0; p < batch; ++p) {
@@ -293,6 +335,7 @@ void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastP
       nanovdb::Vec3f o, d;
       kern::sensorRay(T, dir_s, o, d);
       const std::uint64_t r0 = tick();
+      if (counting) S.ray_first.push_back(std::uint32_t(S.cand_reads.size()));
       kern::RaySetup R;
       kern::MarchState ms;
       if (kern::setupRay(P, o, d, sensor.max_range_m, R, ms)) {
@@ -306,11 +349,16 @@ void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastP
           ++S.candidates;
           const int b0 = ms.brushes;
           const std::uint64_t n0 = reads();
-          float t_m;
+          float t_m, tw = 0.f, c = 0.f;
           nanovdb::Vec3f n;
-          const bool hit = kern::resolveCandidate(acc, P, R, ms, t_m, n);
+          // kern::resolveCandidate in its two stages, to count each stage's reads
+          const int stage = kern::resolveStart(acc, P, R, ms, t_m, n, tw, c);
+          const std::uint64_t n1 = reads();
+          const bool hit = stage == kern::kResolvedGrazing ? kern::resolveGrazing(acc, P, R, ms, tw, c, t_m)
+                                                          : stage == kern::kResolvedHit;
           S.resolve += tick() - t1;
           const std::uint64_t dn = reads() - n0;
+          if (counting) S.cand_reads.push_back({std::uint32_t(n1 - n0), std::uint32_t(reads() - n1)});
           if (hit) {
             S.hits += t_m >= sensor.min_range_m && t_m <= sensor.max_range_m;
             const bool steep = -n.dot(R.R.d) >= kern::kMidpointBelowCos;
@@ -330,6 +378,7 @@ void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastP
       S.ray_ticks.push_back(tick() - r0);
     }
   }
+  if (counting) S.ray_first.push_back(std::uint32_t(S.cand_reads.size()));
 }
 
 /// Where the refined CPU cast of OS0-128 at the map's first `batch` poses spends its time, one
@@ -341,7 +390,10 @@ void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastP
 /// interpolated field shows no crossing (the march goes on), brushes per ray, the time shares, the
 /// ray-cost quantiles relative to the median (a one-pose GPU cast lasts about as long as its
 /// costliest rays; no maximum: one interrupt inside a ray sets it), the grid reads per resolution
-/// by outcome (a steep hit, a grazing hit, no crossing, a brush) and each outcome's share of them.
+/// by outcome (a steep hit, a grazing hit, no crossing, a brush) and each outcome's share of them,
+/// and the SIMT model of the wavefront's refinement passes (warpModel: reads a warp waits for, per
+/// ray, with each candidate resolved whole, with the exit search in a pass of its own, and with
+/// every lane busy).
 void BM_RaycastSplit(benchmark::State& st, std::string map_name, int batch) {
   const BenchMap& bm = benchMap(map_name);
   if (!bm.error.empty()) return st.SkipWithError(bm.error.c_str());
@@ -388,6 +440,10 @@ void BM_RaycastSplit(benchmark::State& st, std::string map_name, int batch) {
   st.counters["share_grazing_hit"] = double(C.reads_grazing) / reads;
   st.counters["share_no_crossing"] = double(C.reads_no_crossing) / reads;
   st.counters["share_brush"] = double(C.reads_brush) / reads;
+  const WarpModel W = warpModel(C);
+  st.counters["warp_reads_per_ray_whole"] = W.default_ * 32.0 / rays;
+  st.counters["warp_reads_per_ray_exitq"] = W.exitq * 32.0 / rays;
+  st.counters["warp_reads_per_ray_ideal"] = W.ideal * 32.0 / rays;
 }
 
 void BM_MapBuild(benchmark::State& st, std::string map_name) {

@@ -235,8 +235,8 @@ __device__ __forceinline__ bool setupWaveRay(const WaveArgs& A, std::uint64_t i,
 
 /// Appends e to queue q (counter *n) for the lanes with push set: one atomic per warp (lanes: the
 /// lanes that call it together, the whole warp unless the kernel is persistent).
-__device__ __forceinline__ void pushWave(bool push, const kern::ParkedRay& e, kern::ParkedRay* q, unsigned* n,
-                                         unsigned lanes = 0xffffffffu) {
+template <typename T>
+__device__ __forceinline__ void pushWave(bool push, const T& e, T* q, unsigned* n, unsigned lanes = 0xffffffffu) {
   const unsigned m = __ballot_sync(lanes, push);
   if (!m) return;
   const unsigned lane = threadIdx.x & 31u;
@@ -313,14 +313,28 @@ __global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveMarchKernel(WaveA
   }
 }
 
+/// A grazing crossing that the refinement pass leaves to the exit pass (Tuning::exitq): the ray
+/// parked at its candidate, the crossing's index time tw, incidence cosine c and normal n
+/// (kern::resolveStart).
+struct ExitRay {
+  kern::ParkedRay e;
+  float tw, c, n[3];
+};
+
 /// Refinement pass over the parked candidates of in: a surface is stored (a hit inside the range
-/// window, else a miss), a brush goes back to the march queue out.
+/// window, else a miss), a brush goes back to the march queue out. ExitQ (exitq=1): the grazing
+/// crossings go to the exit queue (exits, counter *n_exit) instead of searching for the shell's
+/// exit here, so that the lanes of a warp do the same short work (on hdl_map a steep hit takes
+/// 2.8 grid reads, a grazing one 21-26, and one candidate in 12 is grazing: almost every warp holds
+/// one). The same functions in the same order: the results do not change.
+template <bool ExitQ>
 __global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, const kern::ParkedRay* in,
                                                                  std::uint64_t count, kern::ParkedRay* out,
-                                                                 unsigned* n_out) {
+                                                                 unsigned* n_out, ExitRay* exits, unsigned* n_exit) {
   const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
-  bool again = false, hit = false;
+  bool again = false, hit = false, graze = false;
   kern::ParkedRay e;
+  ExitRay x;
   if (j < count) {
     e = in[j];
     float ds[3];
@@ -332,9 +346,58 @@ __global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, con
     auto acc = A.grid->getAccessor();
     float t = 0.f;
     nanovdb::Vec3f n(0.f);
-    if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
+    if constexpr (ExitQ) {
+      float tw = 0.f, c = 0.f;
+      const int r = kern::resolveStart(acc, A.P, S, st, t, n, tw, c);
+      if (r == kern::kResolvedHit) {
+        hit = t >= A.min_r && t <= A.max_r;
+        storeEnd(A, acc, e.ray, ds, o, d, hit, t, n);
+      } else if (r == kern::kResolvedGrazing) {
+        graze = true;
+        x.e = e;  // resolveStart leaves the march state of a grazing crossing as it was
+        x.tw = tw;
+        x.c = c;
+        x.n[0] = n[0];
+        x.n[1] = n[1];
+        x.n[2] = n[2];
+      } else {
+        again = true;
+        e = kern::parkRay(e.ray, st);
+      }
+    } else if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
       hit = t >= A.min_r && t <= A.max_r;
       storeEnd(A, acc, e.ray, ds, o, d, hit, t, n);
+    } else {
+      again = true;
+      e = kern::parkRay(e.ray, st);
+    }
+  }
+  pushWave(again, e, out, n_out);
+  if constexpr (ExitQ) pushWave(graze, x, exits, n_exit);
+  countHits(A.o, hit);
+}
+
+/// Exit pass (exitq=1) over the grazing crossings of in: the shell's exit, the midpoint and its
+/// check (kern::resolveGrazing). A surface is stored; a brush goes back to the march queue out.
+__global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const ExitRay* in, std::uint64_t count,
+                                                               kern::ParkedRay* out, unsigned* n_out) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+  bool again = false, hit = false;
+  kern::ParkedRay e;
+  if (j < count) {
+    const ExitRay x = in[j];
+    e = x.e;
+    float ds[3];
+    nanovdb::Vec3f o, d;
+    kern::RaySetup S;
+    kern::MarchState st;
+    setupWaveRay(A, e.ray, ds, o, d, S, st);
+    kern::unparkRay(e, false, st);
+    auto acc = A.grid->getAccessor();
+    float t = 0.f;
+    if (kern::resolveGrazing(acc, A.P, S, st, x.tw, x.c, t)) {
+      hit = t >= A.min_r && t <= A.max_r;
+      storeEnd(A, acc, e.ray, ds, o, d, hit, t, nanovdb::Vec3f(x.n[0], x.n[1], x.n[2]));
     } else {
       again = true;
       e = kern::parkRay(e.ray, st);
@@ -509,6 +572,10 @@ struct Tuning {
   /// passes=2: the fused cast as two kernels, the march to each ray's first candidate (march
   /// registers) and then the rest (slotMarchKernel, slotFinishKernel; the fused kernel's ray order).
   int passes = 1;
+  /// exitq=1: the wavefront's refinement passes leave grazing crossings to an exit pass of their own
+  /// (waveRefineKernel<true>, waveExitKernel; one more queue read per round). Off: not measured on a
+  /// GPU yet (written in session 15, which had no device time).
+  bool exitq = false;
 };
 Tuning readTuning() {
   Tuning t;
@@ -546,6 +613,7 @@ Tuning readTuning() {
   flag("naive_order=", t.naive_order);
   num("wave_order=", t.wave_order);
   num("passes=", t.passes);
+  flag("exitq=", t.exitq);
   t.tail = tail;
   const std::size_t k = shapeIndex(threads, minb);
   const bool found = k < kNumShapes;
@@ -605,7 +673,7 @@ public:
     check(cudaMemset(flags_.ptr, 0, flags_.count), "cudaMemset");
     counter_.alloc(sizeof(unsigned long long) * 2);
     next_.alloc(sizeof(unsigned long long));
-    wave_count_.alloc(2 * sizeof(unsigned));
+    wave_count_.alloc(3 * sizeof(unsigned));
     int dev = 0;
     check(cudaGetDevice(&dev), "cudaGetDevice");
     check(cudaDeviceGetAttribute(&sms_, cudaDevAttrMultiProcessorCount, dev), "cudaDeviceGetAttribute");
@@ -655,7 +723,13 @@ public:
     for (auto& q : queue_) q.alloc(std::size_t(n) * sizeof(kern::ParkedRay));
     auto* to_refine = queue_[0].as<kern::ParkedRay>();
     auto* to_march = queue_[1].as<kern::ParkedRay>();
-    auto* cnt = wave_count_.as<unsigned>();  // [0]: rays parked for refinement, [1]: for the march
+    // exitq=1: grazing crossings for the exit pass (at most one per ray and round)
+    ExitRay* exits = nullptr;
+    if (tuning_.exitq) {
+      exits_.alloc(std::size_t(n) * sizeof(ExitRay));
+      exits = exits_.as<ExitRay>();
+    }
+    auto* cnt = wave_count_.as<unsigned>();  // [0]: rays parked for refinement, [1]: for the march, [2]: exits
     const WaveArgs A{grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(), b.params,
                      poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(), b.n_rays, b.min_range, b.max_range,
                      mm_, o, std::uint32_t(std::max(1, tuning_.wave_order))};
@@ -680,7 +754,7 @@ public:
       passes.push_back(pass);
     };
     mark("start");
-    check(cudaMemsetAsync(cnt, 0, 2 * sizeof(unsigned)), "cudaMemset");
+    check(cudaMemsetAsync(cnt, 0, 3 * sizeof(unsigned)), "cudaMemset");
     // march passes: registers capped for 8 blocks per SM (march_blocks=8, the default) or unbounded
     // (march_blocks=0: 90-92 on sm_90 since the flat march, 5 blocks per SM)
     const bool mb8 = tuning_.march_blocks == 8, pm = tuning_.wfetch;
@@ -706,10 +780,23 @@ public:
       const std::uint64_t nr = read(0);
       if (tuning_.stats) log += " refine " + std::to_string(nr);
       if (nr == 0) break;
-      check(cudaMemsetAsync(cnt + 1, 0, sizeof(unsigned)), "cudaMemset");
-      waveRefineKernel<<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1);
-      check(cudaGetLastError(), "waveRefineKernel launch");
-      mark("refine");
+      check(cudaMemsetAsync(cnt + 1, 0, 2 * sizeof(unsigned)), "cudaMemset");
+      if (tuning_.exitq) {
+        waveRefineKernel<true><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2);
+        check(cudaGetLastError(), "waveRefineKernel launch");
+        mark("refine");
+        const std::uint64_t ne = read(2);
+        if (tuning_.stats) log += " exit " + std::to_string(ne);
+        if (ne > 0) {
+          waveExitKernel<<<blocks(ne), kWaveThreads>>>(A, exits, ne, to_march, cnt + 1);
+          check(cudaGetLastError(), "waveExitKernel launch");
+          mark("exit");
+        }
+      } else {
+        waveRefineKernel<false><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, nullptr, nullptr);
+        check(cudaGetLastError(), "waveRefineKernel launch");
+        mark("refine");
+      }
       const std::uint64_t nm = read(1);
       if (tuning_.stats) log += " march " + std::to_string(nm);
       if (nm == 0) break;
@@ -959,7 +1046,7 @@ private:
   DevBuf leaf_neg_, lower_neg_, lower_dist_, leaf_dist_, next_;
   int sms_ = 1;
   DevBuf grid_, igrid_, poses_, dirs_, results_, flags_, counter_, selected_, temp_, iota_;
-  DevBuf queue_[2], wave_count_, clk_, lane_, lane_sm_;
+  DevBuf queue_[2], exits_, wave_count_, clk_, lane_, lane_sm_;
   ResidentDirections dirs_resident_;
   PinBuf counts_host_;
   cudaEvent_t ev0_ = nullptr, ev1_ = nullptr;

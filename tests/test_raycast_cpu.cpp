@@ -398,9 +398,19 @@ void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const
 // between the passes; setupRay recomputes the rest). The same passes on the CPU must end every ray
 // exactly as the fused cast does, and the resume path must be exercised (rays that brush the shell
 // go back to the march). No ray goes back to the march after kern::kMaxBrushes brushes; returns
-// how many rays reached that limit.
+// how many rays reached that limit. exitq (the CUDA wavefront's exitq=1): each refinement pass
+// resolves its candidates' first stage (kern::resolveStart) and leaves the grazing crossings to an
+// exit pass of their own (kern::resolveGrazing on the ray set up again from its parked state, as
+// waveExitKernel does); the results must not change, and some crossings must take that path.
 namespace {
-std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, const Pose3& T, bool masks) {
+struct ExitRay {
+  kern::ParkedRay e;
+  float tw, c;
+  nanovdb::Vec3f n;
+};
+
+std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, const Pose3& T, bool masks,
+                                        bool exitq = false) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
   detail::MarchMaskStore store;
   if (masks) detail::buildMarchMasks(m.gridData(), store);
@@ -433,22 +443,49 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
     Ray r;
     if (setup(i, r) && kern::marchRay(acc, r.S, r.st, mm)) to_refine.push_back(kern::parkRay(i, r.st));
   }
-  std::size_t rounds = 0, resumed = 0, at_limit = 0;
+  std::size_t rounds = 0, resumed = 0, at_limit = 0, exits = 0;
+  std::vector<ExitRay> to_exit;
   while (!to_refine.empty()) {
     to_march.clear();
+    to_exit.clear();
     for (const kern::ParkedRay& e : to_refine) {
       Ray r;
       EXPECT_TRUE(setup(e.ray, r));
       EXPECT_LT(e.brushes, kern::kMaxBrushes) << "ray " << e.ray << " refined again after the brush limit";
       kern::unparkRay(e, false, r.st);
-      float t = 0.f;
+      float t = 0.f, tw = 0.f, c = 0.f;
       nanovdb::Vec3f nrm(0.f);
-      if (kern::resolveCandidate(acc, p, r.S, r.st, t, nrm)) {
+      bool end;
+      if (exitq) {
+        const int stage = kern::resolveStart(acc, p, r.S, r.st, t, nrm, tw, c);
+        if (stage == kern::kResolvedGrazing) {
+          to_exit.push_back({e, tw, c, nrm});
+          continue;
+        }
+        end = stage == kern::kResolvedHit;
+      } else {
+        end = kern::resolveCandidate(acc, p, r.S, r.st, t, nrm);
+      }
+      if (end) {
         if (t >= s.min_range_m && t <= s.max_range_m)
           kern::sensorHit(r.dir, r.o, r.d, t, nrm, wave[e.ray]);
       } else {
         at_limit += r.st.brushes == kern::kMaxBrushes;
         to_march.push_back(kern::parkRay(e.ray, r.st));
+      }
+    }
+    exits += to_exit.size();
+    for (const ExitRay& x : to_exit) {
+      Ray r;
+      EXPECT_TRUE(setup(x.e.ray, r));
+      kern::unparkRay(x.e, false, r.st);
+      float t = 0.f;
+      if (kern::resolveGrazing(acc, p, r.S, r.st, x.tw, x.c, t)) {
+        if (t >= s.min_range_m && t <= s.max_range_m)
+          kern::sensorHit(r.dir, r.o, r.d, t, x.n, wave[x.e.ray]);
+      } else {
+        at_limit += r.st.brushes == kern::kMaxBrushes;
+        to_march.push_back(kern::parkRay(x.e.ray, r.st));
       }
     }
     resumed += to_march.size();
@@ -472,21 +509,28 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
   EXPECT_EQ(mismatches, 0u);
   EXPECT_GT(hits, n / 10);
   EXPECT_GT(resumed, 0u) << "no ray went back to the march: the resume path was not tested";
+  if (exitq) {
+    EXPECT_GT(exits, 0u) << "no grazing crossing: the exit pass was not tested";
+  }
   return at_limit;
 }
 }  // namespace
 
 TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheSphere) {
   // from outside: the silhouette rays brush the shell
-  expectWavefrontMatchesFused(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1), false);
+  for (bool exitq : {false, true})
+    expectWavefrontMatchesFused(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1),
+                                false, exitq);
 }
 
 TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheRealMap) {
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
-  const std::size_t at_limit = expectWavefrontMatchesFused(test::hdlTestMap(), SensorModel::preset("os0-128"),
-                                                           poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), true);
-  std::printf("rays that reached the brush limit: %zu\n", at_limit);
-  EXPECT_GT(at_limit, 0u) << "no ray reached kern::kMaxBrushes: the limit was not exercised";
+  for (bool exitq : {false, true}) {
+    const std::size_t at_limit = expectWavefrontMatchesFused(test::hdlTestMap(), SensorModel::preset("os0-128"),
+                                                             poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), true, exitq);
+    std::printf("exitq=%d: rays that reached the brush limit: %zu\n", int(exitq), at_limit);
+    EXPECT_GT(at_limit, 0u) << "no ray reached kern::kMaxBrushes: the limit was not exercised";
+  }
 }
 
 TEST(RaycastCpu, MarchMasksMatchGridReadsOnTheSphere) {

@@ -291,22 +291,37 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const IndexRay& R, f
 /// lands near the surface (u < w / 2): a ray that only brushes the shell (a silhouette) is no hit.
 /// Without refinement (voxel-level mode) tc is the voxel entry and the range is tc itself.
 /// Returns false for a brush (the march goes on); true for a surface at t_m (whatever the range window).
-template <typename AccT>
-VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& P, const IndexRay& R, float tc, nanovdb::Vec3f g, float& t_m, nanovdb::Vec3f& n, bool refine) {
+/// Stage (kResolveWhole unless split, see resolveStart): kResolveStart returns false only at a
+/// grazing crossing (refined, below kMidpointBelowCos), with n set and its incidence cosine in *c;
+/// kResolveGrazing takes that crossing's *c and does the rest (the exit search; n is not touched).
+/// One body: the whole case compiles to the code it was before the stages (the same PTX).
+enum ResolveStage : int { kResolveWhole = 0, kResolveStart = 1, kResolveGrazing = 2 };
+
+template <int Stage = kResolveWhole, typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& P, const IndexRay& R, float tc, nanovdb::Vec3f g, float& t_m, nanovdb::Vec3f& n, bool refine,
+                                             float* c_io = nullptr) {
   const nanovdb::Vec3f& o = R.o;
   const nanovdb::Vec3f& d = R.d;
-  if (!refine) sampleTrilinear(acc, o + d * tc, &g);
-  const float gl = g.length();
-  n = gl > 0.0f ? g * (1.0f / gl) : -d;
-  float c = -n.dot(d);  // incidence cosine; > 0 when the shell faces the origin
-  if (c < 0.0f) {
-    n = -n;
-    c = -c;
+  float c;
+  if constexpr (Stage != kResolveGrazing) {
+    if (!refine) sampleTrilinear(acc, o + d * tc, &g);
+    const float gl = g.length();
+    n = gl > 0.0f ? g * (1.0f / gl) : -d;
+    c = -n.dot(d);  // incidence cosine; > 0 when the shell faces the origin
+    if (c < 0.0f) {
+      n = -n;
+      c = -c;
+    }
+  } else {
+    c = *c_io;
   }
   float t = tc;
   if (refine) {
-    if (c >= kMidpointBelowCos) {
+    if (Stage != kResolveGrazing && c >= kMidpointBelowCos) {
       t += P.w_m * P.inv_voxel / c;
+    } else if constexpr (Stage == kResolveStart) {
+      *c_io = c;
+      return false;
     } else {
       float t_out;
       if (findExit(acc, R, tc, kExitStep, t_out)) t = 0.5f * (tc + t_out);
@@ -785,6 +800,37 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveCandidate(const AccT& acc, const CastPa
   } else {
     st.t_skip = st.t + kBracketAhead;  // the interpolated field was searched up to here
   }
+  st.resume = 1;
+  return false;
+}
+
+/// resolveCandidate in two stages, so that the grazing crossings' exit search can run in a pass of
+/// its own (the CUDA wavefront's exitq=1). resolveStart decides every candidate but a grazing
+/// crossing: kResolvedHit (a surface at t_m with normal n) or kResolvedOn (st set to march on, as
+/// resolveCandidate's false); for a grazing crossing it returns kResolvedGrazing with the crossing's
+/// index time tw, normal n and incidence cosine c, st unchanged, and resolveGrazing (the same st)
+/// ends it as resolveCandidate would have. The same steps in the same order: the same results.
+enum : int { kResolvedOn = 0, kResolvedHit = 1, kResolvedGrazing = 2 };
+
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE int resolveStart(const AccT& acc, const CastParams& P, const RaySetup& S, MarchState& st,
+                                              float& t_m, nanovdb::Vec3f& n, float& tw, float& c) {
+  nanovdb::Vec3f g(0.0f);
+  if (!P.refine) return surfaceHit(acc, P, S.R, st.t, g, t_m, n, false) ? kResolvedHit : kResolvedOn;
+  RayCell K;
+  if (refineCrossing(acc, S.R, st.c[0], st.c[1], st.c[2], st.t, S.t0, K, tw, g))
+    return surfaceHit<kResolveStart>(acc, P, S.R, tw, g, t_m, n, true, &c) ? kResolvedHit : kResolvedGrazing;
+  st.t_skip = st.t + kBracketAhead;  // no crossing: as resolveCandidate
+  st.resume = 1;
+  return kResolvedOn;
+}
+
+template <typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveGrazing(const AccT& acc, const CastParams& P, const RaySetup& S, MarchState& st,
+                                                 float tw, float c, float& t_m) {
+  nanovdb::Vec3f n;  // resolveStart's normal stands
+  if (surfaceHit<kResolveGrazing>(acc, P, S.R, tw, nanovdb::Vec3f(0.0f), t_m, n, true, &c)) return true;
+  st.t_skip = ++st.brushes >= P.max_brushes ? 3.0e38f : tw + kBracketAhead + 1.0f;  // a brush: as resolveCandidate
   st.resume = 1;
   return false;
 }
