@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz` (pack: ../shared/device/pack.sh, as
-# for tools/gpu_run.sh): the raycast and localization-step rows of this build against those of an
+# Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz` (packed by tools/gpu_pack.sh):
+# the raycast and localization-step rows of this build against those of an
 # older libvdbloc.so.0 in the same call, then this build's variants and diagnostics:
 #   dist=0   (no cell-distance jumps in the march), ileaf=0 (map points by the index tree),
 #   march_blocks=0 (march passes with unbounded registers), wfetch=1 (persistent wavefront march

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz` (pack: ../shared/device/pack.sh, as
-# for tools/gpu_run.sh): the GPU tests, then the raycast rows of this build under each CUDA tuning
+# Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz` (packed by tools/gpu_pack.sh):
+# the GPU tests, then the raycast rows of this build under each CUDA tuning
 # given (VDBLOC_CUDA_RAYCAST, docs/raycast.md) and each Vulkan variant (VDBLOC_VK_RAYCAST_*), every
 # variant REPS times (2), in one call so that the rows compare; the clock variants print where the one-pose
 # kernel's time goes (the persistent fused kernel: per-ray cycles, thread end times).

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz`: every CUDA test, the Vulkan tests
-# on the NVIDIA Vulkan driver, and the GPU benchmarks with their CPU baselines, in one call.
+# Runs on the GPU machine (device tool) after `tar -xzf gpu.tgz` (packed by tools/gpu_pack.sh): every
+# CUDA test, the Vulkan tests on the NVIDIA Vulkan driver, and the GPU benchmarks with their CPU baselines, in one call.
 # Results land in $OUT (logs + JSON). Usage there:
 #   [VDBLOC_GPU_TESTS_TIMEOUT=S] [VDBLOC_VULKAN_TESTS_TIMEOUT=S] bash tools/gpu_run.sh [SECONDS:REGEX ...]
 #                                               (benchmark groups, run in this order, each under
