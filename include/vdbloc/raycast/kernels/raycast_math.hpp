@@ -266,7 +266,8 @@ template <typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const IndexRay& R, float t_in, float step, float& t_out) {
   // One sample at a time, on the GPU too. Batches of 4 samples taken together (one memory round
   // trip each) made the wavefront refinement pass 1.5x slower on the H100 (hdl_map OS0-128 x 64:
-  // 6.95 against 4.59 ms; the exit is mostly found by the first sample or two).
+  // 6.95 against 4.59 ms). Counted on the CPU since (session 15, hdl_map OS0-128 x 4 poses): a
+  // search takes 8.6 samples on average, 71 % find the exit (median at sample 4), 29 % run all 16.
   float ta = t_in, fa = -1e-6f;  // the entry root itself: inside just past it
   const float t_end = t_in + float(kExitSteps);
   while (ta < t_end) {
