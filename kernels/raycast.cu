@@ -379,6 +379,9 @@ __global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, con
 
 /// Exit pass (exitq=1) over the grazing crossings of in: the shell's exit, the midpoint and its
 /// check (kern::resolveGrazing). A surface is stored; a brush goes back to the march queue out.
+/// ExitBatch (exit_batch=B): the exit search reads B samples per memory round trip
+/// (kern::findExitBatched; the same results).
+template <int ExitBatch>
 __global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const ExitRay* in, std::uint64_t count,
                                                                kern::ParkedRay* out, unsigned* n_out) {
   const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
@@ -395,7 +398,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const
     kern::unparkRay(e, false, st);
     auto acc = A.grid->getAccessor();
     float t = 0.f;
-    if (kern::resolveGrazing(acc, A.P, S, st, x.tw, x.c, t)) {
+    if (kern::resolveGrazing<ExitBatch>(acc, A.P, S, st, x.tw, x.c, t)) {
       hit = t >= A.min_r && t <= A.max_r;
       storeEnd(A, acc, e.ray, ds, o, d, hit, t, nanovdb::Vec3f(x.n[0], x.n[1], x.n[2]));
     } else {
@@ -576,6 +579,11 @@ struct Tuning {
   /// (waveRefineKernel<true>, waveExitKernel; one more queue read per round). Off: not measured on a
   /// GPU yet (written in session 15, which had no device time).
   bool exitq = false;
+  /// exit_batch=B (1, 2 or 4; with exitq=1): the exit pass reads the exit search's samples B at a
+  /// time. On the CPU a search takes 8.6 samples on hdl_map (29 % run all 16), so B = 4 would cut
+  /// its memory round trips ~3x; session 9's batches of 4 in the refinement pass (which also holds
+  /// the cell walk's registers) were 1.5x slower. Not measured on a GPU yet.
+  int exit_batch = 1;
 };
 Tuning readTuning() {
   Tuning t;
@@ -614,6 +622,11 @@ Tuning readTuning() {
   num("wave_order=", t.wave_order);
   num("passes=", t.passes);
   flag("exitq=", t.exitq);
+  num("exit_batch=", t.exit_batch);
+  if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
+    std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
+    t.exit_batch = 1;
+  }
   t.tail = tail;
   const std::size_t k = shapeIndex(threads, minb);
   const bool found = k < kNumShapes;
@@ -788,7 +801,10 @@ public:
         const std::uint64_t ne = read(2);
         if (tuning_.stats) log += " exit " + std::to_string(ne);
         if (ne > 0) {
-          waveExitKernel<<<blocks(ne), kWaveThreads>>>(A, exits, ne, to_march, cnt + 1);
+          const auto exit_fn = tuning_.exit_batch == 4   ? waveExitKernel<4>
+                               : tuning_.exit_batch == 2 ? waveExitKernel<2>
+                                                         : waveExitKernel<1>;
+          exit_fn<<<blocks(ne), kWaveThreads>>>(A, exits, ne, to_march, cnt + 1);
           check(cudaGetLastError(), "waveExitKernel launch");
           mark("exit");
         }

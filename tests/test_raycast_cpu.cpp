@@ -401,7 +401,8 @@ void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const
 // how many rays reached that limit. exitq (the CUDA wavefront's exitq=1): each refinement pass
 // resolves its candidates' first stage (kern::resolveStart) and leaves the grazing crossings to an
 // exit pass of their own (kern::resolveGrazing on the ray set up again from its parked state, as
-// waveExitKernel does); the results must not change, and some crossings must take that path.
+// waveExitKernel does; exit_batch: its exit search's samples read that many at a time); the
+// results must not change, and some crossings must take that path.
 namespace {
 struct ExitRay {
   kern::ParkedRay e;
@@ -410,7 +411,7 @@ struct ExitRay {
 };
 
 std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, const Pose3& T, bool masks,
-                                        bool exitq = false) {
+                                        bool exitq = false, int exit_batch = 1) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
   detail::MarchMaskStore store;
   if (masks) detail::buildMarchMasks(m.gridData(), store);
@@ -480,7 +481,10 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
       EXPECT_TRUE(setup(x.e.ray, r));
       kern::unparkRay(x.e, false, r.st);
       float t = 0.f;
-      if (kern::resolveGrazing(acc, p, r.S, r.st, x.tw, x.c, t)) {
+      const bool end = exit_batch == 4   ? kern::resolveGrazing<4>(acc, p, r.S, r.st, x.tw, x.c, t)
+                       : exit_batch == 2 ? kern::resolveGrazing<2>(acc, p, r.S, r.st, x.tw, x.c, t)
+                                         : kern::resolveGrazing(acc, p, r.S, r.st, x.tw, x.c, t);
+      if (end) {
         if (t >= s.min_range_m && t <= s.max_range_m)
           kern::sensorHit(r.dir, r.o, r.d, t, x.n, wave[x.e.ray]);
       } else {
@@ -518,17 +522,19 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
 
 TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheSphere) {
   // from outside: the silhouette rays brush the shell
-  for (bool exitq : {false, true})
+  for (int v = 0; v < 3; ++v)  // fused refinement, exit pass, exit pass with the samples 4 at a time
     expectWavefrontMatchesFused(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1),
-                                false, exitq);
+                                false, v > 0, v == 2 ? 4 : 1);
 }
 
 TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheRealMap) {
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
-  for (bool exitq : {false, true}) {
+  for (int v = 0; v < 4; ++v) {  // fused refinement, exit pass with the samples 1, 2 and 4 at a time
+    const int batch = v == 3 ? 4 : v;
     const std::size_t at_limit = expectWavefrontMatchesFused(test::hdlTestMap(), SensorModel::preset("os0-128"),
-                                                             poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), true, exitq);
-    std::printf("exitq=%d: rays that reached the brush limit: %zu\n", int(exitq), at_limit);
+                                                             poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), true, v > 0,
+                                                             v > 0 ? batch : 1);
+    std::printf("exitq=%d exit_batch=%d: rays that reached the brush limit: %zu\n", int(v > 0), v > 0 ? batch : 1, at_limit);
     EXPECT_GT(at_limit, 0u) << "no ray reached kern::kMaxBrushes: the limit was not exercised";
   }
 }

@@ -283,6 +283,47 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const IndexRay& R, f
   return false;
 }
 
+/// findExit with its samples read B at a time (they lie at fixed times: t_in + step, + step, ...),
+/// then tested in order: the same samples, decisions and result as findExit, in ceil(n / B)
+/// memory round trips instead of n (at most B - 1 samples past the exit, or past the search's end,
+/// are read for nothing). For the CUDA wavefront's exit pass (exit_batch=B), where few registers
+/// are live; see findExit for why the fused paths sample one at a time.
+template <int B, typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool findExitBatched(const AccT& acc, const IndexRay& R, float t_in, float step,
+                                                  float& t_out) {
+  float ta = t_in, fa = -1e-6f;  // as findExit
+  const float t_end = t_in + float(kExitSteps);
+  while (ta < t_end) {
+    float tb[B], fb[B];
+    float t = ta;
+    VDBLOC_UNROLL
+    for (int q = 0; q < B; ++q) {
+      t = t + step;  // findExit's tb = ta + step, sample by sample
+      tb[q] = t;
+    }
+    VDBLOC_UNROLL
+    for (int q = 0; q < B; ++q) fb[q] = phiAt(acc, R.o, R.d, tb[q]);
+    VDBLOC_UNROLL
+    for (int q = 0; q < B; ++q) {
+      if (!(ta < t_end)) return false;  // findExit would have stopped before this sample
+      if (fb[q] >= 0.0f) {
+        t_out = falsiSampled(acc, R, ta, fa, tb[q], fb[q]);
+        return true;
+      }
+      ta = tb[q];
+      fa = fb[q];
+    }
+  }
+  return false;
+}
+
+/// The shell exit search, one sample at a time (B = 1: findExit) or B at a time (findExitBatched).
+template <int B, typename AccT>
+VDBLOC_HOSTDEV VDBLOC_INLINE bool exitSearch(const AccT& acc, const IndexRay& R, float t_in, float step, float& t_out) {
+  if constexpr (B > 1) return findExitBatched<B>(acc, R, t_in, step, t_out);
+  else return findExit(acc, R, t_in, step, t_out);
+}
+
 /// Turns a refined shell crossing (index time tc in cell K, gradient g there) into a surface hit.
 /// The normal is the gradient at the crossing (outside the surface, where the field is linear). The
 /// surface lies between the shell entry and exit: for a locally planar surface w / cos(incidence)
@@ -296,9 +337,10 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const IndexRay& R, f
 /// grazing crossing (refined, below kMidpointBelowCos), with n set and its incidence cosine in *c;
 /// kResolveGrazing takes that crossing's *c and does the rest (the exit search; n is not touched).
 /// One body: the whole case compiles to the code it was before the stages (the same PTX).
+/// ExitBatch: the exit search's samples per memory round trip (exitSearch).
 enum ResolveStage : int { kResolveWhole = 0, kResolveStart = 1, kResolveGrazing = 2 };
 
-template <int Stage = kResolveWhole, typename AccT>
+template <int Stage = kResolveWhole, int ExitBatch = 1, typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& P, const IndexRay& R, float tc, nanovdb::Vec3f g, float& t_m, nanovdb::Vec3f& n, bool refine,
                                              float* c_io = nullptr) {
   const nanovdb::Vec3f& o = R.o;
@@ -325,7 +367,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool surfaceHit(const AccT& acc, const CastParams& 
       return false;
     } else {
       float t_out;
-      if (findExit(acc, R, tc, kExitStep, t_out)) t = 0.5f * (tc + t_out);
+      if (exitSearch<ExitBatch>(acc, R, tc, kExitStep, t_out)) t = 0.5f * (tc + t_out);
       else t += P.w_m * P.inv_voxel / (c > P.min_cos ? c : P.min_cos);
       const float u = phiAt(acc, o, d, t) + P.w_m;
       if (!(u < 0.5f * P.w_m)) return false;
@@ -826,11 +868,11 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int resolveStart(const AccT& acc, const CastParams&
   return kResolvedOn;
 }
 
-template <typename AccT>
+template <int ExitBatch = 1, typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveGrazing(const AccT& acc, const CastParams& P, const RaySetup& S, MarchState& st,
                                                  float tw, float c, float& t_m) {
   nanovdb::Vec3f n;  // resolveStart's normal stands
-  if (surfaceHit<kResolveGrazing>(acc, P, S.R, tw, nanovdb::Vec3f(0.0f), t_m, n, true, &c)) return true;
+  if (surfaceHit<kResolveGrazing, ExitBatch>(acc, P, S.R, tw, nanovdb::Vec3f(0.0f), t_m, n, true, &c)) return true;
   st.t_skip = ++st.brushes >= P.max_brushes ? 3.0e38f : tw + kBracketAhead + 1.0f;  // a brush: as resolveCandidate
   st.resume = 1;
   return false;
