@@ -736,12 +736,6 @@ public:
     for (auto& q : queue_) q.alloc(std::size_t(n) * sizeof(kern::ParkedRay));
     auto* to_refine = queue_[0].as<kern::ParkedRay>();
     auto* to_march = queue_[1].as<kern::ParkedRay>();
-    // exitq=1: grazing crossings for the exit pass (at most one per ray and round)
-    ExitRay* exits = nullptr;
-    if (tuning_.exitq) {
-      exits_.alloc(std::size_t(n) * sizeof(ExitRay));
-      exits = exits_.as<ExitRay>();
-    }
     auto* cnt = wave_count_.as<unsigned>();  // [0]: rays parked for refinement, [1]: for the march, [2]: exits
     const WaveArgs A{grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(), b.params,
                      poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(), b.n_rays, b.min_range, b.max_range,
@@ -795,6 +789,10 @@ public:
       if (nr == 0) break;
       check(cudaMemsetAsync(cnt + 1, 0, 2 * sizeof(unsigned)), "cudaMemset");
       if (tuning_.exitq) {
+        // the grazing crossings of this pass (at most one per candidate; the first pass is the
+        // largest, so the buffer rarely grows after it)
+        exits_.alloc(std::size_t(nr) * sizeof(ExitRay));
+        ExitRay* exits = exits_.as<ExitRay>();
         waveRefineKernel<true><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2);
         check(cudaGetLastError(), "waveRefineKernel launch");
         mark("refine");
