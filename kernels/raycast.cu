@@ -121,8 +121,8 @@ __host__ __device__ __forceinline__ std::uint64_t orderedSlots(std::uint64_t n, 
   return groups <= 1 ? n : std::uint64_t(groups) * ((n + groups - 1) / groups);
 }
 
-/// One ray (flat index i over poses x rays); returns 1 on a hit.
-template <int Mode>
+/// One ray (flat index i over poses x rays); returns 1 on a hit. ExitBatch: as kern::resolveCandidate.
+template <int Mode, int ExitBatch = 1>
 __device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid,
                                        const kern::CastParams& P, const kern::Rigid3f* poses, const float4* dirs,
                                        std::uint64_t n_rays, std::uint64_t i, float min_r, float max_r,
@@ -134,8 +134,8 @@ __device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nan
   const float ds[3] = {d.x, d.y, d.z};
   kern::RayOut r;
   const bool want_mp = o.map_point != nullptr || o.flags != nullptr;
-  kern::castSensorRay(*grid, acc, want_mp ? &iacc : nullptr, P, Mode, poses[p], ds, min_r, max_r, r,
-                      mm.leaf_neg ? &mm : nullptr);
+  kern::castSensorRay<ExitBatch>(*grid, acc, want_mp ? &iacc : nullptr, P, Mode, poses[p], ds, min_r, max_r, r,
+                                 mm.leaf_neg ? &mm : nullptr);
   storeRay(o, i, r);
   return r.hit != 0 ? 1 : 0;
 }
@@ -144,7 +144,8 @@ __device__ __forceinline__ int castOne(const nanovdb::FloatGrid* grid, const nan
 // Timed (clock=1 without persist=1; one instance, the default shape): one ray per thread that also
 // records its ray's SM cycles and the thread's start, end and SM, so that the one-pose cast's
 // timeline shows what bounds it (the persistent kernel's clock changes how rays share warps).
-template <int Threads, int MinBlocks, int Mode, bool Persistent, bool Timed = false>
+// ExitBatch (exit_batch=B; the default shape only): the exit search's samples B at a time.
+template <int Threads, int MinBlocks, int Mode, bool Persistent, bool Timed = false, int ExitBatch = 1>
 __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
     castKernel(const nanovdb::FloatGrid* grid, const nanovdb::Int32Grid* igrid, kern::CastParams P,
                const kern::Rigid3f* poses, const float4* dirs, std::uint64_t n_rays, std::uint64_t n_total,
@@ -161,7 +162,7 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
       t_start = globalNs();
       c0 = clock64();
     }
-    if (i < n_total) hits = castOne<Mode>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
+    if (i < n_total) hits = castOne<Mode, ExitBatch>(grid, igrid, P, poses, dirs, n_rays, i, min_r, max_r, mm, o);
     if constexpr (Timed) {
       const long long c1 = clock64();
       if (i < n_total) o.ray_clk[i] = unsigned(c1 - c0);
@@ -579,10 +580,12 @@ struct Tuning {
   /// (waveRefineKernel<true>, waveExitKernel; one more queue read per round). Off: not measured on a
   /// GPU yet (written in session 15, which had no device time).
   bool exitq = false;
-  /// exit_batch=B (1, 2 or 4; with exitq=1): the exit pass reads the exit search's samples B at a
-  /// time. On the CPU a search takes 8.6 samples on hdl_map (29 % run all 16), so B = 4 would cut
-  /// its memory round trips ~3x; session 9's batches of 4 in the refinement pass (which also holds
-  /// the cell walk's registers) were 1.5x slower. Not measured on a GPU yet.
+  /// exit_batch=B (1, 2 or 4): the exit search reads its samples B at a time in the wavefront's
+  /// exit pass (with exitq=1) and in the fused kernel of the default shape (one-scan casts and
+  /// submaps; not persist=1 or clock=1); elsewhere one at a time. On the CPU a search takes 8.6
+  /// samples on hdl_map (29 % run all 16), so B = 4 cuts its memory round trips to 2.4; session 9's
+  /// batches of 4 in the wavefront's refinement pass (which also holds the cell walk's registers)
+  /// were 1.5x slower. Not measured on a GPU yet.
   int exit_batch = 1;
 };
 Tuning readTuning() {
@@ -860,6 +863,11 @@ public:
     const bool clocked = tuning_.clock && !naive_mode;
     std::size_t shape = naive_mode ? tuning_.naive_shape : tuning_.shape;
     CastKernelFn fn = (naive_mode ? naive : (persist ? shell_p : shell))[shape];
+    if (!naive_mode && !persist && shape == kTimedShape && tuning_.exit_batch > 1)  // exit_batch=2|4
+      fn = tuning_.exit_batch == 4 ? &castKernel<kShapes[kTimedShape].threads, kShapes[kTimedShape].min_blocks,
+                                                 kern::kCastShell, false, false, 4>
+                                   : &castKernel<kShapes[kTimedShape].threads, kShapes[kTimedShape].min_blocks,
+                                                 kern::kCastShell, false, false, 2>;
     if (clocked && !persist) {  // the timed instance has the default shape only
       if (shape != kTimedShape) std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST clock=1: timing the default shape 256/2\n");
       shape = kTimedShape;

@@ -539,6 +539,50 @@ TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheRealMap) {
   }
 }
 
+// The shell exit search with its samples read 2 or 4 at a time (kern::findExitBatched; the CUDA
+// tuning exit_batch) casts every ray as one sample at a time does, bit for bit: the same samples
+// are tested in the same order. Returns the rays compared.
+namespace {
+std::size_t expectBatchedExitChangesNothing(const LevelSetMap& m, const SensorModel& s, const Pose3& T) {
+  const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
+  detail::MarchMaskStore store;
+  detail::buildMarchMasks(m.gridData(), store);
+  const kern::CastParams p = detail::castParamsOf(m);
+  const kern::Rigid3f R = toRigid3f(T);
+  auto acc = grid->getAccessor();
+  using AccT = decltype(acc);
+  const auto& dirs = s.directions();
+  std::size_t hits = 0, mismatches = 0;
+  for (std::size_t i = 0; i < dirs.size(); ++i) {
+    const float dir[3] = {dirs[i].x(), dirs[i].y(), dirs[i].z()};
+    kern::RayOut one, two, four;
+    const AccT* none = nullptr;
+    kern::castSensorRay(*grid, acc, none, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, one, &store.masks);
+    kern::castSensorRay<2>(*grid, acc, none, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, two, &store.masks);
+    kern::castSensorRay<4>(*grid, acc, none, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, four, &store.masks);
+    for (const kern::RayOut* b : {&two, &four}) {
+      bool same = one.hit == b->hit && one.range == b->range;
+      for (int k = 0; k < 3; ++k) same = same && one.n_map[k] == b->n_map[k] && one.p_map[k] == b->p_map[k];
+      if (!same && mismatches++ < 5) ADD_FAILURE() << "ray " << i << ": batched exit samples change the cast";
+    }
+    hits += std::size_t(one.hit);
+  }
+  EXPECT_EQ(mismatches, 0u);
+  EXPECT_GT(hits, dirs.size() / 10);
+  return dirs.size();
+}
+}  // namespace
+
+TEST(RaycastCpu, BatchedExitSamplesChangeNothingOnTheSphere) {
+  // from outside: the silhouette rays graze the shell
+  expectBatchedExitChangesNothing(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1));
+}
+
+TEST(RaycastCpu, BatchedExitSamplesChangeNothingOnTheRealMap) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  expectBatchedExitChangesNothing(test::hdlTestMap(), SensorModel::preset("os0-128"), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4));
+}
+
 TEST(RaycastCpu, MarchMasksMatchGridReadsOnTheSphere) {
   expectMasksMatchGridReads(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1));
 }

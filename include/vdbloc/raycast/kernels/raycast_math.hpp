@@ -286,8 +286,9 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool findExit(const AccT& acc, const IndexRay& R, f
 /// findExit with its samples read B at a time (they lie at fixed times: t_in + step, + step, ...),
 /// then tested in order: the same samples, decisions and result as findExit, in ceil(n / B)
 /// memory round trips instead of n (at most B - 1 samples past the exit, or past the search's end,
-/// are read for nothing). For the CUDA wavefront's exit pass (exit_batch=B), where few registers
-/// are live; see findExit for why the fused paths sample one at a time.
+/// are read for nothing). For CUDA experiments (VDBLOC_CUDA_RAYCAST exit_batch=B: the wavefront's
+/// exit pass, where few registers are live, and the fused kernel); see findExit for why the
+/// default paths sample one at a time.
 template <int B, typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool findExitBatched(const AccT& acc, const IndexRay& R, float t_in, float step,
                                                   float& t_out) {
@@ -828,8 +829,9 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& acc, const RaySetup& S, M
 /// then the step back to the surface (surfaceHit). Returns true for a surface at t_m with normal n
 /// (the ray ends there, whatever the range window: a surface closer than the minimum range blocks
 /// it); false for a brush of the shell or no crossing in the interpolated field, with st set to go
-/// on marching past what was searched.
-template <typename AccT>
+/// on marching past what was searched. ExitBatch: the exit search's samples per memory round trip
+/// (exitSearch; the same results).
+template <int ExitBatch = 1, typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveCandidate(const AccT& acc, const CastParams& P, const RaySetup& S,
                                                    MarchState& st, float& t_m, nanovdb::Vec3f& n) {
   nanovdb::Vec3f g(0.0f);
@@ -837,7 +839,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveCandidate(const AccT& acc, const CastPa
   RayCell K;
   float tw;
   if (refineCrossing(acc, S.R, st.c[0], st.c[1], st.c[2], st.t, S.t0, K, tw, g)) {
-    if (surfaceHit(acc, P, S.R, tw, g, t_m, n, true)) return true;
+    if (surfaceHit<kResolveWhole, ExitBatch>(acc, P, S.R, tw, g, t_m, n, true)) return true;
     // a grazing brush of the shell: look further on, up to P.max_brushes (kMaxBrushes) of them
     st.t_skip = ++st.brushes >= P.max_brushes ? 3.0e38f : tw + kBracketAhead + 1.0f;
   } else {
@@ -882,7 +884,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveGrazing(const AccT& acc, const CastPara
 /// [tmin_m, tmax_m]: range window. On a hit returns true with t_m = range along the unit ray [m]
 /// and n = unit normal (map frame) facing the ray origin. March and refinement alternate until a
 /// surface or the end of the window (the CUDA wavefront runs the same two steps as separate passes).
-template <typename AccT>
+template <int ExitBatch = 1, typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, const nanovdb::Vec3f& o_w,
                                           nanovdb::Vec3f d_w, float tmin_m, float tmax_m, float& t_m,
                                           nanovdb::Vec3f& n, const MarchMasks* mm = nullptr) {
@@ -891,7 +893,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool castRay(const AccT& acc, const CastParams& P, 
   if (!setupRay(P, o_w, d_w, tmax_m, S, st)) return false;
   MarchCursor<AccT> cur(&acc.root(), mm);
   while (marchRay(acc, S, st, cur))
-    if (resolveCandidate(acc, P, S, st, t_m, n)) return t_m >= tmin_m && t_m <= tmax_m;
+    if (resolveCandidate<ExitBatch>(acc, P, S, st, t_m, n)) return t_m >= tmin_m && t_m <= tmax_m;
   return false;
 }
 
@@ -1008,8 +1010,8 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void sensorHit(const AccT& acc, const IAccT* iacc, 
 }
 
 /// One ray of a sensor at pose T (sensor -> map): direction dir_s (sensor frame, xyz), range window.
-/// iacc may be null (no map-point lookup).
-template <typename GridT, typename AccT, typename IAccT>
+/// iacc may be null (no map-point lookup). ExitBatch: as resolveCandidate.
+template <int ExitBatch = 1, typename GridT, typename AccT, typename IAccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, const IAccT* iacc, const CastParams& P,
                                                 int mode, const Rigid3f& T, const float* dir_s, float min_r,
                                                 float max_r, RayOut& out, const MarchMasks* mm = nullptr) {
@@ -1023,7 +1025,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE void castSensorRay(const GridT& grid, AccT& acc, co
     const float len = d.length();
     hit = len > 1e-6f && len < 1e30f && castRayNaive(grid, acc, o, d * (1.0f / len), t) && t >= min_r && t <= max_r;
   } else {
-    hit = castRay(acc, P, o, d, min_r, max_r, t, n, mm);
+    hit = castRay<ExitBatch>(acc, P, o, d, min_r, max_r, t, n, mm);
   }
   // the naive baseline reads the index grid as plain NanoVDB code would
   if (hit) sensorHit(acc, iacc, mode == kCastNaive ? nullptr : mm, P, dir_s, o, d, t, n, out);
