@@ -319,7 +319,8 @@ __global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveMarchKernel(WaveA
 /// (kern::resolveStart).
 struct ExitRay {
   kern::ParkedRay e;
-  float tw, c, n[3];
+  float tw, c;
+  nanovdb::Vec3f n;
 };
 
 /// Refinement pass over the parked candidates of in: a surface is stored (a hit inside the range
@@ -347,27 +348,16 @@ __global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, con
     auto acc = A.grid->getAccessor();
     float t = 0.f;
     nanovdb::Vec3f n(0.f);
-    if constexpr (ExitQ) {
-      float tw = 0.f, c = 0.f;
-      const int r = kern::resolveStart(acc, A.P, S, st, t, n, tw, c);
-      if (r == kern::kResolvedHit) {
-        hit = t >= A.min_r && t <= A.max_r;
-        storeEnd(A, acc, e.ray, ds, o, d, hit, t, n);
-      } else if (r == kern::kResolvedGrazing) {
-        graze = true;
-        x.e = e;  // resolveStart leaves the march state of a grazing crossing as it was
-        x.tw = tw;
-        x.c = c;
-        x.n[0] = n[0];
-        x.n[1] = n[1];
-        x.n[2] = n[2];
-      } else {
-        again = true;
-        e = kern::parkRay(e.ray, st);
-      }
-    } else if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
+    float tw = 0.f, c = 0.f;
+    int r;
+    if constexpr (ExitQ) r = kern::resolveStart(acc, A.P, S, st, t, n, tw, c);
+    else r = kern::resolveCandidate(acc, A.P, S, st, t, n) ? kern::kResolvedHit : kern::kResolvedOn;
+    if (r == kern::kResolvedHit) {
       hit = t >= A.min_r && t <= A.max_r;
       storeEnd(A, acc, e.ray, ds, o, d, hit, t, n);
+    } else if (ExitQ && r == kern::kResolvedGrazing) {
+      graze = true;
+      x = ExitRay{e, tw, c, n};  // resolveStart leaves the march state of a grazing crossing as it was
     } else {
       again = true;
       e = kern::parkRay(e.ray, st);
@@ -401,7 +391,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const
     float t = 0.f;
     if (kern::resolveGrazing<ExitBatch>(acc, A.P, S, st, x.tw, x.c, t)) {
       hit = t >= A.min_r && t <= A.max_r;
-      storeEnd(A, acc, e.ray, ds, o, d, hit, t, nanovdb::Vec3f(x.n[0], x.n[1], x.n[2]));
+      storeEnd(A, acc, e.ray, ds, o, d, hit, t, x.n);
     } else {
       again = true;
       e = kern::parkRay(e.ray, st);
