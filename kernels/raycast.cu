@@ -926,17 +926,16 @@ public:
     std::vector<double> sm_end(n_sm, 0.0);
     for (std::size_t k = 0; k < n_threads; ++k)
       if (lane[2 * k]) sm_end[sm[k]] = std::max(sm_end[sm[k]], double(lane[2 * k + 1] - t0) * 1e-3);
-    auto qs = [](std::vector<double> v, double f) {
-      if (v.empty()) return 0.0;
-      std::sort(v.begin(), v.end());
-      return v[std::min(v.size() - 1, std::size_t(double(v.size()) * f))];
-    };
-    std::string alive;
+    std::string alive;  // from the (start, end) pairs, before they are sorted apart
     for (double f : {0.1, 0.25, 0.5, 0.75, 0.9, 0.99}) {
       std::size_t a = 0;
       for (std::size_t k = 0; k < starts.size(); ++k) a += starts[k] <= f * span && ends[k] > f * span ? 1 : 0;
       alive += " " + std::to_string(int(f * 100)) + "%:" + std::to_string(a);
     }
+    for (auto* v : {&starts, &ends, &sm_end}) std::sort(v->begin(), v->end());
+    auto qs = [](const std::vector<double>& v, double f) {  // quantile of a sorted vector
+      return v.empty() ? 0.0 : v[std::min(v.size() - 1, std::size_t(double(v.size()) * f))];
+    };
     std::string top;
     std::vector<std::int64_t> thread_of;
     if (groups > 0) {  // one ray per thread: slot j casts orderedRay(j)
