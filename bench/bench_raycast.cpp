@@ -268,7 +268,8 @@ struct CountingAccessor {
   }
 };
 
-/// What one pass of BM_RaycastSplit adds up. A resolution is one kern::resolveCandidate call; a
+/// What one pass of BM_RaycastSplit adds up. A resolution is one kern::resolveCandidate call (the
+/// counting pass runs it as its two stages, resolveStart and resolveGrazing: the same steps); a
 /// steep hit is one whose incidence cosine is >= kern::kMidpointBelowCos (no exit search).
 struct SplitStats {
   std::uint64_t march = 0, resolve = 0;  // ticks
@@ -284,12 +285,12 @@ struct SplitStats {
 
 /// A SIMT model of the CUDA wavefront's refinement passes from the counting pass's reads: round k
 /// resolves the k-th candidate of every ray that has one, the queue in ray order, 32 lanes to a
-/// warp; a warp waits for its lane with the most reads. `default_`: one pass resolves each candidate
-/// whole (both stages); `exitq`: the refinement pass does the first stage and an exit pass of its
+/// warp; a warp waits for its lane with the most reads. `whole`: one pass resolves each candidate
+/// whole (both stages, the default); `exitq`: the refinement pass does the first stage and an exit pass of its
 /// own the grazing crossings' second stage, over the compacted grazing candidates. `ideal`: every
 /// lane busy (the reads / 32). Sums over all rounds, in reads per warp slot.
 struct WarpModel {
-  double default_ = 0, exitq = 0, ideal = 0;
+  double whole = 0, exitq = 0, ideal = 0;
 };
 WarpModel warpModel(const SplitStats& C) {
   WarpModel M;
@@ -301,14 +302,14 @@ WarpModel warpModel(const SplitStats& C) {
     if (q.empty()) break;
     std::vector<std::uint32_t> exits;
     for (std::size_t w = 0; w < q.size(); w += 32) {
-      std::uint32_t whole = 0, start = 0;
+      std::uint32_t both = 0, start = 0;
       for (std::size_t l = w; l < std::min(q.size(), w + 32); ++l) {
-        whole = std::max(whole, q[l][0] + q[l][1]);
+        both = std::max(both, q[l][0] + q[l][1]);
         start = std::max(start, q[l][0]);
         M.ideal += double(q[l][0] + q[l][1]) / 32.0;
         if (q[l][1] > 0) exits.push_back(q[l][1]);
       }
-      M.default_ += whole;
+      M.whole += both;
       M.exitq += start;
     }
     for (std::size_t w = 0; w < exits.size(); w += 32)
@@ -335,7 +336,7 @@ void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastP
       nanovdb::Vec3f o, d;
       kern::sensorRay(T, dir_s, o, d);
       const std::uint64_t r0 = tick();
-      if (counting) S.ray_first.push_back(std::uint32_t(S.cand_reads.size()));
+      if constexpr (counting) S.ray_first.push_back(std::uint32_t(S.cand_reads.size()));
       kern::RaySetup R;
       kern::MarchState ms;
       if (kern::setupRay(P, o, d, sensor.max_range_m, R, ms)) {
@@ -349,16 +350,21 @@ void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastP
           ++S.candidates;
           const int b0 = ms.brushes;
           const std::uint64_t n0 = reads();
-          float t_m, tw = 0.f, c = 0.f;
+          float t_m;
           nanovdb::Vec3f n;
-          // kern::resolveCandidate in its two stages, to count each stage's reads
-          const int stage = kern::resolveStart(acc, P, R, ms, t_m, n, tw, c);
-          const std::uint64_t n1 = reads();
-          const bool hit = stage == kern::kResolvedGrazing ? kern::resolveGrazing(acc, P, R, ms, tw, c, t_m)
-                                                          : stage == kern::kResolvedHit;
+          bool hit;
+          if constexpr (counting) {  // kern::resolveCandidate in its two stages, to count each stage's reads
+            float tw = 0.f, c = 0.f;
+            const int stage = kern::resolveStart(acc, P, R, ms, t_m, n, tw, c);
+            const std::uint64_t n1 = reads();
+            hit = stage == kern::kResolvedGrazing ? kern::resolveGrazing(acc, P, R, ms, tw, c, t_m)
+                                                  : stage == kern::kResolvedHit;
+            S.cand_reads.push_back({std::uint32_t(n1 - n0), std::uint32_t(reads() - n1)});
+          } else {  // timed: what the cast runs
+            hit = kern::resolveCandidate(acc, P, R, ms, t_m, n);
+          }
           S.resolve += tick() - t1;
           const std::uint64_t dn = reads() - n0;
-          if (counting) S.cand_reads.push_back({std::uint32_t(n1 - n0), std::uint32_t(reads() - n1)});
           if (hit) {
             S.hits += t_m >= sensor.min_range_m && t_m <= sensor.max_range_m;
             const bool steep = -n.dot(R.R.d) >= kern::kMidpointBelowCos;
@@ -378,7 +384,7 @@ void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastP
       S.ray_ticks.push_back(tick() - r0);
     }
   }
-  if (counting) S.ray_first.push_back(std::uint32_t(S.cand_reads.size()));
+  if constexpr (counting) S.ray_first.push_back(std::uint32_t(S.cand_reads.size()));
 }
 
 /// Where the refined CPU cast of OS0-128 at the map's first `batch` poses spends its time, one
@@ -441,7 +447,7 @@ void BM_RaycastSplit(benchmark::State& st, std::string map_name, int batch) {
   st.counters["share_no_crossing"] = double(C.reads_no_crossing) / reads;
   st.counters["share_brush"] = double(C.reads_brush) / reads;
   const WarpModel W = warpModel(C);
-  st.counters["warp_reads_per_ray_whole"] = W.default_ * 32.0 / rays;
+  st.counters["warp_reads_per_ray_whole"] = W.whole * 32.0 / rays;
   st.counters["warp_reads_per_ray_exitq"] = W.exitq * 32.0 / rays;
   st.counters["warp_reads_per_ray_ideal"] = W.ideal * 32.0 / rays;
 }
