@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <iterator>
 #include <random>
+#include <utility>
 
 #include "raycast/raycast_backends.hpp"
 #include "raycast_maps.hpp"
@@ -377,19 +378,26 @@ void expectMasksMatchGridReads(const LevelSetMap& m, const SensorModel& s, const
     kern::castSensorRay(*grid, acc, &iacc, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, a, nullptr);
     kern::castSensorRay(*grid, acc, &iacc, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, b, &store.masks);
     kern::castSensorRay(*grid, acc, &iacc, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, v, &vstore.masks);
-    ASSERT_EQ(a.hit, b.hit);
-    ASSERT_EQ(a.range, b.range);
-    for (int k = 0; k < 3; ++k) ASSERT_EQ(a.n_map[k], b.n_map[k]);
-    ASSERT_EQ(a.map_point, b.map_point);
-    ASSERT_EQ(a.hit, v.hit);
-    ASSERT_EQ(a.range, v.range);
-    for (int k = 0; k < 3; ++k) ASSERT_EQ(a.n_map[k], v.n_map[k]);
-    ASSERT_EQ(a.map_point, v.map_point);
+    for (const kern::RayOut* o : {&b, &v}) {
+      ASSERT_EQ(a.hit, o->hit);
+      ASSERT_EQ(a.range, o->range);
+      for (int k = 0; k < 3; ++k) ASSERT_EQ(a.n_map[k], o->n_map[k]);
+      ASSERT_EQ(a.map_point, o->map_point);
+    }
     hits += std::size_t(a.hit);
     with_point += std::size_t(a.hit && a.map_point >= 0);
   }
   EXPECT_GT(hits, s.directions().size() / 10);
   EXPECT_GT(with_point, hits * 9 / 10);
+}
+}  // namespace
+
+namespace {
+/// Hit flag, range, normal and map-frame point of two casts of a ray equal bit for bit.
+bool sameRay(const kern::RayOut& a, const kern::RayOut& b) {
+  bool same = a.hit == b.hit && a.range == b.range;
+  for (int k = 0; k < 3; ++k) same = same && a.n_map[k] == b.n_map[k] && a.p_map[k] == b.p_map[k];
+  return same;
 }
 }  // namespace
 
@@ -446,6 +454,15 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
   }
   std::size_t rounds = 0, resumed = 0, at_limit = 0, exits = 0;
   std::vector<ExitRay> to_exit;
+  // a resolved candidate: the ray ends at a surface (a hit inside the range window) or marches on
+  auto finish = [&](std::uint32_t ray, const Ray& r, bool end, float t, const nanovdb::Vec3f& nrm) {
+    if (end) {
+      if (t >= s.min_range_m && t <= s.max_range_m) kern::sensorHit(r.dir, r.o, r.d, t, nrm, wave[ray]);
+    } else {
+      at_limit += r.st.brushes == kern::kMaxBrushes;
+      to_march.push_back(kern::parkRay(ray, r.st));
+    }
+  };
   while (!to_refine.empty()) {
     to_march.clear();
     to_exit.clear();
@@ -467,13 +484,7 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
       } else {
         end = kern::resolveCandidate(acc, p, r.S, r.st, t, nrm);
       }
-      if (end) {
-        if (t >= s.min_range_m && t <= s.max_range_m)
-          kern::sensorHit(r.dir, r.o, r.d, t, nrm, wave[e.ray]);
-      } else {
-        at_limit += r.st.brushes == kern::kMaxBrushes;
-        to_march.push_back(kern::parkRay(e.ray, r.st));
-      }
+      finish(e.ray, r, end, t, nrm);
     }
     exits += to_exit.size();
     for (const ExitRay& x : to_exit) {
@@ -484,13 +495,7 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
       const bool end = exit_batch == 4   ? kern::resolveGrazing<4>(acc, p, r.S, r.st, x.tw, x.c, t)
                        : exit_batch == 2 ? kern::resolveGrazing<2>(acc, p, r.S, r.st, x.tw, x.c, t)
                                          : kern::resolveGrazing(acc, p, r.S, r.st, x.tw, x.c, t);
-      if (end) {
-        if (t >= s.min_range_m && t <= s.max_range_m)
-          kern::sensorHit(r.dir, r.o, r.d, t, x.n, wave[x.e.ray]);
-      } else {
-        at_limit += r.st.brushes == kern::kMaxBrushes;
-        to_march.push_back(kern::parkRay(x.e.ray, r.st));
-      }
+      finish(x.e.ray, r, end, t, x.n);
     }
     resumed += to_march.size();
     to_refine.clear();
@@ -505,9 +510,7 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
   }
   std::size_t hits = 0, mismatches = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    bool same = fused[i].hit == wave[i].hit && fused[i].range == wave[i].range;
-    for (int k = 0; k < 3; ++k) same = same && fused[i].n_map[k] == wave[i].n_map[k] && fused[i].p_map[k] == wave[i].p_map[k];
-    if (!same && mismatches++ < 5) ADD_FAILURE() << "ray " << i << ": fused and wavefront passes differ";
+    if (!sameRay(fused[i], wave[i]) && mismatches++ < 5) ADD_FAILURE() << "ray " << i << ": fused and wavefront passes differ";
     hits += std::size_t(fused[i].hit);
   }
   EXPECT_EQ(mismatches, 0u);
@@ -522,28 +525,28 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
 
 TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheSphere) {
   // from outside: the silhouette rays brush the shell
-  for (int v = 0; v < 3; ++v)  // fused refinement, exit pass, exit pass with the samples 4 at a time
+  // fused refinement, exit pass, exit pass with the samples 4 at a time
+  for (const auto& [exitq, batch] : {std::pair{false, 1}, {true, 1}, {true, 4}})
     expectWavefrontMatchesFused(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1),
-                                false, v > 0, v == 2 ? 4 : 1);
+                                false, exitq, batch);
 }
 
 TEST(RaycastCpu, WavefrontPassesMatchTheFusedCastOnTheRealMap) {
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
-  for (int v = 0; v < 4; ++v) {  // fused refinement, exit pass with the samples 1, 2 and 4 at a time
-    const int batch = v == 3 ? 4 : v;
+  // fused refinement, exit pass with the samples 1, 2 and 4 at a time
+  for (const auto& [exitq, batch] : {std::pair{false, 1}, {true, 1}, {true, 2}, {true, 4}}) {
     const std::size_t at_limit = expectWavefrontMatchesFused(test::hdlTestMap(), SensorModel::preset("os0-128"),
-                                                             poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), true, v > 0,
-                                                             v > 0 ? batch : 1);
-    std::printf("exitq=%d exit_batch=%d: rays that reached the brush limit: %zu\n", int(v > 0), v > 0 ? batch : 1, at_limit);
+                                                             poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), true, exitq, batch);
+    std::printf("exitq=%d exit_batch=%d: rays that reached the brush limit: %zu\n", int(exitq), batch, at_limit);
     EXPECT_GT(at_limit, 0u) << "no ray reached kern::kMaxBrushes: the limit was not exercised";
   }
 }
 
 // The shell exit search with its samples read 2 or 4 at a time (kern::findExitBatched; the CUDA
 // tuning exit_batch) casts every ray as one sample at a time does, bit for bit: the same samples
-// are tested in the same order. Returns the rays compared.
+// are tested in the same order.
 namespace {
-std::size_t expectBatchedExitChangesNothing(const LevelSetMap& m, const SensorModel& s, const Pose3& T) {
+void expectBatchedExitChangesNothing(const LevelSetMap& m, const SensorModel& s, const Pose3& T) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
   detail::MarchMaskStore store;
   detail::buildMarchMasks(m.gridData(), store);
@@ -560,16 +563,12 @@ std::size_t expectBatchedExitChangesNothing(const LevelSetMap& m, const SensorMo
     kern::castSensorRay(*grid, acc, none, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, one, &store.masks);
     kern::castSensorRay<2>(*grid, acc, none, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, two, &store.masks);
     kern::castSensorRay<4>(*grid, acc, none, p, kern::kCastShell, R, dir, s.min_range_m, s.max_range_m, four, &store.masks);
-    for (const kern::RayOut* b : {&two, &four}) {
-      bool same = one.hit == b->hit && one.range == b->range;
-      for (int k = 0; k < 3; ++k) same = same && one.n_map[k] == b->n_map[k] && one.p_map[k] == b->p_map[k];
-      if (!same && mismatches++ < 5) ADD_FAILURE() << "ray " << i << ": batched exit samples change the cast";
-    }
+    for (const kern::RayOut* b : {&two, &four})
+      if (!sameRay(one, *b) && mismatches++ < 5) ADD_FAILURE() << "ray " << i << ": batched exit samples change the cast";
     hits += std::size_t(one.hit);
   }
   EXPECT_EQ(mismatches, 0u);
   EXPECT_GT(hits, dirs.size() / 10);
-  return dirs.size();
 }
 }  // namespace
 
