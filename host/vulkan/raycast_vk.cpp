@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <cstring>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <tbb/blocked_range.h>
@@ -94,18 +95,20 @@ public:
     buildMarchMasks(grid, ms, nullptr, true, vdist);
     if (!ms.masks.leaf_neg) return;
     const std::size_t lw = ms.leaf_neg.size() * 8, nw = ms.lower_neg.size() * 8;
-    // the cell distances (VDBLOC_VK_RAYCAST_DIST=0: without them, as before session 10), then the
-    // voxel distances, where the binding holds them too (when not all fit, the cell distances are
-    // dropped first; when the voxel distances alone do not fit, the cell distances alone are tried)
+    // the cell distances (VDBLOC_VK_RAYCAST_DIST=0: without them, as before session 10) and the
+    // voxel distances, where the binding holds them too: both, else the voxel distances alone, else
+    // the cell distances alone, else neither
     const char* de = std::getenv("VDBLOC_VK_RAYCAST_DIST");
-    std::size_t dw = (de && std::string(de) == "0") ? 0 : ms.lower_dist.size();
-    std::size_t vw = ms.leaf_dist.size();
+    const std::size_t d0 = (de && std::string(de) == "0") ? 0 : ms.lower_dist.size(), v0 = ms.leaf_dist.size();
     auto fits = [&](std::size_t bytes) { return bytes <= range && bytes / 4 < (std::size_t(1) << 32); };
-    if (lw + nw > range) return;
-    if (!fits(lw + nw + dw + vw)) dw = 0;
-    if (!fits(lw + nw + dw + vw)) vw = 0;
-    if (!fits(lw + nw + dw + vw)) dw = ms.lower_dist.size();
-    if (!fits(lw + nw + dw + vw)) dw = 0;
+    if (!fits(lw + nw)) return;
+    std::size_t dw = 0, vw = 0;
+    for (const auto& [d, v] : {std::pair{d0, v0}, {std::size_t(0), v0}, {d0, std::size_t(0)}})
+      if (fits(lw + nw + d + v)) {
+        dw = d;
+        vw = v;
+        break;
+      }
     masks_ = ctx_.createBuffer(lw + nw + dw + vw);
     masks_.upload(ms.leaf_neg.data(), lw);
     masks_.upload(ms.lower_neg.data(), nw, lw);
