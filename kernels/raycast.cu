@@ -567,15 +567,20 @@ struct Tuning {
   /// registers) and then the rest (slotMarchKernel, slotFinishKernel; the fused kernel's ray order).
   int passes = 1;
   /// exitq=1: the wavefront's refinement passes leave grazing crossings to an exit pass of their own
-  /// (waveRefineKernel<true>, waveExitKernel; one more queue read per round). Off: not measured on a
-  /// GPU yet (written in session 15, which had no device time).
-  bool exitq = false;
+  /// (waveRefineKernel<true>, waveExitKernel; one more queue read per round), so that a refinement
+  /// pass's lanes do the same short work. On since session 16. H100, OS0-128 x 64 poses, kernel
+  /// M rays/s, exitq=1 against exitq=0 in one call (docs/benchmarks.md, session 16): hdl_map 834.8
+  /// against 590.6, balm 583.5 against 406.4, the sphere 2,244 against 2,341 (it has no grazing
+  /// crossings). Same results (RayOrderChangesNothing).
+  bool exitq = true;
   /// exit_batch=B (1, 2 or 4): the exit search reads its samples B at a time in the wavefront's
   /// exit pass (with exitq=1) and in the fused kernel of the default shape (one-scan casts and
   /// submaps; not persist=1 or clock=1); elsewhere one at a time. On the CPU a search takes 8.6
   /// samples on hdl_map (29 % run all 16), so B = 4 cuts its memory round trips to 2.4; session 9's
   /// batches of 4 in the wavefront's refinement pass (which also holds the cell walk's registers)
-  /// were 1.5x slower. Not measured on a GPU yet.
+  /// were 1.5x slower. Slower on the H100 too (session 16, one call): the exit pass B = 2 / 4 791.9 /
+  /// 784.7 against 834.8 M rays/s (hdl_map x 64); the fused kernel one hdl_map pose 172.9 / 161.6
+  /// against 194.9, the submap kernel 0.889 / 0.944 against 0.824 ms (the spills grow).
   int exit_batch = 1;
 };
 Tuning readTuning() {

@@ -161,8 +161,9 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
 // wavefront's first march pass (wave_order=G, also with persistent march threads), nor the march
 // without the voxel distances in leaves (vdist=0, fused and wavefront: the jumps over empty cubes of
 // voxels visit no other candidate), nor the two-pass cast (passes=2: the march to the first
-// candidate, then the rest from the ray's parked slot), nor the wavefront's exit passes (exitq=1:
-// grazing crossings resolved in a pass of their own; tail=0 runs every round as passes; exit_batch:
+// candidate, then the rest from the ray's parked slot), nor the wavefront's exit passes (exitq=1, the
+// default since session 16: grazing crossings resolved in a pass of their own; exitq=0 resolves each
+// candidate whole in the refinement pass; tail=0 runs every round as passes; exit_batch:
 // the exit search's samples read 2 or 4 at a time, in the exit pass and in the fused kernel).
 TEST(RaycastCuda, RayOrderChangesNothing) {
   if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
@@ -186,7 +187,7 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
     for (const char* v : {"wave=0", "wave=0,threads=128,minblocks=0", "wave=0,order=32", "wave=0,order=7",
                           "wave=0,order=128,persist=1", "wave=1,wave_order=32", "wave=1,wave_order=7,wfetch=1",
                           "wave=0,vdist=0", "wave=1,vdist=0", "wave=0,passes=2", "wave=0,passes=2,order=7",
-                          "wave=1,exitq=1", "wave=1,exitq=1,tail=0", "wave=1,exitq=1,exit_batch=4",
+                          "wave=1,exitq=0", "wave=1,exitq=1,tail=0", "wave=1,exitq=1,exit_batch=4",
                           "wave=1,exitq=1,exit_batch=2,tail=0", "wave=0,exit_batch=4", "wave=0,exit_batch=2,order=7"}) {
       auto other = scanner(v);
       test::castOtherPosesFirst(*other);
