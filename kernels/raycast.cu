@@ -786,6 +786,8 @@ public:
       if (tuning_.stats) log += " refine " + std::to_string(nr);
       if (nr == 0) break;
       check(cudaMemsetAsync(cnt + 1, 0, 2 * sizeof(unsigned)), "cudaMemset");
+      std::uint64_t nm = 0;    // rays parked for the march after this round
+      bool nm_known = false;   // read with the exit count (no exit pass ran)
       if (tuning_.exitq) {
         // the grazing crossings of this pass (at most one per candidate; the first pass is the
         // largest, so the buffer rarely grows after it)
@@ -794,7 +796,13 @@ public:
         waveRefineKernel<true><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2);
         check(cudaGetLastError(), "waveRefineKernel launch");
         mark("refine");
-        const std::uint64_t ne = read(2);
+        // both queue lengths in one read: without grazing crossings (the sphere) the round needs no
+        // other read than before the exit pass existed
+        unsigned v[2] = {0, 0};
+        check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
+        const std::uint64_t ne = v[1];
+        nm_known = ne == 0;
+        nm = v[0];
         if (tuning_.stats) log += " exit " + std::to_string(ne);
         if (ne > 0) {
           const auto exit_fn = tuning_.exit_batch == 4   ? waveExitKernel<4>
@@ -809,7 +817,7 @@ public:
         check(cudaGetLastError(), "waveRefineKernel launch");
         mark("refine");
       }
-      const std::uint64_t nm = read(1);
+      if (!nm_known) nm = read(1);
       if (tuning_.stats) log += " march " + std::to_string(nm);
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
