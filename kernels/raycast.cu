@@ -401,10 +401,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const
   countHits(A.o, hit);
 }
 
-/// The tail: the parked rays of in (back from a brush) cast to the end in one pass. ExitBatch: the
-/// exit search's samples per memory round trip (Tuning::finish_batch; the same results). The tail's
-/// few rays are latency-bound, so the spills of a larger batch cost little occupancy here.
-template <int ExitBatch>
+/// The tail: the parked rays of in (back from a brush) cast to the end in one pass.
 __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, const kern::ParkedRay* in,
                                                                  std::uint64_t count) {
   const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
@@ -422,7 +419,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
     float t = 0.f;
     nanovdb::Vec3f n(0.f);
     while (kern::marchRay(acc, S, st, cur)) {
-      if (kern::resolveCandidate<ExitBatch>(acc, A.P, S, st, t, n)) {
+      if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
         hit = t >= A.min_r && t <= A.max_r;
         break;
       }
@@ -585,10 +582,6 @@ struct Tuning {
   /// 784.7 against 834.8 M rays/s (hdl_map x 64); the fused kernel one hdl_map pose 172.9 / 161.6
   /// against 194.9, the submap kernel 0.889 / 0.944 against 0.824 ms (the spills grow).
   int exit_batch = 1;
-  /// finish_batch=B (1, 2 or 4): the exit search's samples B at a time in the wavefront's finish
-  /// pass (the tail of at most Tuning::tail rays, bound by its slowest rays: 2.6 ms of a 10 ms cast of
-  /// 64 hdl_map scans on the H100 in session 16). Not measured on a GPU yet.
-  int finish_batch = 1;
 };
 Tuning readTuning() {
   Tuning t;
@@ -628,12 +621,10 @@ Tuning readTuning() {
   num("passes=", t.passes);
   flag("exitq=", t.exitq);
   num("exit_batch=", t.exit_batch);
-  num("finish_batch=", t.finish_batch);
-  for (auto [key, v] : {std::pair<const char*, int*>{"exit_batch", &t.exit_batch}, {"finish_batch", &t.finish_batch}})
-    if (*v != 1 && *v != 2 && *v != 4) {
-      std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST %s=%d: not 1, 2 or 4; using 1\n", key, *v);
-      *v = 1;
-    }
+  if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
+    std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
+    t.exit_batch = 1;
+  }
   t.tail = tail;
   const std::size_t k = shapeIndex(threads, minb);
   const bool found = k < kNumShapes;
@@ -831,10 +822,7 @@ public:
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
-        const auto finish_fn = tuning_.finish_batch == 4   ? waveFinishKernel<4>
-                               : tuning_.finish_batch == 2 ? waveFinishKernel<2>
-                                                           : waveFinishKernel<1>;
-        finish_fn<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
+        waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
         mark("finish");
         break;
