@@ -203,9 +203,13 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
 // those of the fused cast (the same per-ray functions in the same order: tests/test_raycast_cpu.cpp
 // runs these passes on the CPU and holds them to the fused cast bit for bit).
 constexpr int kWaveThreads = 128;
-/// Batches from this many rays up are cast as wavefront rounds by default (Tuning::wave): 32
-/// OS0-128 scans. Between one pose and 64 the crossover is not measured yet.
-constexpr std::uint64_t kWaveMinRays = std::uint64_t(1) << 22;
+/// Batches from this many rays up are cast as wavefront rounds by default (Tuning::wave): 8
+/// OS0-128 scans (2^22, 32 scans, until session 16). H100, session 16, OS0-128, kernel M rays/s,
+/// wave=1 against wave=0 (the fused kernel): hdl_map 8 / 16 / 32 poses 360 / 568 / 709 against
+/// 213 / 232 / 230; the sphere 1,886 / 2,047 / 2,152 against 1,271 / 1,325 / 1,394; balm 313 / 430
+/// / 509 against 220 / 320 / 262. One pose stays on the fused kernel (session 14: the wavefront's
+/// one-scan submap 2.06 against 0.82 ms).
+constexpr std::uint64_t kWaveMinRays = std::uint64_t(1) << 20;
 
 struct WaveArgs {
   const nanovdb::FloatGrid* grid;

@@ -52,7 +52,7 @@ done
 shift $((OPTIND - 1))
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv
 echo "== CUDA tests (label cuda)"
-timeout 90 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|rays differ|^\[==========\]' | head -40
+timeout 90 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|rays differ|^\[==========\]' | head -100
 echo "== Vulkan raycast tests (NVIDIA driver)"
 timeout 90 "$BIN/vdbloc_tests" --gtest_filter='RaycastVulkan.*' 2>&1 | grep -E '^\[  (FAILED|PASSED) |Failure|^\[==========\]' | head -8
 for rep in $REPS; do

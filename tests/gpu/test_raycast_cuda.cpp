@@ -104,7 +104,7 @@ TEST(RaycastCuda, ResidentDirectionTableFollowsTheCalls) {
   test::expectResidentDirectionTableFollowsTheCalls(Backend::Cuda);
 }
 
-// The wavefront cast (march and refinement as separate passes; the default from 2^22 rays up,
+// The wavefront cast (march and refinement as separate passes; the default from 2^20 rays up,
 // VDBLOC_CUDA_RAYCAST=wave=1 forces it) and the fused kernel (wave=0) run the same per-ray
 // functions in the same order: the same hits (also with the persistent march passes, wfetch=1).
 // Both are compiled by nvcc, but inlined into different kernels, so a contraction into FMAs may
