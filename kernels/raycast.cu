@@ -203,13 +203,14 @@ __global__ void __launch_bounds__(Threads, MinBlocks > 0 ? MinBlocks : 1)
 // those of the fused cast (the same per-ray functions in the same order: tests/test_raycast_cpu.cpp
 // runs these passes on the CPU and holds them to the fused cast bit for bit).
 constexpr int kWaveThreads = 128;
-/// Batches from this many rays up are cast as wavefront rounds by default (Tuning::wave): 8
+/// Batches from this many rays up are cast as wavefront rounds by default (Tuning::wave): 4
 /// OS0-128 scans (2^22, 32 scans, until session 16). H100, session 16, OS0-128, kernel M rays/s,
-/// wave=1 against wave=0 (the fused kernel): hdl_map 8 / 16 / 32 poses 360 / 568 / 709 against
-/// 213 / 232 / 230; the sphere 1,886 / 2,047 / 2,152 against 1,271 / 1,325 / 1,394; balm 313 / 430
-/// / 509 against 220 / 320 / 262. One pose stays on the fused kernel (session 14: the wavefront's
-/// one-scan submap 2.06 against 0.82 ms).
-constexpr std::uint64_t kWaveMinRays = std::uint64_t(1) << 20;
+/// wave=1 against wave=0 (the fused kernel), two repetitions: hdl_map 1 / 2 / 4 / 8 poses 68 / 121
+/// / 205 / 364 against 196 / 202 / 200 / 214; the sphere 1,040-1,060 / 1,445-1,460 / 1,719-1,767 /
+/// 1,947-1,951 against 1,297-1,312 / 1,267-1,274 / 1,277-1,282 / 1,290-1,292; balm 59 / 110 / 195
+/// / 313 against 123 / 151 / 175 / 221 (one repetition: 16 / 32 poses, hdl_map 568 / 709 against
+/// 232 / 230). Two poses stay on the fused kernel (hdl_map and balm lose there, the sphere gains).
+constexpr std::uint64_t kWaveMinRays = std::uint64_t(1) << 19;
 
 struct WaveArgs {
   const nanovdb::FloatGrid* grid;
@@ -405,10 +406,15 @@ __global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const
   countHits(A.o, hit);
 }
 
-/// The tail: the parked rays of in (back from a brush) cast to the end in one pass.
+/// The tail: the parked rays of in (back from a brush) cast to the end in one pass. Ordered
+/// (Tuning::finish_order = G > 1): thread j takes queue entry orderedRay(j, count, G), so that a
+/// warp's lanes take entries far apart in the queue, not neighbours that the same warp of the pass
+/// before appended (rays of one beam, which serialise as in the fused kernel in ray order).
+template <bool Ordered>
 __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, const kern::ParkedRay* in,
-                                                                 std::uint64_t count) {
-  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+                                                                 std::uint64_t count, std::uint32_t groups) {
+  std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+  if constexpr (Ordered) j = j < orderedSlots(count, groups) ? orderedRay(j, count, groups) : ~std::uint64_t(0);
   bool hit = false;
   if (j < count) {
     const kern::ParkedRay e = in[j];
@@ -586,6 +592,9 @@ struct Tuning {
   /// 784.7 against 834.8 M rays/s (hdl_map x 64); the fused kernel one hdl_map pose 172.9 / 161.6
   /// against 194.9, the submap kernel 0.889 / 0.944 against 0.824 ms (the spills grow).
   int exit_batch = 1;
+  /// finish_order=G: the wavefront's finish pass takes its queue interleaved in G groups
+  /// (waveFinishKernel<true>; 1: in queue order, the default). Not measured on a GPU yet.
+  int finish_order = 1;
 };
 Tuning readTuning() {
   Tuning t;
@@ -625,6 +634,7 @@ Tuning readTuning() {
   num("passes=", t.passes);
   flag("exitq=", t.exitq);
   num("exit_batch=", t.exit_batch);
+  num("finish_order=", t.finish_order);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -826,7 +836,9 @@ public:
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
-        waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
+        const std::uint32_t fg = std::uint32_t(std::max(1, tuning_.finish_order));
+        if (fg > 1) waveFinishKernel<true><<<blocks(orderedSlots(nm, fg)), kWaveThreads>>>(A, to_march, nm, fg);
+        else waveFinishKernel<false><<<blocks(nm), kWaveThreads>>>(A, to_march, nm, 1);
         check(cudaGetLastError(), "waveFinishKernel launch");
         mark("finish");
         break;
