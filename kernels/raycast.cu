@@ -406,15 +406,12 @@ __global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const
   countHits(A.o, hit);
 }
 
-/// The tail: the parked rays of in (back from a brush) cast to the end in one pass. Ordered
-/// (Tuning::finish_order = G > 1): thread j takes queue entry orderedRay(j, count, G), so that a
-/// warp's lanes take entries far apart in the queue, not neighbours that the same warp of the pass
-/// before appended (rays of one beam, which serialise as in the fused kernel in ray order).
-template <bool Ordered>
+/// The tail: the parked rays of in (back from a brush) cast to the end in one pass (in queue order:
+/// interleaving the queue, as the fused kernel interleaves its rays, was slower on 64 hdl_map scans,
+/// session 16: H200, G = 8 / 32 / 128 780-797 / 794-797 / 777-805 against 832-834 M rays/s).
 __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, const kern::ParkedRay* in,
-                                                                 std::uint64_t count, std::uint32_t groups) {
-  std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
-  if constexpr (Ordered) j = j < orderedSlots(count, groups) ? orderedRay(j, count, groups) : ~std::uint64_t(0);
+                                                                 std::uint64_t count) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
   bool hit = false;
   if (j < count) {
     const kern::ParkedRay e = in[j];
@@ -592,9 +589,6 @@ struct Tuning {
   /// 784.7 against 834.8 M rays/s (hdl_map x 64); the fused kernel one hdl_map pose 172.9 / 161.6
   /// against 194.9, the submap kernel 0.889 / 0.944 against 0.824 ms (the spills grow).
   int exit_batch = 1;
-  /// finish_order=G: the wavefront's finish pass takes its queue interleaved in G groups
-  /// (waveFinishKernel<true>; 1: in queue order, the default). Not measured on a GPU yet.
-  int finish_order = 1;
 };
 Tuning readTuning() {
   Tuning t;
@@ -634,7 +628,6 @@ Tuning readTuning() {
   num("passes=", t.passes);
   flag("exitq=", t.exitq);
   num("exit_batch=", t.exit_batch);
-  num("finish_order=", t.finish_order);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -836,9 +829,7 @@ public:
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
-        const std::uint32_t fg = std::uint32_t(std::max(1, tuning_.finish_order));
-        if (fg > 1) waveFinishKernel<true><<<blocks(orderedSlots(nm, fg)), kWaveThreads>>>(A, to_march, nm, fg);
-        else waveFinishKernel<false><<<blocks(nm), kWaveThreads>>>(A, to_march, nm, 1);
+        waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
         mark("finish");
         break;
