@@ -376,11 +376,11 @@ __global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, con
 /// Exit pass (exitq=1) over the grazing crossings of in: the shell's exit, the midpoint and its
 /// check (kern::resolveGrazing). A surface is stored; a brush goes back to the march queue out.
 /// ExitBatch (exit_batch=B): the exit search reads B samples per memory round trip
-/// (kern::findExitBatched; the same results).
+/// (kern::findExitBatched; the same results). One crossing j of count (all of a warp's lanes call
+/// it together).
 template <int ExitBatch>
-__global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const ExitRay* in, std::uint64_t count,
-                                                               kern::ParkedRay* out, unsigned* n_out) {
-  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+__device__ __forceinline__ void exitWaveRay(const WaveArgs& A, const ExitRay* in, std::uint64_t j, std::uint64_t count,
+                                            kern::ParkedRay* out, unsigned* n_out) {
   bool again = false, hit = false;
   kern::ParkedRay e;
   if (j < count) {
@@ -404,6 +404,23 @@ __global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const
   }
   pushWave(again, e, out, n_out);
   countHits(A.o, hit);
+}
+/// One thread per crossing (count read by the host), or (DeviceCount: exit_sync=0) the count
+/// *dcount that the refinement pass left on the device, walked by a grid of resident blocks, so
+/// that the host need not read it before the launch.
+template <int ExitBatch, bool DeviceCount>
+__global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const ExitRay* in, std::uint64_t count,
+                                                               const unsigned* dcount, kern::ParkedRay* out,
+                                                               unsigned* n_out) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+  if constexpr (!DeviceCount) {
+    exitWaveRay<ExitBatch>(A, in, j, count, out, n_out);
+  } else {
+    count = *dcount;
+    const std::uint64_t lane = threadIdx.x & 31u, stride = std::uint64_t(gridDim.x) * kWaveThreads;
+    for (std::uint64_t k = j; k - lane < count; k += stride)  // the same trip count for a warp's lanes
+      exitWaveRay<ExitBatch>(A, in, k, count, out, n_out);
+  }
 }
 
 /// The tail: the parked rays of in (back from a brush) cast to the end in one pass (in queue order:
@@ -589,6 +606,11 @@ struct Tuning {
   /// 784.7 against 834.8 M rays/s (hdl_map x 64); the fused kernel one hdl_map pose 172.9 / 161.6
   /// against 194.9, the submap kernel 0.889 / 0.944 against 0.824 ms (the spills grow).
   int exit_batch = 1;
+  /// exit_sync=0: the exit pass takes the count of grazing crossings from the device (resident
+  /// blocks walk it) instead of the host reading it first (exit_sync=1, the default): one host
+  /// round trip less per round, one exit launch per round even when it has nothing to do. Not
+  /// measured on a GPU yet.
+  bool exit_sync = true;
 };
 Tuning readTuning() {
   Tuning t;
@@ -628,6 +650,7 @@ Tuning readTuning() {
   num("passes=", t.passes);
   flag("exitq=", t.exitq);
   num("exit_batch=", t.exit_batch);
+  flag("exit_sync=", t.exit_sync);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -803,21 +826,36 @@ public:
         waveRefineKernel<true><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2);
         check(cudaGetLastError(), "waveRefineKernel launch");
         mark("refine");
-        // both queue lengths in one read: without grazing crossings (the sphere) the round needs no
-        // other read than before the exit pass existed
-        unsigned v[2] = {0, 0};
-        check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
-        const std::uint64_t ne = v[1];
-        nm_known = ne == 0;
-        nm = v[0];
-        if (tuning_.stats) log += " exit " + std::to_string(ne);
-        if (ne > 0) {
-          const auto exit_fn = tuning_.exit_batch == 4   ? waveExitKernel<4>
-                               : tuning_.exit_batch == 2 ? waveExitKernel<2>
-                                                         : waveExitKernel<1>;
-          exit_fn<<<blocks(ne), kWaveThreads>>>(A, exits, ne, to_march, cnt + 1);
+        const auto exit_fn = [&](bool dc) {
+          return tuning_.exit_batch == 4   ? (dc ? waveExitKernel<4, true> : waveExitKernel<4, false>)
+                 : tuning_.exit_batch == 2 ? (dc ? waveExitKernel<2, true> : waveExitKernel<2, false>)
+                                           : (dc ? waveExitKernel<1, true> : waveExitKernel<1, false>);
+        };
+        if (tuning_.exit_sync) {
+          // both queue lengths in one read: without grazing crossings (the sphere) the round needs
+          // no other read than before the exit pass existed
+          unsigned v[2] = {0, 0};
+          check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
+          const std::uint64_t ne = v[1];
+          nm_known = ne == 0;
+          nm = v[0];
+          if (tuning_.stats) log += " exit " + std::to_string(ne);
+          if (ne > 0) {
+            exit_fn(false)<<<blocks(ne), kWaveThreads>>>(A, exits, ne, nullptr, to_march, cnt + 1);
+            check(cudaGetLastError(), "waveExitKernel launch");
+            mark("exit");
+          }
+        } else {
+          // exit_sync=0: the count stays on the device; as many blocks as are resident at once
+          // (at most one thread per candidate of this pass)
+          const auto fn = exit_fn(true);
+          int per_sm = 0;
+          check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, fn, kWaveThreads, 0), "occupancy");
+          const unsigned nb = unsigned(std::min<std::uint64_t>(blocks(nr), std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_)));
+          fn<<<nb, kWaveThreads>>>(A, exits, 0, cnt + 2, to_march, cnt + 1);
           check(cudaGetLastError(), "waveExitKernel launch");
           mark("exit");
+          if (tuning_.stats) log += " exit " + std::to_string(read(2));
         }
       } else {
         waveRefineKernel<false><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, nullptr, nullptr);
