@@ -606,11 +606,14 @@ struct Tuning {
   /// 784.7 against 834.8 M rays/s (hdl_map x 64); the fused kernel one hdl_map pose 172.9 / 161.6
   /// against 194.9, the submap kernel 0.889 / 0.944 against 0.824 ms (the spills grow).
   int exit_batch = 1;
-  /// exit_sync=0: the exit pass takes the count of grazing crossings from the device (resident
-  /// blocks walk it) instead of the host reading it first (exit_sync=1, the default): one host
-  /// round trip less per round, one exit launch per round even when it has nothing to do. Not
-  /// measured on a GPU yet.
-  bool exit_sync = true;
+  /// exit_sync=0 (the default since session 16): the exit pass takes the count of grazing
+  /// crossings from the device (resident blocks walk it) instead of the host reading it first
+  /// (exit_sync=1): one host round trip less per round, one exit launch per round even when it has
+  /// nothing to do, and no spills (ptxas: 94 registers, 0 B, against 96 and 12 B). H100, OS0-128,
+  /// two repetitions, kernel M rays/s, exit_sync=0 against 1: hdl_map 64 poses 837.0-843.6 against
+  /// 822.6-834.6, 4 poses 206.2-208.1 against 200.9-201.3; balm 585-587 against 585-586 and 197-198
+  /// against 191-193; the sphere 2,229-2,237 against 2,233-2,243.
+  bool exit_sync = false;
 };
 Tuning readTuning() {
   Tuning t;
