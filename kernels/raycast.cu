@@ -591,12 +591,15 @@ struct Tuning {
   /// registers) and then the rest (slotMarchKernel, slotFinishKernel; the fused kernel's ray order).
   int passes = 1;
   /// exitq=1: the wavefront's refinement passes leave grazing crossings to an exit pass of their own
-  /// (waveRefineKernel<true>, waveExitKernel; one more queue read per round), so that a refinement
-  /// pass's lanes do the same short work. On since session 16. H100, OS0-128 x 64 poses, kernel
-  /// M rays/s, exitq=1 against exitq=0 in one call (docs/benchmarks.md, session 16): hdl_map 834.8
-  /// against 590.6, balm 583.5 against 406.4, the sphere 2,244 against 2,341 (it has no grazing
-  /// crossings). Same results (RayOrderChangesNothing).
-  bool exitq = true;
+  /// (waveRefineKernel<true>, waveExitKernel), so that a refinement pass's lanes do the same short
+  /// work. H100, OS0-128 x 64 poses, kernel M rays/s, exitq=1 against exitq=0 in one call
+  /// (docs/benchmarks.md, session 16): hdl_map 834.8 against 590.6, balm 583.5 against 406.4, the
+  /// sphere 2,244 against 2,341: it has no grazing crossings, and waveRefineKernel<true> takes 1.94
+  /// against 1.78 ms for its 8.4 M candidates. So by default (exitq=-1, auto) a cast uses the exit
+  /// pass unless the last cast that used it had fewer than kExitRare of its first pass's candidates
+  /// grazing; every kExitProbe-th cast then uses it again to look. Same results either way
+  /// (RayOrderChangesNothing); exitq=0 / 1 force it.
+  int exitq = -1;
   /// exit_batch=B (1, 2 or 4): the exit search reads its samples B at a time in the wavefront's
   /// exit pass (with exitq=1) and in the fused kernel of the default shape (one-scan casts and
   /// submaps; not persist=1 or clock=1); elsewhere one at a time. On the CPU a search takes 8.6
@@ -651,7 +654,7 @@ Tuning readTuning() {
   flag("naive_order=", t.naive_order);
   num("wave_order=", t.wave_order);
   num("passes=", t.passes);
-  flag("exitq=", t.exitq);
+  num("exitq=", t.exitq);
   num("exit_batch=", t.exit_batch);
   flag("exit_sync=", t.exit_sync);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
@@ -814,6 +817,11 @@ public:
     march_fresh<<<marchBlocks(march_fresh, fresh_slots), kWaveThreads>>>(A, fresh_slots, nullptr, to_refine, cnt, next);
     check(cudaGetLastError(), "waveMarchKernel launch");
     mark("march");
+    // exitq=-1 (auto): the exit pass unless the last cast that used it found grazing crossings
+    // rare in its first refinement pass (then every kExitProbe-th cast uses it again to look)
+    const bool exitq = tuning_.exitq > 0 || (tuning_.exitq < 0 && (!exits_rare_ || casts_without_exitq_ >= kExitProbe));
+    casts_without_exitq_ = exitq ? 0 : casts_without_exitq_ + 1;
+    if (tuning_.stats) log += exitq ? " (exit pass)" : " (no exit pass)";
     for (int round = 0;; ++round) {
       const std::uint64_t nr = read(0);
       if (tuning_.stats) log += " refine " + std::to_string(nr);
@@ -821,7 +829,7 @@ public:
       check(cudaMemsetAsync(cnt + 1, 0, 2 * sizeof(unsigned)), "cudaMemset");
       std::uint64_t nm = 0;    // rays parked for the march after this round
       bool nm_known = false;   // read with the exit count (no exit pass ran)
-      if (tuning_.exitq) {
+      if (exitq) {
         // the grazing crossings of this pass (at most one per candidate; the first pass is the
         // largest, so the buffer rarely grows after it)
         exits_.alloc(std::size_t(nr) * sizeof(ExitRay));
@@ -842,6 +850,7 @@ public:
           const std::uint64_t ne = v[1];
           nm_known = ne == 0;
           nm = v[0];
+          if (round == 0) exits_rare_ = double(ne) < kExitRare * double(nr);
           if (tuning_.stats) log += " exit " + std::to_string(ne);
           if (ne > 0) {
             exit_fn(false)<<<blocks(ne), kWaveThreads>>>(A, exits, ne, nullptr, to_march, cnt + 1);
@@ -858,7 +867,13 @@ public:
           fn<<<nb, kWaveThreads>>>(A, exits, 0, cnt + 2, to_march, cnt + 1);
           check(cudaGetLastError(), "waveExitKernel launch");
           mark("exit");
-          if (tuning_.stats) log += " exit " + std::to_string(read(2));
+          // after the pass both queue lengths in one read (the exit count is still this round's)
+          unsigned v[2] = {0, 0};
+          check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
+          nm = v[0];
+          nm_known = true;
+          if (round == 0) exits_rare_ = double(v[1]) < kExitRare * double(nr);
+          if (tuning_.stats) log += " exit " + std::to_string(v[1]);
         }
       } else {
         waveRefineKernel<false><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, nullptr, nullptr);
@@ -1113,6 +1128,12 @@ public:
 
 private:
   Tuning tuning_ = readTuning();
+  /// Tuning::exitq=-1: the last exit-pass cast's first pass had fewer than kExitRare grazing
+  /// crossings per candidate; the casts since one used the exit pass
+  static constexpr double kExitRare = 0.01;
+  static constexpr int kExitProbe = 16;
+  bool exits_rare_ = false;
+  int casts_without_exitq_ = 0;
   std::size_t n_points_;
   kern::MarchMasks mm_;
   DevBuf leaf_neg_, lower_neg_, lower_dist_, leaf_dist_, next_;

@@ -161,9 +161,9 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
 // wavefront's first march pass (wave_order=G, also with persistent march threads), nor the march
 // without the voxel distances in leaves (vdist=0, fused and wavefront: the jumps over empty cubes of
 // voxels visit no other candidate), nor the two-pass cast (passes=2: the march to the first
-// candidate, then the rest from the ray's parked slot), nor the wavefront's exit passes (exitq=1, the
-// default since session 16: grazing crossings resolved in a pass of their own; exitq=0 resolves each
-// candidate whole in the refinement pass; tail=0 runs every round as passes; exit_batch:
+// candidate, then the rest from the ray's parked slot), nor the wavefront's exit passes (exitq=1:
+// grazing crossings resolved in a pass of their own; exitq=0 resolves each candidate whole in the
+// refinement pass; the default, exitq=-1, picks one by the last cast's grazing crossings; tail=0 runs every round as passes; exit_batch:
 // the exit search's samples read 2 or 4 at a time, in the exit pass and in the fused kernel;
 // exit_sync=0, the default: the exit pass walks the count the refinement pass left on the device;
 // exit_sync=1: the host reads it first).
