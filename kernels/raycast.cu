@@ -598,7 +598,9 @@ struct Tuning {
   /// against 1.78 ms for its 8.4 M candidates. So by default (exitq=-1, auto) a cast uses the exit
   /// pass unless the last cast that used it had fewer than kExitRare of its first pass's candidates
   /// grazing; every kExitProbe-th cast then uses it again to look. Same results either way
-  /// (RayOrderChangesNothing); exitq=0 / 1 force it.
+  /// (RayOrderChangesNothing); exitq=0 / 1 force it. H100, two repetitions, auto / 1 / 0: hdl_map
+  /// 829-851 / 825-834 / 579-580, balm 587-589 / 586 / 405-407, the sphere 2,331-2,340 / 2,240-2,242
+  /// / 2,337-2,341.
   int exitq = -1;
   /// exit_batch=B (1, 2 or 4): the exit search reads its samples B at a time in the wavefront's
   /// exit pass (with exitq=1) and in the fused kernel of the default shape (one-scan casts and
