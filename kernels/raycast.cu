@@ -798,16 +798,13 @@ public:
     };
     mark("start");
     check(cudaMemsetAsync(cnt, 0, 3 * sizeof(unsigned)), "cudaMemset");
-    // march passes: registers capped for 8 blocks per SM (march_blocks=8, the default), for 6
-    // (march_blocks=6, without wfetch: 80 registers) or unbounded (march_blocks=0: 90-92 on sm_90
-    // since the flat march, 5 blocks per SM)
-    const bool mb8 = tuning_.march_blocks == 8, pm = tuning_.wfetch, mb6 = tuning_.march_blocks == 6 && !pm;
-    const auto march_fresh = mb8   ? (pm ? waveMarchKernel<true, 8, true> : waveMarchKernel<true, 8, false>)
-                             : mb6 ? waveMarchKernel<true, 6, false>
-                                   : (pm ? waveMarchKernel<true, 1, true> : waveMarchKernel<true, 1, false>);
-    const auto march_again = mb8   ? (pm ? waveMarchKernel<false, 8, true> : waveMarchKernel<false, 8, false>)
-                             : mb6 ? waveMarchKernel<false, 6, false>
-                                   : (pm ? waveMarchKernel<false, 1, true> : waveMarchKernel<false, 1, false>);
+    // march passes: registers capped for 8 blocks per SM (march_blocks=8, the default) or unbounded
+    // (march_blocks=0: 90-92 on sm_90 since the flat march, 5 blocks per SM)
+    const bool mb8 = tuning_.march_blocks == 8, pm = tuning_.wfetch;
+    const auto march_fresh = mb8 ? (pm ? waveMarchKernel<true, 8, true> : waveMarchKernel<true, 8, false>)
+                                 : (pm ? waveMarchKernel<true, 1, true> : waveMarchKernel<true, 1, false>);
+    const auto march_again = mb8 ? (pm ? waveMarchKernel<false, 8, true> : waveMarchKernel<false, 8, false>)
+                                 : (pm ? waveMarchKernel<false, 1, true> : waveMarchKernel<false, 1, false>);
     // wfetch=1: as many blocks as are resident at once, the lanes taking rays from next_
     auto marchBlocks = [&](decltype(march_fresh) fn, std::uint64_t k) -> unsigned {
       if (!tuning_.wfetch) return blocks(k);
