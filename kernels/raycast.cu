@@ -619,6 +619,10 @@ struct Tuning {
   /// 822.6-834.6, 4 poses 206.2-208.1 against 200.9-201.3; balm 585-587 against 585-586 and 197-198
   /// against 191-193; the sphere 2,229-2,237 against 2,233-2,243.
   bool exit_sync = false;
+  /// overlap=1 (with the exit pass): round r's exit pass runs on a second stream while round
+  /// r + 1 marches the rays its refinement pass parked; the exit pass's brushes go to a queue of
+  /// their own (two, in turn) that the march after that takes. Not measured on a GPU yet.
+  bool overlap = false;
 };
 Tuning readTuning() {
   Tuning t;
@@ -659,6 +663,7 @@ Tuning readTuning() {
   num("exitq=", t.exitq);
   num("exit_batch=", t.exit_batch);
   flag("exit_sync=", t.exit_sync);
+  flag("overlap=", t.overlap);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -722,7 +727,7 @@ public:
     check(cudaMemset(flags_.ptr, 0, flags_.count), "cudaMemset");
     counter_.alloc(sizeof(unsigned long long) * 2);
     next_.alloc(sizeof(unsigned long long));
-    wave_count_.alloc(3 * sizeof(unsigned));
+    wave_count_.alloc(6 * sizeof(unsigned));
     int dev = 0;
     check(cudaGetDevice(&dev), "cudaGetDevice");
     check(cudaDeviceGetAttribute(&sms_, cudaDevAttrMultiProcessorCount, dev), "cudaDeviceGetAttribute");
@@ -735,6 +740,11 @@ public:
   ~CudaRaycast() override {
     cudaEventDestroy(ev0_);
     cudaEventDestroy(ev1_);
+    if (side_) {
+      cudaEventDestroy(ev_refined_);
+      for (cudaEvent_t e : ev_exited_) cudaEventDestroy(e);
+      cudaStreamDestroy(side_);
+    }
   }
 
   void upload(const RayBatch& b) {
@@ -797,7 +807,7 @@ public:
       passes.push_back(pass);
     };
     mark("start");
-    check(cudaMemsetAsync(cnt, 0, 3 * sizeof(unsigned)), "cudaMemset");
+    check(cudaMemsetAsync(cnt, 0, 6 * sizeof(unsigned)), "cudaMemset");
     // march passes: registers capped for 8 blocks per SM (march_blocks=8, the default) or unbounded
     // (march_blocks=0: 90-92 on sm_90 since the flat march, 5 blocks per SM)
     const bool mb8 = tuning_.march_blocks == 8, pm = tuning_.wfetch;
@@ -823,6 +833,10 @@ public:
     // rare in its first refinement pass (then every kExitProbe-th cast uses it again to look)
     const bool exitq = tuning_.exitq > 0 || (tuning_.exitq < 0 && (!exits_rare_ || casts_without_exitq_ >= kExitProbe));
     casts_without_exitq_ = exitq ? 0 : casts_without_exitq_ + 1;
+    if (exitq && tuning_.overlap) {  // no pass times with overlap=1 (two streams)
+      for (cudaEvent_t e : evs) cudaEventDestroy(e);
+      return overlappedRounds(A, n, tail, march_again, marchBlocks, next);
+    }
     if (tuning_.stats) log += exitq ? " (exit pass)" : " (no exit pass)";
     for (int round = 0;; ++round) {
       const std::uint64_t nr = read(0);
@@ -910,6 +924,103 @@ public:
       for (cudaEvent_t e : evs) cudaEventDestroy(e);
       std::fprintf(stderr, "vdbloc cuda wavefront: %llu rays:%s; pass ms:%s\n", (unsigned long long)n, log.c_str(), times.c_str());
     }
+  }
+
+  /// Tuning::overlap: the wavefront's rounds after the first march pass (its rays parked in
+  /// queue_[0], counter [0]) with each exit pass on side_, alongside the next march. Counters: [0]
+  /// rays to refine, [1] to march (from the refinement pass), [2 + k] grazing crossings of a round
+  /// of parity k (exitq_[k]), [4 + k] that round's brushes (back_[k]). Round r's brushes are marched
+  /// in round r + 1 with the refinement pass's rays of round r + 1... after round r's exit pass is
+  /// waited for; every ray's steps stay in order, so the results are those of the other rounds.
+  template <typename MarchFn, typename BlocksFn>
+  void overlappedRounds(const WaveArgs& A, std::uint64_t n, std::uint64_t tail, MarchFn march_again,
+                        BlocksFn marchBlocks, unsigned long long* next) {
+    if (!side_) {
+      check(cudaStreamCreateWithFlags(&side_, cudaStreamNonBlocking), "cudaStreamCreateWithFlags");
+      check(cudaEventCreateWithFlags(&ev_refined_, cudaEventDisableTiming), "cudaEventCreate");
+      for (cudaEvent_t& e : ev_exited_) check(cudaEventCreateWithFlags(&e, cudaEventDisableTiming), "cudaEventCreate");
+    }
+    auto* to_refine = queue_[0].as<kern::ParkedRay>();
+    auto* to_march = queue_[1].as<kern::ParkedRay>();
+    auto* cnt = wave_count_.as<unsigned>();
+    auto blocks = [](std::uint64_t k) { return unsigned((k + kWaveThreads - 1) / kWaveThreads); };
+    auto read = [&](int k) {  // on the default stream (what it waits for is already in its order)
+      unsigned v = 0;
+      check(cudaMemcpy(&v, cnt + k, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue length");
+      return std::uint64_t(v);
+    };
+    const auto exit_fn = tuning_.exit_batch == 4   ? waveExitKernel<4, true>
+                         : tuning_.exit_batch == 2 ? waveExitKernel<2, true>
+                                                   : waveExitKernel<1, true>;
+    int per_sm = 0;
+    check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, exit_fn, kWaveThreads, 0), "occupancy");
+    const std::uint64_t resident = std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_);
+    bool pending[2] = {false, false};  // round parity k's exit pass launched, not yet waited for
+    // the default stream waits for parity k's exit pass; returns its brushes
+    auto join = [&](int k) -> std::uint64_t {
+      if (!pending[k]) return 0;
+      pending[k] = false;
+      check(cudaStreamWaitEvent(nullptr, ev_exited_[k], 0), "cudaStreamWaitEvent");
+      return read(4 + k);
+    };
+    auto march = [&](kern::ParkedRay* in, std::uint64_t k) {
+      if (k == 0) return;
+      march_again<<<marchBlocks(march_again, k), kWaveThreads>>>(A, k, in, to_refine, cnt, next);
+      check(cudaGetLastError(), "waveMarchKernel launch");
+    };
+    auto finish = [&](const kern::ParkedRay* in, std::uint64_t k) {
+      if (k == 0) return;
+      waveFinishKernel<<<blocks(k), kWaveThreads>>>(A, in, k);
+      check(cudaGetLastError(), "waveFinishKernel launch");
+    };
+    for (int round = 0;; ++round) {
+      const int k = round & 1;
+      const std::uint64_t nr = read(0);
+      if (nr == 0) {  // nothing to refine: the last exit pass's brushes, if any, march on
+        const std::uint64_t nb = join(k ^ 1);
+        if (nb == 0) break;
+        check(cudaMemsetAsync(cnt, 0, sizeof(unsigned)), "cudaMemset");
+        march(back_[k ^ 1].as<kern::ParkedRay>(), nb);
+        continue;
+      }
+      // exitq_[k] and back_[k] were last used by round - 2's exit pass, joined in round - 1
+      exitq_[k].alloc(std::size_t(nr) * sizeof(ExitRay));
+      back_[k].alloc(std::size_t(nr) * sizeof(kern::ParkedRay));
+      ExitRay* exits = exitq_[k].as<ExitRay>();
+      check(cudaMemsetAsync(cnt + 1, 0, sizeof(unsigned)), "cudaMemset");
+      check(cudaMemsetAsync(cnt + 2 + k, 0, sizeof(unsigned)), "cudaMemset");
+      check(cudaMemsetAsync(cnt + 4 + k, 0, sizeof(unsigned)), "cudaMemset");
+      waveRefineKernel<true><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2 + k);
+      check(cudaGetLastError(), "waveRefineKernel launch");
+      check(cudaEventRecord(ev_refined_, nullptr), "cudaEventRecord");
+      check(cudaStreamWaitEvent(side_, ev_refined_, 0), "cudaStreamWaitEvent");
+      exit_fn<<<unsigned(std::min<std::uint64_t>(blocks(nr), resident)), kWaveThreads, 0, side_>>>(
+          A, exits, 0, cnt + 2 + k, back_[k].as<kern::ParkedRay>(), cnt + 4 + k);
+      check(cudaGetLastError(), "waveExitKernel launch");
+      check(cudaEventRecord(ev_exited_[k], side_), "cudaEventRecord");
+      pending[k] = true;
+      std::uint64_t nm = 0;
+      if (round == 0) {  // the march queue and the first pass's crossings in one read
+        unsigned v[2] = {0, 0};
+        check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
+        nm = v[0];
+        exits_rare_ = double(v[1]) < kExitRare * double(nr);
+      } else {
+        nm = read(1);
+      }
+      const std::uint64_t nb = join(k ^ 1);  // round - 1's brushes
+      check(cudaMemsetAsync(cnt, 0, sizeof(unsigned)), "cudaMemset");
+      if (nm + nb <= tail || round >= 63) {
+        const std::uint64_t nb_now = join(k);
+        finish(to_march, nm);
+        finish(back_[k ^ 1].as<kern::ParkedRay>(), nb);
+        finish(back_[k].as<kern::ParkedRay>(), nb_now);
+        break;
+      }
+      march(to_march, nm);
+      march(back_[k ^ 1].as<kern::ParkedRay>(), nb);
+    }
+    for (int k = 0; k < 2; ++k) join(k);  // the results are all in before the caller's downloads
   }
 
   void launch(const RayBatch& batch, const KernelOut& out) {
@@ -1136,6 +1247,11 @@ private:
   static constexpr int kExitProbe = 16;
   bool exits_rare_ = false;
   int casts_without_exitq_ = 0;
+  /// Tuning::overlap: the exit passes' stream (non-blocking: the legacy default stream does not
+  /// wait for it unless told), its events, and the queues of two rounds' crossings and brushes
+  cudaStream_t side_ = nullptr;
+  cudaEvent_t ev_refined_ = nullptr, ev_exited_[2] = {nullptr, nullptr};
+  DevBuf back_[2], exitq_[2];
   std::size_t n_points_;
   kern::MarchMasks mm_;
   DevBuf leaf_neg_, lower_neg_, lower_dist_, leaf_dist_, next_;

@@ -166,7 +166,8 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
 // refinement pass; the default, exitq=-1, picks one by the last cast's grazing crossings; tail=0 runs every round as passes; exit_batch:
 // the exit search's samples read 2 or 4 at a time, in the exit pass and in the fused kernel;
 // exit_sync=0, the default: the exit pass walks the count the refinement pass left on the device;
-// exit_sync=1: the host reads it first).
+// exit_sync=1: the host reads it first; overlap=1: each exit pass on a second stream alongside the
+// next march).
 TEST(RaycastCuda, RayOrderChangesNothing) {
   if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
   std::vector<const LevelSetMap*> maps = {&test::sphereTestMap()};
@@ -191,7 +192,8 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
                           "wave=0,vdist=0", "wave=1,vdist=0", "wave=0,passes=2", "wave=0,passes=2,order=7",
                           "wave=1,exitq=0", "wave=1,exitq=1,tail=0", "wave=1,exitq=1,exit_batch=4",
                           "wave=1,exitq=1,exit_batch=2,tail=0", "wave=0,exit_batch=4", "wave=0,exit_batch=2,order=7",
-                          "wave=1,exit_sync=1", "wave=1,exit_sync=0,exit_batch=2,tail=0"}) {
+                          "wave=1,exit_sync=1", "wave=1,exit_sync=0,exit_batch=2,tail=0",
+                          "wave=1,exitq=1,overlap=1", "wave=1,exitq=1,overlap=1,tail=0"}) {
       auto other = scanner(v);
       test::castOtherPosesFirst(*other);
       const ScanResult b = other->castBatch(poses);
