@@ -968,6 +968,11 @@ public:
       march_again<<<marchBlocks(march_again, k), kWaveThreads>>>(A, k, in, to_refine, cnt, next);
       check(cudaGetLastError(), "waveMarchKernel launch");
     };
+    auto append = [&](kern::ParkedRay* q, std::uint64_t at, const kern::ParkedRay* src, std::uint64_t k) {
+      if (k > 0)
+        check(cudaMemcpyAsync(q + at, src, std::size_t(k) * sizeof(kern::ParkedRay), cudaMemcpyDeviceToDevice),
+              "append wavefront queue");
+    };
     auto finish = [&](const kern::ParkedRay* in, std::uint64_t k) {
       if (k == 0) return;
       waveFinishKernel<<<blocks(k), kWaveThreads>>>(A, in, k);
@@ -1008,17 +1013,18 @@ public:
       } else {
         nm = read(1);
       }
-      const std::uint64_t nb = join(k ^ 1);  // round - 1's brushes
+      // round - 1's brushes join the march queue (one pass over both: a pass of its own for the
+      // few brushes would wait for their slowest march as long as the big one does)
+      const std::uint64_t nb = join(k ^ 1);
+      append(to_march, nm, back_[k ^ 1].as<kern::ParkedRay>(), nb);
       check(cudaMemsetAsync(cnt, 0, sizeof(unsigned)), "cudaMemset");
       if (nm + nb <= tail || round >= 63) {
-        const std::uint64_t nb_now = join(k);
-        finish(to_march, nm);
-        finish(back_[k ^ 1].as<kern::ParkedRay>(), nb);
-        finish(back_[k].as<kern::ParkedRay>(), nb_now);
+        const std::uint64_t nk = join(k);  // this round's brushes too: one finish pass for all
+        append(to_march, nm + nb, back_[k].as<kern::ParkedRay>(), nk);
+        finish(to_march, nm + nb + nk);
         break;
       }
-      march(to_march, nm);
-      march(back_[k ^ 1].as<kern::ParkedRay>(), nb);
+      march(to_march, nm + nb);
     }
     for (int k = 0; k < 2; ++k) join(k);  // the results are all in before the caller's downloads
   }
