@@ -621,7 +621,10 @@ struct Tuning {
   bool exit_sync = false;
   /// overlap=1 (with the exit pass): round r's exit pass runs on a second stream while round
   /// r + 1 marches the rays its refinement pass parked; the exit pass's brushes go to a queue of
-  /// their own (two, in turn) that the march after that takes. Not measured on a GPU yet.
+  /// their own (two, in turn) that the march after that takes. Off: mixed on the H100 (session 16,
+  /// two repetitions, against the default): 8 poses hdl_map 377-379 against 367-368 M rays/s, balm
+  /// 339-341 against 317; 64 poses hdl_map 790-797 against 832-843, balm 546 against 579-589; the
+  /// sphere level (no exit pass).
   bool overlap = false;
 };
 Tuning readTuning() {
