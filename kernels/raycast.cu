@@ -952,12 +952,9 @@ public:
       check(cudaMemcpy(&v, cnt + k, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue length");
       return std::uint64_t(v);
     };
-    const auto exit_fn = tuning_.exit_batch == 4   ? waveExitKernel<4, true>
-                         : tuning_.exit_batch == 2 ? waveExitKernel<2, true>
-                                                   : waveExitKernel<1, true>;
-    int per_sm = 0;
-    check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, exit_fn, kWaveThreads, 0), "occupancy");
-    const std::uint64_t resident = std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_);
+    const auto exit_fn = tuning_.exit_batch == 4   ? waveExitKernel<4, false>
+                         : tuning_.exit_batch == 2 ? waveExitKernel<2, false>
+                                                   : waveExitKernel<1, false>;
     bool pending[2] = {false, false};  // round parity k's exit pass launched, not yet waited for
     // the default stream waits for parity k's exit pass; returns its brushes
     auto join = [&](int k) -> std::uint64_t {
@@ -1001,20 +998,20 @@ public:
       waveRefineKernel<true><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2 + k);
       check(cudaGetLastError(), "waveRefineKernel launch");
       check(cudaEventRecord(ev_refined_, nullptr), "cudaEventRecord");
-      check(cudaStreamWaitEvent(side_, ev_refined_, 0), "cudaStreamWaitEvent");
-      exit_fn<<<unsigned(std::min<std::uint64_t>(blocks(nr), resident)), kWaveThreads, 0, side_>>>(
-          A, exits, 0, cnt + 2 + k, back_[k].as<kern::ParkedRay>(), cnt + 4 + k);
-      check(cudaGetLastError(), "waveExitKernel launch");
-      check(cudaEventRecord(ev_exited_[k], side_), "cudaEventRecord");
-      pending[k] = true;
-      std::uint64_t nm = 0;
-      if (round == 0) {  // the march queue and the first pass's crossings in one read
-        unsigned v[2] = {0, 0};
-        check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
-        nm = v[0];
-        exits_rare_ = double(v[1]) < kExitRare * double(nr);
-      } else {
-        nm = read(1);
+      // the march queue and both parities' crossing counts in one read; the exit pass then takes
+      // one thread per crossing, so that its blocks retire as they finish and leave the SMs to the
+      // march beside it (resident blocks walking the count would hold them to the end)
+      unsigned v[3] = {0, 0, 0};
+      check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
+      const std::uint64_t nm = v[0], ne = v[1 + k];
+      if (round == 0) exits_rare_ = double(ne) < kExitRare * double(nr);
+      if (ne > 0) {
+        check(cudaStreamWaitEvent(side_, ev_refined_, 0), "cudaStreamWaitEvent");
+        exit_fn<<<blocks(ne), kWaveThreads, 0, side_>>>(A, exits, ne, nullptr, back_[k].as<kern::ParkedRay>(),
+                                                        cnt + 4 + k);
+        check(cudaGetLastError(), "waveExitKernel launch");
+        check(cudaEventRecord(ev_exited_[k], side_), "cudaEventRecord");
+        pending[k] = true;
       }
       // round - 1's brushes join the march queue (one pass over both: a pass of its own for the
       // few brushes would wait for their slowest march as long as the big one does)
