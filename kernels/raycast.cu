@@ -624,7 +624,9 @@ struct Tuning {
   /// their own (two, in turn) that the march after that takes. Off: mixed on the H100 (session 16,
   /// two repetitions, against the default): 8 poses hdl_map 377-379 against 367-368 M rays/s, balm
   /// 339-341 against 317; 64 poses hdl_map 790-797 against 832-843, balm 546 against 579-589; the
-  /// sphere level (no exit pass).
+  /// sphere level (no exit pass). The same with one exit thread per crossing (call 13): 8 poses
+  /// hdl_map 382-384 against 373-376, 64 poses 796-800 against 834-839. Likely why 64 poses lose:
+  /// a brush now waits a round before it marches on, and chains of brushes are the slowest rays.
   bool overlap = false;
 };
 Tuning readTuning() {
