@@ -934,9 +934,10 @@ public:
   /// Tuning::overlap: the wavefront's rounds after the first march pass (its rays parked in
   /// queue_[0], counter [0]) with each exit pass on side_, alongside the next march. Counters: [0]
   /// rays to refine, [1] to march (from the refinement pass), [2 + k] grazing crossings of a round
-  /// of parity k (exitq_[k]), [4 + k] that round's brushes (back_[k]). Round r's brushes are marched
-  /// in round r + 1 with the refinement pass's rays of round r + 1... after round r's exit pass is
-  /// waited for; every ray's steps stay in order, so the results are those of the other rounds.
+  /// of parity k (exitq_[k]), [4 + k] that round's brushes (back_[k]). Round r's exit pass runs
+  /// beside round r + 1's march; its brushes are appended to the march queue of round r + 1's
+  /// refinement pass once the default stream has waited for it. Every ray's steps stay in order, so
+  /// the results are those of the other rounds.
   template <typename MarchFn, typename BlocksFn>
   void overlappedRounds(const WaveArgs& A, std::uint64_t n, std::uint64_t tail, MarchFn march_again,
                         BlocksFn marchBlocks, unsigned long long* next) {
