@@ -281,6 +281,7 @@ struct SplitStats {
   /// at [ray_first[r], ray_first[r + 1]).
   std::vector<std::array<std::uint32_t, 2>> cand_reads;
   std::vector<std::uint32_t> ray_first;
+  std::vector<std::uint8_t> ray_brushes;  ///< counting pass: each ray's brushes
 };
 
 /// A SIMT model of the CUDA wavefront's refinement passes from the counting pass's reads: round k
@@ -337,6 +338,7 @@ void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastP
       kern::sensorRay(T, dir_s, o, d);
       const std::uint64_t r0 = tick();
       if constexpr (counting) S.ray_first.push_back(std::uint32_t(S.cand_reads.size()));
+      int ray_brushes = 0;
       kern::RaySetup R;
       kern::MarchState ms;
       if (kern::setupRay(P, o, d, sensor.max_range_m, R, ms)) {
@@ -380,7 +382,9 @@ void splitCast(const AccT& acc, const BenchMap& bm, int batch, const kern::CastP
           }
         }
         S.brushes += std::uint64_t(ms.brushes);
+        ray_brushes = ms.brushes;
       }
+      if constexpr (counting) S.ray_brushes.push_back(std::uint8_t(std::min(ray_brushes, 255)));
       S.ray_ticks.push_back(tick() - r0);
     }
   }
@@ -450,6 +454,20 @@ void BM_RaycastSplit(benchmark::State& st, std::string map_name, int batch) {
   st.counters["warp_reads_per_ray_whole"] = W.whole * 32.0 / rays;
   st.counters["warp_reads_per_ray_exitq"] = W.exitq * 32.0 / rays;
   st.counters["warp_reads_per_ray_ideal"] = W.ideal * 32.0 / rays;
+  // the rays with more than 4 candidates: those a 64-scan CUDA wavefront leaves to its finish pass
+  // (4 rounds on hdl_map), and how many of their candidates are brushes (with overlap=1 each brush
+  // waits a round before it marches on)
+  std::uint64_t long_rays = 0, long_cands = 0, long_brushes = 0;
+  for (std::size_t r = 0; r + 1 < C.ray_first.size(); ++r) {
+    const std::uint32_t c = C.ray_first[r + 1] - C.ray_first[r];
+    if (c <= 4) continue;
+    ++long_rays;
+    long_cands += c;
+    long_brushes += C.ray_brushes[r];
+  }
+  st.counters["rays_over_4_candidates_frac"] = double(long_rays) / rays;
+  st.counters["their_candidates"] = per(long_cands, long_rays);
+  st.counters["their_brushes"] = per(long_brushes, long_rays);
 }
 
 void BM_MapBuild(benchmark::State& st, std::string map_name) {
