@@ -840,7 +840,7 @@ public:
     casts_without_exitq_ = exitq ? 0 : casts_without_exitq_ + 1;
     if (exitq && tuning_.overlap) {  // no pass times with overlap=1 (two streams)
       for (cudaEvent_t e : evs) cudaEventDestroy(e);
-      return overlappedRounds(A, n, tail, march_again, marchBlocks, next);
+      return overlappedRounds(A, tail, march_again, marchBlocks, next);
     }
     if (tuning_.stats) log += exitq ? " (exit pass)" : " (no exit pass)";
     for (int round = 0;; ++round) {
@@ -939,8 +939,8 @@ public:
   /// refinement pass once the default stream has waited for it. Every ray's steps stay in order, so
   /// the results are those of the other rounds.
   template <typename MarchFn, typename BlocksFn>
-  void overlappedRounds(const WaveArgs& A, std::uint64_t n, std::uint64_t tail, MarchFn march_again,
-                        BlocksFn marchBlocks, unsigned long long* next) {
+  void overlappedRounds(const WaveArgs& A, std::uint64_t tail, MarchFn march_again, BlocksFn marchBlocks,
+                        unsigned long long* next) {
     if (!side_) {
       check(cudaStreamCreateWithFlags(&side_, cudaStreamNonBlocking), "cudaStreamCreateWithFlags");
       check(cudaEventCreateWithFlags(&ev_refined_, cudaEventDisableTiming), "cudaEventCreate");
