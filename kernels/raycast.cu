@@ -319,14 +319,8 @@ __global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveMarchKernel(WaveA
   }
 }
 
-/// A grazing crossing that the refinement pass leaves to the exit pass (Tuning::exitq): the ray
-/// parked at its candidate, the crossing's index time tw, incidence cosine c and normal n
-/// (kern::resolveStart).
-struct ExitRay {
-  kern::ParkedRay e;
-  float tw, c;
-  nanovdb::Vec3f n;
-};
+/// A grazing crossing that the refinement pass leaves to the exit pass (Tuning::exitq).
+using kern::ExitRay;
 
 /// Refinement pass over the parked candidates of in: a surface is stored (a hit inside the range
 /// window, else a miss), a brush goes back to the march queue out. ExitQ (exitq=1): the grazing
@@ -421,6 +415,14 @@ __global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const
     for (std::uint64_t k = j; k - lane < count; k += stride)  // the same trip count for a warp's lanes
       exitWaveRay<ExitBatch>(A, in, k, count, out, n_out);
   }
+}
+
+/// waveExitKernel for Tuning::exit_batch (1, 2 or 4) and the count's place (DeviceCount).
+using ExitKernelFn = decltype(&waveExitKernel<1, false>);
+ExitKernelFn exitKernelFor(int exit_batch, bool device_count) {
+  return exit_batch == 4   ? (device_count ? waveExitKernel<4, true> : waveExitKernel<4, false>)
+         : exit_batch == 2 ? (device_count ? waveExitKernel<2, true> : waveExitKernel<2, false>)
+                           : (device_count ? waveExitKernel<1, true> : waveExitKernel<1, false>);
 }
 
 /// The tail: the parked rays of in (back from a brush) cast to the end in one pass (in queue order:
@@ -791,12 +793,8 @@ public:
     const WaveArgs A{grid_.as<const nanovdb::FloatGrid>(), igrid_.as<const nanovdb::Int32Grid>(), b.params,
                      poses_.as<const kern::Rigid3f>(), dirs_.as<const float4>(), b.n_rays, b.min_range, b.max_range,
                      mm_, o, std::uint32_t(std::max(1, tuning_.wave_order))};
-    auto blocks = [](std::uint64_t k) { return unsigned((k + kWaveThreads - 1) / kWaveThreads); };
-    auto read = [&](int k) {
-      unsigned v = 0;
-      check(cudaMemcpy(&v, cnt + k, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue length");
-      return std::uint64_t(v);
-    };
+    const auto blocks = waveBlocks;
+    auto read = [&](int k) { return readCount(k); };
     const std::uint64_t tail = tuning_.tail >= 0 ? std::uint64_t(tuning_.tail) : std::max<std::uint64_t>(2048, n / 64);
     std::string log;
     // stats: time of each pass between events recorded after the launches (a pass after a queue
@@ -843,6 +841,14 @@ public:
       return overlappedRounds(A, tail, march_again, marchBlocks, next);
     }
     if (tuning_.stats) log += exitq ? " (exit pass)" : " (no exit pass)";
+    // exit_sync=0: the exit passes take as many blocks as are resident at once
+    const ExitKernelFn exit_fn = exitKernelFor(tuning_.exit_batch, !tuning_.exit_sync);
+    std::uint64_t exit_resident = 0;
+    if (exitq && !tuning_.exit_sync) {
+      int per_sm = 0;
+      check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, exit_fn, kWaveThreads, 0), "occupancy");
+      exit_resident = std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_);
+    }
     for (int round = 0;; ++round) {
       const std::uint64_t nr = read(0);
       if (tuning_.stats) log += " refine " + std::to_string(nr);
@@ -858,44 +864,30 @@ public:
         waveRefineKernel<true><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2);
         check(cudaGetLastError(), "waveRefineKernel launch");
         mark("refine");
-        const auto exit_fn = [&](bool dc) {
-          return tuning_.exit_batch == 4   ? (dc ? waveExitKernel<4, true> : waveExitKernel<4, false>)
-                 : tuning_.exit_batch == 2 ? (dc ? waveExitKernel<2, true> : waveExitKernel<2, false>)
-                                           : (dc ? waveExitKernel<1, true> : waveExitKernel<1, false>);
-        };
+        unsigned v[2] = {0, 0};  // the march queue's and the exit queue's lengths, in one read
         if (tuning_.exit_sync) {
-          // both queue lengths in one read: without grazing crossings (the sphere) the round needs
-          // no other read than before the exit pass existed
-          unsigned v[2] = {0, 0};
-          check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
-          const std::uint64_t ne = v[1];
-          nm_known = ne == 0;
-          nm = v[0];
-          if (round == 0) exits_rare_ = double(ne) < kExitRare * double(nr);
-          if (tuning_.stats) log += " exit " + std::to_string(ne);
-          if (ne > 0) {
-            exit_fn(false)<<<blocks(ne), kWaveThreads>>>(A, exits, ne, nullptr, to_march, cnt + 1);
+          // read before the exit pass: without grazing crossings (the sphere) the round needs no
+          // other read than before the exit pass existed
+          readCounts(1, v, 2);
+          nm_known = v[1] == 0;
+          if (v[1] > 0) {
+            exit_fn<<<blocks(v[1]), kWaveThreads>>>(A, exits, v[1], nullptr, to_march, cnt + 1);
             check(cudaGetLastError(), "waveExitKernel launch");
             mark("exit");
           }
         } else {
-          // exit_sync=0: the count stays on the device; as many blocks as are resident at once
-          // (at most one thread per candidate of this pass)
-          const auto fn = exit_fn(true);
-          int per_sm = 0;
-          check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, fn, kWaveThreads, 0), "occupancy");
-          const unsigned nb = unsigned(std::min<std::uint64_t>(blocks(nr), std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_)));
-          fn<<<nb, kWaveThreads>>>(A, exits, 0, cnt + 2, to_march, cnt + 1);
+          // exit_sync=0: the count stays on the device (at most one thread per candidate of this
+          // pass); read after the pass, when the exit count is still this round's
+          exit_fn<<<unsigned(std::min<std::uint64_t>(blocks(nr), exit_resident)), kWaveThreads>>>(A, exits, 0, cnt + 2,
+                                                                                                 to_march, cnt + 1);
           check(cudaGetLastError(), "waveExitKernel launch");
           mark("exit");
-          // after the pass both queue lengths in one read (the exit count is still this round's)
-          unsigned v[2] = {0, 0};
-          check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
-          nm = v[0];
+          readCounts(1, v, 2);
           nm_known = true;
-          if (round == 0) exits_rare_ = double(v[1]) < kExitRare * double(nr);
-          if (tuning_.stats) log += " exit " + std::to_string(v[1]);
         }
+        nm = v[0];
+        if (round == 0) noteGrazing(v[1], nr);
+        if (tuning_.stats) log += " exit " + std::to_string(v[1]);
       } else {
         waveRefineKernel<false><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, nullptr, nullptr);
         check(cudaGetLastError(), "waveRefineKernel launch");
@@ -949,15 +941,9 @@ public:
     auto* to_refine = queue_[0].as<kern::ParkedRay>();
     auto* to_march = queue_[1].as<kern::ParkedRay>();
     auto* cnt = wave_count_.as<unsigned>();
-    auto blocks = [](std::uint64_t k) { return unsigned((k + kWaveThreads - 1) / kWaveThreads); };
-    auto read = [&](int k) {  // on the default stream (what it waits for is already in its order)
-      unsigned v = 0;
-      check(cudaMemcpy(&v, cnt + k, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue length");
-      return std::uint64_t(v);
-    };
-    const auto exit_fn = tuning_.exit_batch == 4   ? waveExitKernel<4, false>
-                         : tuning_.exit_batch == 2 ? waveExitKernel<2, false>
-                                                   : waveExitKernel<1, false>;
+    const auto blocks = waveBlocks;
+    auto read = [&](int k) { return readCount(k); };  // on the default stream (what it waits for is in its order)
+    const ExitKernelFn exit_fn = exitKernelFor(tuning_.exit_batch, false);
     bool pending[2] = {false, false};  // round parity k's exit pass launched, not yet waited for
     // the default stream waits for parity k's exit pass; returns its brushes
     auto join = [&](int k) -> std::uint64_t {
@@ -1005,9 +991,9 @@ public:
       // one thread per crossing, so that its blocks retire as they finish and leave the SMs to the
       // march beside it (resident blocks walking the count would hold them to the end)
       unsigned v[3] = {0, 0, 0};
-      check(cudaMemcpy(v, cnt + 1, sizeof v, cudaMemcpyDeviceToHost), "read wavefront queue lengths");
+      readCounts(1, v, 3);
       const std::uint64_t nm = v[0], ne = v[1 + k];
-      if (round == 0) exits_rare_ = double(ne) < kExitRare * double(nr);
+      if (round == 0) noteGrazing(ne, nr);
       if (ne > 0) {
         check(cudaStreamWaitEvent(side_, ev_refined_, 0), "cudaStreamWaitEvent");
         exit_fn<<<blocks(ne), kWaveThreads, 0, side_>>>(A, exits, ne, nullptr, back_[k].as<kern::ParkedRay>(),
@@ -1031,6 +1017,22 @@ public:
     }
     for (int k = 0; k < 2; ++k) join(k);  // the results are all in before the caller's downloads
   }
+
+  /// Blocks of kWaveThreads for k rays of a wavefront pass.
+  static unsigned waveBlocks(std::uint64_t k) { return unsigned((k + kWaveThreads - 1) / kWaveThreads); }
+  /// Wavefront queue lengths: counters [first, first + n) of wave_count_ into v, on the default
+  /// stream (after what it has queued).
+  void readCounts(int first, unsigned* v, int n) {
+    check(cudaMemcpy(v, wave_count_.as<unsigned>() + first, std::size_t(n) * sizeof(unsigned), cudaMemcpyDeviceToHost),
+          "read wavefront queue lengths");
+  }
+  std::uint64_t readCount(int k) {
+    unsigned v = 0;
+    readCounts(k, &v, 1);
+    return v;
+  }
+  /// Tuning::exitq=-1: a first refinement pass's grazing crossings ne of its nr candidates.
+  void noteGrazing(std::uint64_t ne, std::uint64_t nr) { exits_rare_ = double(ne) < kExitRare * double(nr); }
 
   void launch(const RayBatch& batch, const KernelOut& out) {
     RayBatch b = batch;

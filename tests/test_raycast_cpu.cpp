@@ -412,12 +412,6 @@ bool sameRay(const kern::RayOut& a, const kern::RayOut& b) {
 // waveExitKernel does; exit_batch: its exit search's samples read that many at a time); the
 // results must not change, and some crossings must take that path.
 namespace {
-struct ExitRay {
-  kern::ParkedRay e;
-  float tw, c;
-  nanovdb::Vec3f n;
-};
-
 std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel& s, const Pose3& T, bool masks,
                                         bool exitq = false, int exit_batch = 1) {
   const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
@@ -453,7 +447,7 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
     if (setup(i, r) && kern::marchRay(acc, r.S, r.st, mm)) to_refine.push_back(kern::parkRay(i, r.st));
   }
   std::size_t rounds = 0, resumed = 0, at_limit = 0, exits = 0;
-  std::vector<ExitRay> to_exit;
+  std::vector<kern::ExitRay> to_exit;
   // a resolved candidate: the ray ends at a surface (a hit inside the range window) or marches on
   auto finish = [&](std::uint32_t ray, const Ray& r, bool end, float t, const nanovdb::Vec3f& nrm) {
     if (end) {
@@ -487,7 +481,7 @@ std::size_t expectWavefrontMatchesFused(const LevelSetMap& m, const SensorModel&
       finish(e.ray, r, end, t, nrm);
     }
     exits += to_exit.size();
-    for (const ExitRay& x : to_exit) {
+    for (const kern::ExitRay& x : to_exit) {
       Ray r;
       EXPECT_TRUE(setup(x.e.ray, r));
       kern::unparkRay(x.e, false, r.st);

@@ -825,6 +825,18 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool marchRay(const AccT& acc, const RaySetup& S, M
   return marchRay(acc, S, st, cur);
 }
 
+/// A candidate that did not end the ray, so the march goes on (resolveCandidate, resolveStart,
+/// resolveGrazing): past a brush of the shell at index time tw, up to P.max_brushes (kMaxBrushes)
+/// of them; or, without a crossing in the interpolated field, past what was searched.
+VDBLOC_HOSTDEV VDBLOC_INLINE void marchOnAfterBrush(const CastParams& P, float tw, MarchState& st) {
+  st.t_skip = ++st.brushes >= P.max_brushes ? 3.0e38f : tw + kBracketAhead + 1.0f;
+  st.resume = 1;
+}
+VDBLOC_HOSTDEV VDBLOC_INLINE void marchOnPastSearch(MarchState& st) {
+  st.t_skip = st.t + kBracketAhead;
+  st.resume = 1;
+}
+
 /// Resolves the candidate the march stopped at (st): sub-voxel refinement of the shell crossing,
 /// then the step back to the surface (surfaceHit). Returns true for a surface at t_m with normal n
 /// (the ray ends there, whatever the range window: a surface closer than the minimum range blocks
@@ -840,12 +852,10 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveCandidate(const AccT& acc, const CastPa
   float tw;
   if (refineCrossing(acc, S.R, st.c[0], st.c[1], st.c[2], st.t, S.t0, K, tw, g)) {
     if (surfaceHit<kResolveWhole, ExitBatch>(acc, P, S.R, tw, g, t_m, n, true)) return true;
-    // a grazing brush of the shell: look further on, up to P.max_brushes (kMaxBrushes) of them
-    st.t_skip = ++st.brushes >= P.max_brushes ? 3.0e38f : tw + kBracketAhead + 1.0f;
+    marchOnAfterBrush(P, tw, st);  // a grazing brush of the shell: look further on
   } else {
-    st.t_skip = st.t + kBracketAhead;  // the interpolated field was searched up to here
+    marchOnPastSearch(st);  // the interpolated field was searched up to here
   }
-  st.resume = 1;
   return false;
 }
 
@@ -865,8 +875,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int resolveStart(const AccT& acc, const CastParams&
   RayCell K;
   if (refineCrossing(acc, S.R, st.c[0], st.c[1], st.c[2], st.t, S.t0, K, tw, g))
     return surfaceHit<kResolveStart>(acc, P, S.R, tw, g, t_m, n, true, &c) ? kResolvedHit : kResolvedGrazing;
-  st.t_skip = st.t + kBracketAhead;  // no crossing: as resolveCandidate
-  st.resume = 1;
+  marchOnPastSearch(st);  // no crossing
   return kResolvedOn;
 }
 
@@ -875,10 +884,10 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveGrazing(const AccT& acc, const CastPara
                                                  float tw, float c, float& t_m) {
   nanovdb::Vec3f n;  // resolveStart's normal stands
   if (surfaceHit<kResolveGrazing, ExitBatch>(acc, P, S.R, tw, nanovdb::Vec3f(0.0f), t_m, n, true, &c)) return true;
-  st.t_skip = ++st.brushes >= P.max_brushes ? 3.0e38f : tw + kBracketAhead + 1.0f;  // a brush: as resolveCandidate
-  st.resume = 1;
+  marchOnAfterBrush(P, tw, st);  // a brush
   return false;
 }
+
 
 /// Casts one ray. o_w: origin [m]; d_w: direction (normalised here; zero/NaN never hits);
 /// [tmin_m, tmax_m]: range window. On a hit returns true with t_m = range along the unit ray [m]
@@ -918,6 +927,15 @@ VDBLOC_HOSTDEV VDBLOC_INLINE ParkedRay parkRay(uint32_t ray, const MarchState& s
   e.brushes = st.brushes;
   return e;
 }
+
+/// A grazing crossing that resolveStart leaves to resolveGrazing in a later pass (the CUDA
+/// wavefront's exit queue, exitq=1; its CPU model in the tests): the ray parked at its candidate,
+/// the crossing's index time tw, incidence cosine c and normal n.
+struct ExitRay {
+  ParkedRay e;
+  float tw, c;
+  nanovdb::Vec3f n;
+};
 
 /// The march state of a parked ray (st from setupRay of the same ray). examined: the ray's voxel
 /// was a candidate already resolved as no surface (it goes back to the march, which steps on).
