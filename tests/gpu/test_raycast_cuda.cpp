@@ -167,7 +167,9 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
 // the exit search's samples read 2 or 4 at a time, in the exit pass and in the fused kernel;
 // exit_sync=0, the default: the exit pass walks the count the refinement pass left on the device;
 // exit_sync=1: the host reads it first; overlap=1: each exit pass on a second stream alongside the
-// next march).
+// next march, as the default does for these two scans; overlap=0 keeps the exit passes in the
+// rounds; early=R: after round R the chains of brushes are finished on a second stream while the
+// rounds go on, early_brushes=0: all of them).
 TEST(RaycastCuda, RayOrderChangesNothing) {
   if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
   std::vector<const LevelSetMap*> maps = {&test::sphereTestMap()};
@@ -190,10 +192,12 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
     for (const char* v : {"wave=0", "wave=0,threads=128,minblocks=0", "wave=0,order=32", "wave=0,order=7",
                           "wave=0,order=128,persist=1", "wave=1,wave_order=32", "wave=1,wave_order=7,wfetch=1",
                           "wave=0,vdist=0", "wave=1,vdist=0", "wave=0,passes=2", "wave=0,passes=2,order=7",
-                          "wave=1,exitq=0", "wave=1,exitq=1,tail=0", "wave=1,exitq=1,exit_batch=4",
-                          "wave=1,exitq=1,exit_batch=2,tail=0", "wave=0,exit_batch=4", "wave=0,exit_batch=2,order=7",
-                          "wave=1,exit_sync=1", "wave=1,exit_sync=0,exit_batch=2,tail=0",
-                          "wave=1,exitq=1,overlap=1", "wave=1,exitq=1,overlap=1,tail=0"}) {
+                          "wave=1,exitq=0", "wave=1,exitq=1,tail=0,overlap=0", "wave=1,exitq=1,exit_batch=4,overlap=0",
+                          "wave=1,exitq=1,exit_batch=2,tail=0,overlap=0", "wave=0,exit_batch=4", "wave=0,exit_batch=2,order=7",
+                          "wave=1,exit_sync=1,overlap=0", "wave=1,exit_sync=0,exit_batch=2,tail=0,overlap=0",
+                          "wave=1,exitq=1,overlap=1", "wave=1,exitq=1,overlap=1,tail=0", "wave=1,exitq=1",
+                          "wave=1,exitq=1,overlap=0,early=0,tail=0", "wave=1,exitq=0,early=1,early_brushes=1,tail=0",
+                          "wave=1,exitq=1,overlap=0,early=0,early_brushes=0,tail=0"}) {
       auto other = scanner(v);
       test::castOtherPosesFirst(*other);
       const ScanResult b = other->castBatch(poses);
