@@ -471,6 +471,30 @@ __global__ void __launch_bounds__(kWaveThreads) waveSplitKernel(const kern::Park
   pushWave(chain, e, side, n_side);
 }
 
+/// Tuning::finish_front: the finish queue in (count rays) reordered into out, the rays with at least
+/// min_brushes brushes so far (the chains of brushes, the slowest rays) to the front (counter
+/// *n_front), the rest to the back (*n_back, from the end), so that the finish pass starts the
+/// chains in its first wave of blocks (128 registers: about 68,000 rays resident on an H100) and
+/// the short rays fill the slots behind them.
+__global__ void __launch_bounds__(kWaveThreads) waveFrontKernel(const kern::ParkedRay* in, std::uint64_t count,
+                                                                int min_brushes, kern::ParkedRay* out,
+                                                                unsigned* n_front, unsigned* n_back) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
+  kern::ParkedRay e;
+  const bool valid = j < count;
+  if (valid) e = in[j];
+  const bool chain = valid && e.brushes >= min_brushes;
+  pushWave(chain, e, out, n_front);
+  const unsigned m = __ballot_sync(0xffffffffu, valid && !chain);  // the rest from the end
+  if (!m) return;
+  const unsigned lane = threadIdx.x & 31u;
+  const int leader = __ffs(m) - 1;
+  unsigned base = 0;
+  if (int(lane) == leader) base = atomicAdd(n_back, unsigned(__popc(m)));
+  base = __shfl_sync(0xffffffffu, base, leader);
+  if (valid && !chain) out[count - 1 - (base + __popc(m & ((1u << lane) - 1u)))] = e;
+}
+
 // ---- two-pass cast (Tuning::passes = 2): the march to each ray's first candidate in a kernel with
 // the march's registers only (kWaveThreads, capped for 8 blocks per SM), parked in the ray's own
 // slot, then the fused cast from there for every ray in the same slot order (no queue: the rays keep
@@ -659,6 +683,10 @@ struct Tuning {
   /// results: every ray's steps stay in order.
   int early = -1;
   int early_brushes = 2;
+  /// finish_front=B (0: off): the finish pass casts the rays with at least B brushes so far first
+  /// (waveFrontKernel), the longest-first order of a schedule whose rays do not all fit at once.
+  /// The same results.
+  int finish_front = 0;
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
@@ -704,6 +732,7 @@ Tuning readTuning() {
   num("overlap=", t.overlap);
   num("early=", t.early);
   num("early_brushes=", t.early_brushes);
+  num("finish_front=", t.finish_front);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -957,6 +986,13 @@ public:
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
+        if (tuning_.finish_front > 0) {  // the chains first (into the refinement queue, free now)
+          check(cudaMemsetAsync(cnt + 6, 0, 2 * sizeof(unsigned)), "cudaMemset");
+          waveFrontKernel<<<blocks(nm), kWaveThreads>>>(to_march, nm, tuning_.finish_front, to_refine, cnt + 6, cnt + 7);
+          check(cudaGetLastError(), "waveFrontKernel launch");
+          std::swap(to_refine, to_march);
+          mark("front");
+        }
         waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
         mark("finish");
