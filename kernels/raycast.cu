@@ -455,46 +455,6 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
   countHits(A.o, hit);
 }
 
-/// Tuning::early: splits the march queue in (count rays) by the brushes each ray has had so far:
-/// from min_brushes up to side (the chains of brushes, the cast's slowest rays: a fused finish on a
-/// second stream casts them to the end while the rounds go on), the rest to keep.
-__global__ void __launch_bounds__(kWaveThreads) waveSplitKernel(const kern::ParkedRay* in, std::uint64_t count,
-                                                                int min_brushes, kern::ParkedRay* keep,
-                                                                unsigned* n_keep, kern::ParkedRay* side,
-                                                                unsigned* n_side) {
-  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
-  kern::ParkedRay e;
-  const bool valid = j < count;
-  if (valid) e = in[j];
-  const bool chain = valid && e.brushes >= min_brushes;
-  pushWave(valid && !chain, e, keep, n_keep);
-  pushWave(chain, e, side, n_side);
-}
-
-/// Tuning::finish_front: the finish queue in (count rays) reordered into out, the rays with at least
-/// min_brushes brushes so far (the chains of brushes, the slowest rays) to the front (counter
-/// *n_front), the rest to the back (*n_back, from the end), so that the finish pass starts the
-/// chains in its first wave of blocks (128 registers: about 68,000 rays resident on an H100) and
-/// the short rays fill the slots behind them.
-__global__ void __launch_bounds__(kWaveThreads) waveFrontKernel(const kern::ParkedRay* in, std::uint64_t count,
-                                                                int min_brushes, kern::ParkedRay* out,
-                                                                unsigned* n_front, unsigned* n_back) {
-  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
-  kern::ParkedRay e;
-  const bool valid = j < count;
-  if (valid) e = in[j];
-  const bool chain = valid && e.brushes >= min_brushes;
-  pushWave(chain, e, out, n_front);
-  const unsigned m = __ballot_sync(0xffffffffu, valid && !chain);  // the rest from the end
-  if (!m) return;
-  const unsigned lane = threadIdx.x & 31u;
-  const int leader = __ffs(m) - 1;
-  unsigned base = 0;
-  if (int(lane) == leader) base = atomicAdd(n_back, unsigned(__popc(m)));
-  base = __shfl_sync(0xffffffffu, base, leader);
-  if (valid && !chain) out[count - 1 - (base + __popc(m & ((1u << lane) - 1u)))] = e;
-}
-
 // ---- two-pass cast (Tuning::passes = 2): the march to each ray's first candidate in a kernel with
 // the march's registers only (kWaveThreads, capped for 8 blocks per SM), parked in the ray's own
 // slot, then the fused cast from there for every ray in the same slot order (no queue: the rays keep
@@ -674,19 +634,10 @@ struct Tuning {
   /// hdl_map 4 / 8 / 16 / 32 / 64 poses 219.6-220.0 / 377.8-382.9 / 587.5-591.7 / 714.5-717.6 /
   /// 793.9-795.7 against 211.4-212.0 / 373.9-374.7 / 587.7-588.1 / 725.9-729.0 / 829.0-835.1; balm
   /// 228.9-231.0 / 341.6-343.3 / 429.8-433.4 / 481.5-485.2 / 541.3-543.2 against 200.9-201.5 /
-  /// 319.9-320.8 / 442.1-447.0 / 520.4-529.6 / 586.5-588.2; the sphere level (no exit pass).
+  /// 319.9-320.8 / 442.1-447.0 / 520.4-529.6 / 586.5-588.2; the sphere level (no exit pass). Call 3,
+  /// the auto default against overlap=0: hdl_map 4 / 8 poses 221.4-222.3 / 374.4-384.3 against 211.4 /
+  /// 375.7, balm 230.3-233.0 / 322.6-343.0 against 200.8 / 322.0.
   int overlap = -1;
-  /// early=R (-1: off): after round R's refinement, the rays going back to the march with at
-  /// least early_brushes brushes so far (waveSplitKernel) are cast to the end by a fused finish
-  /// pass on a second stream while the rounds go on with the rest: the chains of brushes are the
-  /// slowest rays, and the finish pass at the end waits for them (not with overlap). The same
-  /// results: every ray's steps stay in order.
-  int early = -1;
-  int early_brushes = 2;
-  /// finish_front=B (0: off): the finish pass casts the rays with at least B brushes so far first
-  /// (waveFrontKernel), the longest-first order of a schedule whose rays do not all fit at once.
-  /// The same results.
-  int finish_front = 0;
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
@@ -730,9 +681,6 @@ Tuning readTuning() {
   num("exit_batch=", t.exit_batch);
   flag("exit_sync=", t.exit_sync);
   num("overlap=", t.overlap);
-  num("early=", t.early);
-  num("early_brushes=", t.early_brushes);
-  num("finish_front=", t.finish_front);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -796,7 +744,7 @@ public:
     check(cudaMemset(flags_.ptr, 0, flags_.count), "cudaMemset");
     counter_.alloc(sizeof(unsigned long long) * 2);
     next_.alloc(sizeof(unsigned long long));
-    wave_count_.alloc(8 * sizeof(unsigned));
+    wave_count_.alloc(6 * sizeof(unsigned));
     int dev = 0;
     check(cudaGetDevice(&dev), "cudaGetDevice");
     check(cudaDeviceGetAttribute(&sms_, cudaDevAttrMultiProcessorCount, dev), "cudaDeviceGetAttribute");
@@ -912,7 +860,6 @@ public:
       check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, exit_fn, kWaveThreads, 0), "occupancy");
       exit_resident = std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_);
     }
-    bool early_pending = false;  // Tuning::early's finish launched on side_
     for (int round = 0;; ++round) {
       const std::uint64_t nr = read(0);
       if (tuning_.stats) log += " refine " + std::to_string(nr);
@@ -959,40 +906,9 @@ public:
       }
       if (!nm_known) nm = read(1);
       if (tuning_.stats) log += " march " + std::to_string(nm);
-      if (nm > tail && round == tuning_.early) {
-        // Tuning::early: the chains of brushes to a fused finish on side_, the rest go on here (the
-        // kept rays land in the refinement queue, which is free now: the two queues swap roles)
-        early_q_.alloc(std::size_t(nm) * sizeof(kern::ParkedRay));
-        check(cudaMemsetAsync(cnt + 6, 0, 2 * sizeof(unsigned)), "cudaMemset");
-        waveSplitKernel<<<blocks(nm), kWaveThreads>>>(to_march, nm, tuning_.early_brushes, to_refine, cnt + 7,
-                                                      early_q_.as<kern::ParkedRay>(), cnt + 6);
-        check(cudaGetLastError(), "waveSplitKernel launch");
-        unsigned v[2] = {0, 0};  // the chains, the rest
-        readCounts(6, v, 2);
-        if (v[0] > 0) {
-          ensureSideStream();
-          check(cudaEventRecord(ev_refined_, nullptr), "cudaEventRecord");
-          check(cudaStreamWaitEvent(side_, ev_refined_, 0), "cudaStreamWaitEvent");
-          waveFinishKernel<<<blocks(v[0]), kWaveThreads, 0, side_>>>(A, early_q_.as<kern::ParkedRay>(), v[0]);
-          check(cudaGetLastError(), "waveFinishKernel launch");
-          check(cudaEventRecord(ev_exited_[0], side_), "cudaEventRecord");
-          early_pending = true;
-        }
-        std::swap(to_refine, to_march);
-        nm = v[1];
-        if (tuning_.stats) log += " (" + std::to_string(v[0]) + " to the early finish)";
-        mark("split");
-      }
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
-        if (tuning_.finish_front > 0) {  // the chains first (into the refinement queue, free now)
-          check(cudaMemsetAsync(cnt + 6, 0, 2 * sizeof(unsigned)), "cudaMemset");
-          waveFrontKernel<<<blocks(nm), kWaveThreads>>>(to_march, nm, tuning_.finish_front, to_refine, cnt + 6, cnt + 7);
-          check(cudaGetLastError(), "waveFrontKernel launch");
-          std::swap(to_refine, to_march);
-          mark("front");
-        }
         waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
         mark("finish");
@@ -1002,10 +918,6 @@ public:
       march_again<<<marchBlocks(march_again, nm), kWaveThreads>>>(A, nm, to_march, to_refine, cnt, next);
       check(cudaGetLastError(), "waveMarchKernel launch");
       mark("march");
-    }
-    if (early_pending) {  // the early finish's results are in before the caller's downloads
-      check(cudaStreamWaitEvent(nullptr, ev_exited_[0], 0), "cudaStreamWaitEvent");
-      mark("early finish");
     }
     if (tuning_.stats) {
       std::string times;
@@ -1032,7 +944,11 @@ public:
   template <typename MarchFn, typename BlocksFn>
   void overlappedRounds(const WaveArgs& A, std::uint64_t tail, MarchFn march_again, BlocksFn marchBlocks,
                         unsigned long long* next) {
-    ensureSideStream();
+    if (!side_) {
+      check(cudaStreamCreateWithFlags(&side_, cudaStreamNonBlocking), "cudaStreamCreateWithFlags");
+      check(cudaEventCreateWithFlags(&ev_refined_, cudaEventDisableTiming), "cudaEventCreate");
+      for (cudaEvent_t& e : ev_exited_) check(cudaEventCreateWithFlags(&e, cudaEventDisableTiming), "cudaEventCreate");
+    }
     auto* to_refine = queue_[0].as<kern::ParkedRay>();
     auto* to_march = queue_[1].as<kern::ParkedRay>();
     auto* cnt = wave_count_.as<unsigned>();
@@ -1113,13 +1029,6 @@ public:
     for (int k = 0; k < 2; ++k) join(k);  // the results are all in before the caller's downloads
   }
 
-  /// side_ and its events, created on first use (Tuning::overlap, Tuning::early).
-  void ensureSideStream() {
-    if (side_) return;
-    check(cudaStreamCreateWithFlags(&side_, cudaStreamNonBlocking), "cudaStreamCreateWithFlags");
-    check(cudaEventCreateWithFlags(&ev_refined_, cudaEventDisableTiming), "cudaEventCreate");
-    for (cudaEvent_t& e : ev_exited_) check(cudaEventCreateWithFlags(&e, cudaEventDisableTiming), "cudaEventCreate");
-  }
   /// Blocks of kWaveThreads for k rays of a wavefront pass.
   static unsigned waveBlocks(std::uint64_t k) { return unsigned((k + kWaveThreads - 1) / kWaveThreads); }
   /// Wavefront queue lengths: counters [first, first + n) of wave_count_ into v, on the default
@@ -1361,12 +1270,10 @@ private:
   bool exits_rare_ = false;
   int casts_without_exitq_ = 0;
   /// Tuning::overlap: the exit passes' stream (non-blocking: the legacy default stream does not
-  /// wait for it unless told), its events, and the queues of two rounds' crossings and brushes;
-  /// Tuning::early's finish runs on it too (its queue early_q_; the events ev_refined_: split,
-  /// ev_exited_[0]: finished)
+  /// wait for it unless told), its events, and the queues of two rounds' crossings and brushes
   cudaStream_t side_ = nullptr;
   cudaEvent_t ev_refined_ = nullptr, ev_exited_[2] = {nullptr, nullptr};
-  DevBuf back_[2], exitq_[2], early_q_;
+  DevBuf back_[2], exitq_[2];
   std::size_t n_points_;
   kern::MarchMasks mm_;
   DevBuf leaf_neg_, lower_neg_, lower_dist_, leaf_dist_, next_;
