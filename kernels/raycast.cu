@@ -635,8 +635,8 @@ struct Tuning {
   /// 793.9-795.7 against 211.4-212.0 / 373.9-374.7 / 587.7-588.1 / 725.9-729.0 / 829.0-835.1; balm
   /// 228.9-231.0 / 341.6-343.3 / 429.8-433.4 / 481.5-485.2 / 541.3-543.2 against 200.9-201.5 /
   /// 319.9-320.8 / 442.1-447.0 / 520.4-529.6 / 586.5-588.2; the sphere level (no exit pass). Call 3,
-  /// the auto default against overlap=0: hdl_map 4 / 8 poses 221.4-222.3 / 374.4-384.3 against 211.4 /
-  /// 375.7, balm 230.3-233.0 / 322.6-343.0 against 200.8 / 322.0.
+  /// the auto default against overlap=0: hdl_map 4 / 8 poses 221.4-221.6 / 381.0-384.3 against
+  /// 211.4-212.1 / 374.4-375.7, balm 230.3-232.1 / 341.9-343.0 against 200.8-202.8 / 322.0-322.6.
   int overlap = -1;
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
