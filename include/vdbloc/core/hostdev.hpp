@@ -17,12 +17,3 @@
 #else
 #define VDBLOC_UNROLL
 #endif
-
-/// One out-of-line copy in device code (a function of grid reads that many call sites would
-/// otherwise each inline: the copies grow the kernels' code, and instruction fetches stall the
-/// long rays' warps); inline on the host.
-#if defined(__CUDA_ARCH__)
-#define VDBLOC_DEVICE_NOINLINE __noinline__
-#else
-#define VDBLOC_DEVICE_NOINLINE inline
-#endif

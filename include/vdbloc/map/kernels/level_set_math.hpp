@@ -34,7 +34,7 @@ VDBLOC_HOSTDEV VDBLOC_INLINE int32_t floorToInt(float x) {
 /// from their leaf directly: one leaf in 7 of 8 cells along each axis, else each distinct leaf is
 /// probed once (a missing leaf gives the tile / background value).
 template <typename AccT>
-VDBLOC_HOSTDEV VDBLOC_DEVICE_NOINLINE void loadCorners(const AccT& acc, int32_t i, int32_t j, int32_t k, float* v) {
+VDBLOC_HOSTDEV VDBLOC_INLINE void loadCorners(const AccT& acc, int32_t i, int32_t j, int32_t k, float* v) {
   const bool sx = (i & 7) == 7, sy = (j & 7) == 7, sz = (k & 7) == 7;
   if (!(sx || sy || sz)) {
     const const_leaf_ptr<AccT> leaf = acc.probeLeaf(nanovdb::Coord(i, j, k));
