@@ -328,9 +328,8 @@ using kern::ExitRay;
 /// exit here, so that the lanes of a warp do the same short work (on hdl_map a steep hit takes
 /// 2.8 grid reads, a grazing one 21-26, and one candidate in 12 is grazing: almost every warp holds
 /// one). The same functions in the same order: the results do not change.
-/// MinBlocks (Tuning::refine_blocks): registers capped for that many blocks per SM (1: uncapped).
-template <bool ExitQ, int MinBlocks = 1>
-__global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveRefineKernel(WaveArgs A, const kern::ParkedRay* in,
+template <bool ExitQ>
+__global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, const kern::ParkedRay* in,
                                                                  std::uint64_t count, kern::ParkedRay* out,
                                                                  unsigned* n_out, ExitRay* exits, unsigned* n_exit) {
   const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
@@ -403,9 +402,8 @@ __device__ __forceinline__ void exitWaveRay(const WaveArgs& A, const ExitRay* in
 /// One thread per crossing (count read by the host), or (DeviceCount: exit_sync=0) the count
 /// *dcount that the refinement pass left on the device, walked by a grid of resident blocks, so
 /// that the host need not read it before the launch.
-/// MinBlocks (Tuning::exit_blocks): registers capped for that many blocks per SM (1: uncapped).
-template <int ExitBatch, bool DeviceCount, int MinBlocks = 1>
-__global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveExitKernel(WaveArgs A, const ExitRay* in, std::uint64_t count,
+template <int ExitBatch, bool DeviceCount>
+__global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const ExitRay* in, std::uint64_t count,
                                                                const unsigned* dcount, kern::ParkedRay* out,
                                                                unsigned* n_out) {
   const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
@@ -421,9 +419,7 @@ __global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveExitKernel(WaveAr
 
 /// waveExitKernel for Tuning::exit_batch (1, 2 or 4) and the count's place (DeviceCount).
 using ExitKernelFn = decltype(&waveExitKernel<1, false>);
-ExitKernelFn exitKernelFor(int exit_batch, bool device_count, int min_blocks = 1) {
-  if (exit_batch == 1 && min_blocks == 6) return device_count ? waveExitKernel<1, true, 6> : waveExitKernel<1, false, 6>;
-  if (exit_batch == 1 && min_blocks == 8) return device_count ? waveExitKernel<1, true, 8> : waveExitKernel<1, false, 8>;
+ExitKernelFn exitKernelFor(int exit_batch, bool device_count) {
   return exit_batch == 4   ? (device_count ? waveExitKernel<4, true> : waveExitKernel<4, false>)
          : exit_batch == 2 ? (device_count ? waveExitKernel<2, true> : waveExitKernel<2, false>)
                            : (device_count ? waveExitKernel<1, true> : waveExitKernel<1, false>);
@@ -432,10 +428,8 @@ ExitKernelFn exitKernelFor(int exit_batch, bool device_count, int min_blocks = 1
 /// The tail: the parked rays of in (back from a brush) cast to the end in one pass (in queue order:
 /// interleaving the queue, as the fused kernel interleaves its rays, was slower on 64 hdl_map scans,
 /// session 16: H200, G = 8 / 32 / 128 780-797 / 794-797 / 777-805 against 832-834 M rays/s).
-/// MinBlocks (Tuning::finish_blocks): registers capped for that many blocks per SM (1: uncapped).
-template <int MinBlocks = 1>
-__global__ void __launch_bounds__(kWaveThreads, MinBlocks) waveFinishKernel(WaveArgs A, const kern::ParkedRay* in,
-                                                                            std::uint64_t count) {
+__global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, const kern::ParkedRay* in,
+                                                                 std::uint64_t count) {
   const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
   bool hit = false;
   if (j < count) {
@@ -644,14 +638,6 @@ struct Tuning {
   /// the auto default against overlap=0: hdl_map 4 / 8 poses 221.4-221.6 / 381.0-384.3 against
   /// 211.4-212.1 / 374.4-375.7, balm 230.3-232.1 / 341.9-343.0 against 200.8-202.8 / 322.0-322.6.
   int overlap = -1;
-  /// refine_blocks=6|8, exit_blocks=6|8: the exit pass's refinement and exit kernels with registers
-  /// capped for that many blocks of 128 per SM (80 / 64 registers; by default uncapped: 96 and 94,
-  /// 5 blocks). Experiments (not in overlap's rounds).
-  int refine_blocks = 1;
-  int exit_blocks = 1;
-  /// finish_blocks=5|6: the finish pass with registers capped for that many blocks per SM (102 / 85
-  /// registers; uncapped: 128, 4 blocks, 1.37 waves for 64 hdl_map scans' 92,470 rays). Experiment.
-  int finish_blocks = 1;
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
@@ -695,9 +681,6 @@ Tuning readTuning() {
   num("exit_batch=", t.exit_batch);
   flag("exit_sync=", t.exit_sync);
   num("overlap=", t.overlap);
-  num("refine_blocks=", t.refine_blocks);
-  num("exit_blocks=", t.exit_blocks);
-  num("finish_blocks=", t.finish_blocks);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -870,10 +853,7 @@ public:
     }
     if (tuning_.stats) log += exitq ? " (exit pass)" : " (no exit pass)";
     // exit_sync=0: the exit passes take as many blocks as are resident at once
-    const ExitKernelFn exit_fn = exitKernelFor(tuning_.exit_batch, !tuning_.exit_sync, tuning_.exit_blocks);
-    const auto refine_fn = tuning_.refine_blocks == 6   ? waveRefineKernel<true, 6>
-                           : tuning_.refine_blocks == 8 ? waveRefineKernel<true, 8>
-                                                        : waveRefineKernel<true>;
+    const ExitKernelFn exit_fn = exitKernelFor(tuning_.exit_batch, !tuning_.exit_sync);
     std::uint64_t exit_resident = 0;
     if (exitq && !tuning_.exit_sync) {
       int per_sm = 0;
@@ -892,7 +872,7 @@ public:
         // largest, so the buffer rarely grows after it)
         exits_.alloc(std::size_t(nr) * sizeof(ExitRay));
         ExitRay* exits = exits_.as<ExitRay>();
-        refine_fn<<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2);
+        waveRefineKernel<true><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2);
         check(cudaGetLastError(), "waveRefineKernel launch");
         mark("refine");
         unsigned v[2] = {0, 0};  // the march queue's and the exit queue's lengths, in one read
@@ -929,8 +909,7 @@ public:
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
-        const auto finish_fn = finishFn();
-        finish_fn<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
+        waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
         mark("finish");
         break;
@@ -996,8 +975,7 @@ public:
     };
     auto finish = [&](const kern::ParkedRay* in, std::uint64_t k) {
       if (k == 0) return;
-      const auto finish_fn = finishFn();
-      finish_fn<<<blocks(k), kWaveThreads>>>(A, in, k);
+      waveFinishKernel<<<blocks(k), kWaveThreads>>>(A, in, k);
       check(cudaGetLastError(), "waveFinishKernel launch");
     };
     for (int round = 0;; ++round) {
@@ -1051,10 +1029,6 @@ public:
     for (int k = 0; k < 2; ++k) join(k);  // the results are all in before the caller's downloads
   }
 
-  /// The finish pass's kernel (Tuning::finish_blocks).
-  decltype(&waveFinishKernel<>) finishFn() const {
-    return tuning_.finish_blocks == 5 ? waveFinishKernel<5> : tuning_.finish_blocks == 6 ? waveFinishKernel<6> : waveFinishKernel<>;
-  }
   /// Blocks of kWaveThreads for k rays of a wavefront pass.
   static unsigned waveBlocks(std::uint64_t k) { return unsigned((k + kWaveThreads - 1) / kWaveThreads); }
   /// Wavefront queue lengths: counters [first, first + n) of wave_count_ into v, on the default
