@@ -681,3 +681,118 @@ TEST(RaycastCpu, LowerBrushLimitOnlyEndsRaysSooner) {
   VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
   test::expectLowerBrushLimitOnlyEndsRaysSooner(Backend::Cpu);
 }
+
+
+// The march restarts along the ray (kern::marchStateAt): cut each ray's window into segments of at
+// least kSegment voxels, march each from the voxel at its start to the next one's, and the
+// segments list the negative voxels (armed, no skip) of the march from the origin, the same voxels
+// at the same times bit for bit. An ordered pass over that list then gives the fused cast's result
+// bit for bit: each voxel from t_skip on is resolved on its own (kern::resolveCandidate with only
+// t_skip and the brush count carried over). Together they are what a warp per slow ray would rest
+// on (docs/raycast.md, session 17); voxels from later segments and voxels that t_skip passes over
+// before a ray ends must both occur.
+namespace {
+void expectMarchRestartsAlongTheRay(const LevelSetMap& m, const SensorModel& s, const Pose3& T, int segments) {
+  constexpr float kSegment = 16.0f;  // index units: segments shorter than a few voxels start inside the first one
+  const auto* grid = static_cast<const nanovdb::FloatGrid*>(m.gridData());
+  detail::MarchMaskStore store;
+  detail::buildMarchMasks(m.gridData(), store);
+  const kern::MarchMasks* mm = &store.masks;
+  const kern::CastParams p = detail::castParamsOf(m);
+  const kern::Rigid3f R = toRigid3f(T);
+  auto acc = grid->getAccessor();
+  using AccT = decltype(acc);
+  const auto& dirs = s.directions();
+  struct Voxel {
+    int c[3];
+    float t;
+  };
+  std::size_t rays = 0, list_diff = 0, cast_diff = 0, later = 0, passed_over = 0, resolved = 0;
+  for (std::size_t i = 0; i < dirs.size(); ++i) {
+    const float dir[3] = {dirs[i].x(), dirs[i].y(), dirs[i].z()};
+    nanovdb::Vec3f o, d;
+    kern::sensorRay(R, dir, o, d);
+    kern::RaySetup S;
+    kern::MarchState st;
+    if (!kern::setupRay(p, o, d, s.max_range_m, S, st)) continue;
+    ++rays;
+    auto list = [&](const kern::RaySetup& Sw, kern::MarchState a, float before, std::vector<Voxel>& out) {
+      kern::MarchCursor<AccT> cur(&acc.root(), mm);
+      for (int k = 0; k < 100000 && kern::marchRay(acc, Sw, a, cur) && a.t < before; ++k) {
+        out.push_back({{a.c[0], a.c[1], a.c[2]}, a.t});
+        a.resume = 1;  // step past it, nothing skipped
+      }
+    };
+    std::vector<Voxel> whole, split;
+    list(S, st, 3.0e38f, whole);
+    // the segments' starts: the origin, then the voxels at t0 + k L that lie on the ray
+    std::vector<kern::MarchState> starts = {st};
+    const float L = std::max(kSegment, (S.t1 - S.t0) / float(segments));
+    for (int k = 1; k < segments; ++k) {
+      kern::MarchState b;
+      if (kern::marchStateAt(S, S.t0 + L * float(k), b) && b.t > starts.back().t) starts.push_back(b);
+    }
+    for (std::size_t k = 0; k < starts.size(); ++k) {
+      const float end = k + 1 < starts.size() ? starts[k + 1].t : 3.0e38f;
+      kern::RaySetup Sk = S;
+      if (k + 1 < starts.size()) Sk.t1 = end;
+      const std::size_t before = split.size();
+      list(Sk, starts[k], end, split);
+      if (k > 0) later += split.size() - before;
+    }
+    bool same = whole.size() == split.size();
+    for (std::size_t q = 0; same && q < whole.size(); ++q)
+      same = whole[q].c[0] == split[q].c[0] && whole[q].c[1] == split[q].c[1] && whole[q].c[2] == split[q].c[2] &&
+             whole[q].t == split[q].t;
+    if (!same && list_diff++ < 5)
+      ADD_FAILURE() << "ray " << i << ": the segments list " << split.size() << " voxels, the march " << whole.size();
+    // the ordered pass over the segments' voxels
+    kern::RayOut fused, ordered;
+    kern::castSensorRay(*grid, acc, static_cast<const AccT*>(nullptr), p, kern::kCastShell, R, dir, s.min_range_m,
+                        s.max_range_m, fused, mm);
+    float t_skip = st.t_skip;
+    int brushes = 0;
+    for (const Voxel& v : split) {
+      if (!(v.t >= t_skip)) {
+        ++passed_over;
+        continue;
+      }
+      kern::MarchState x;
+      for (int a = 0; a < 3; ++a) x.c[a] = v.c[a];
+      x.t = v.t;
+      x.t_skip = t_skip;
+      x.armed = 1;
+      x.resume = 0;
+      x.brushes = brushes;
+      float t_m = 0.f;
+      nanovdb::Vec3f nrm(0.f);
+      ++resolved;
+      if (kern::resolveCandidate(acc, p, S, x, t_m, nrm)) {
+        if (t_m >= s.min_range_m && t_m <= s.max_range_m) kern::sensorHit(dir, o, d, t_m, nrm, ordered);
+        break;
+      }
+      t_skip = x.t_skip;
+      brushes = x.brushes;
+      if (!(t_skip <= S.t1)) break;  // the brush limit
+    }
+    if (!sameRay(fused, ordered) && cast_diff++ < 5) ADD_FAILURE() << "ray " << i << ": the ordered pass and the fused cast differ";
+  }
+  std::printf("%zu rays, up to %d segments: %zu voxels from later segments, %zu resolved, %zu passed over by t_skip\n",
+              rays, segments, later, resolved, passed_over);
+  EXPECT_EQ(list_diff, 0u);
+  EXPECT_EQ(cast_diff, 0u);
+  EXPECT_GT(later, rays / 10) << "few voxels came from later segments: the restart was not tested";
+  EXPECT_GT(passed_over, 0u) << "t_skip passed over no voxel before a ray's end: the ordered pass was not tested";
+}
+}  // namespace
+
+TEST(RaycastCpu, MarchRestartsAlongTheRayOnTheSphere) {
+  for (int k : {2, 8})
+    expectMarchRestartsAlongTheRay(sphereMap(), SensorModel::preset("vlp16"), poseFromXYZRPY(-3.0, 0.2, 0.3, 0, 0.1, 0.1), k);
+}
+
+TEST(RaycastCpu, MarchRestartsAlongTheRayOnTheRealMap) {
+  VDBLOC_REQUIRE_DATA("hdl_map/map2.pcd");
+  for (int k : {2, 8, 32})
+    expectMarchRestartsAlongTheRay(test::hdlTestMap(), SensorModel::preset("os0-128"), poseFromXYZRPY(0.5, 1.0, 0.0, 0, 0, 0.4), k);
+}

@@ -555,6 +555,37 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::V
   return true;
 }
 
+/// The march state of the ray (S, from setupRay) at the voxel it is in at index time t, as if it
+/// had marched there: the voxel holding o + t d, entered at the last of its entry planes the ray
+/// crosses. That is the time the march gives a voxel, since every boundary time is
+/// (boundary - o) / d. The state is armed and has examined nothing yet. Returns false when that
+/// voxel is not on the ray (t at an edge or a corner, within rounding): take another t.
+/// A march started there lists the negative voxels that the march from the origin lists from that
+/// voxel on, bit for bit (RaycastCpu.MarchRestartsAlongTheRay*). A candidate's outcome does not
+/// depend on the candidates before it (only t_skip and the brush count carry over), so the lanes
+/// of a warp could march consecutive segments of one slow ray (docs/raycast.md, session 17).
+/// Armed assumes the ray has passed a non-negative voxel (or a coarse step) before t; a ray from
+/// inside the shell that is still unarmed there would list negative voxels the march does not.
+VDBLOC_HOSTDEV VDBLOC_INLINE bool marchStateAt(const RaySetup& S, float t, MarchState& st) {
+  float t_in = -3.0e38f, t_out = 3.0e38f;
+  VDBLOC_UNROLL
+  for (int a = 0; a < 3; ++a) {
+    st.c[a] = floorToInt(S.R.o[a] + S.R.d[a] * t);
+    if (!S.R.moving[a]) continue;
+    const int s = S.R.s[a];
+    const float e = crossAt(S.R.o, S.inv, a, st.c[a] + (s > 0 ? 0 : 1));
+    const float x = crossAt(S.R.o, S.inv, a, st.c[a] + (s > 0 ? 1 : 0));
+    t_in = e > t_in ? e : t_in;
+    t_out = x < t_out ? x : t_out;
+  }
+  st.t = t_in;
+  st.t_skip = t_in;
+  st.armed = 1;
+  st.resume = 0;
+  st.brushes = 0;
+  return t_in <= t_out && t_in > S.t0 && t_in < S.t1;
+}
+
 /// The march's loop structure (the steps and their order are the same either way): on a GPU one
 /// step per iteration of a single loop, whatever the level, so the lanes of a warp at different
 /// levels step together; on the CPU a level's steps run in a loop of their own (one thread over
