@@ -455,6 +455,82 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
   countHits(A.o, hit);
 }
 
+/// Tuning::warp_finish: the finish pass with a warp per ray. Its slow rays run a few lanes of each
+/// warp (Nsight Compute, session 17: 3.66 of 32 in the finish pass), so here the 32 lanes march
+/// consecutive segments of kWarpSegment voxels of one ray to its next candidate. Lane 0 goes on from
+/// the ray's state, lane k from kern::marchStateAt a segment further; the lowest lane with a
+/// candidate has the ray's next one. All lanes then resolve it together (the same inputs, no
+/// divergence), and the outcome's t_skip and brush count carry over. Segments list the march's
+/// negative voxels bit for bit and a candidate's outcome does not depend on the ones before it
+/// (RaycastCpu.MarchRestartsAlongTheRay*), so the results are the fused cast's.
+constexpr float kWarpSegment = 16.0f;
+__global__ void __launch_bounds__(kWaveThreads) waveWarpFinishKernel(WaveArgs A, const kern::ParkedRay* in,
+                                                                     std::uint64_t count) {
+  const std::uint64_t w = (std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x) >> 5;
+  const int lane = int(threadIdx.x & 31u);
+  if (w >= count) return;  // the whole warp
+  const kern::ParkedRay e = in[w];
+  float ds[3];
+  nanovdb::Vec3f o, d;
+  kern::RaySetup S;
+  kern::MarchState st;
+  setupWaveRay(A, e.ray, ds, o, d, S, st);
+  kern::unparkRay(e, true, st);
+  auto acc = A.grid->getAccessor();
+  kern::MarchCursor<decltype(acc)> cur(&acc.root(), A.mm.leaf_neg ? &A.mm : nullptr);
+  bool hit = false;
+  float t = 0.f;
+  nanovdb::Vec3f n(0.f);
+  // the state where the segments after the current ones start (the same on every lane)
+  auto stateAt = [&](float tk, kern::MarchState& b) {
+    for (int k = 0; k < 4; ++k, tk += 0.25f)
+      if (kern::marchStateAt(S, tk, b)) return true;
+    return false;
+  };
+  while (st.t_skip <= S.t1) {
+    kern::MarchState my = st;
+    bool valid = lane == 0;
+    if (lane > 0) {
+      valid = stateAt(st.t + kWarpSegment * float(lane), my) && my.t > st.t;
+      my.t_skip = fmaxf(my.t, st.t_skip);
+      my.brushes = st.brushes;
+    }
+    kern::MarchState nx;
+    const bool more = stateAt(st.t + kWarpSegment * 32.f, nx) && nx.t > st.t;
+    const unsigned vmask = __ballot_sync(0xffffffffu, valid);
+    const unsigned above = vmask & ~((2u << lane) - 1u);  // the valid lanes after this one
+    const float next_t = __shfl_sync(0xffffffffu, my.t, above ? __ffs(above) - 1 : lane);
+    const float end = above ? next_t : (more ? nx.t : 3.0e38f);
+    bool found = false;
+    if (valid) {
+      kern::RaySetup Sk = S;
+      Sk.t1 = fminf(S.t1, end);
+      found = kern::marchRay(acc, Sk, my, cur) && my.t < end;
+    }
+    const unsigned fmask = __ballot_sync(0xffffffffu, found);
+    if (!fmask) {
+      if (!more) break;  // the ray leaves its window without a candidate
+      nx.t_skip = fmaxf(nx.t, st.t_skip);
+      nx.brushes = st.brushes;
+      st = nx;
+      continue;
+    }
+    const int first = __ffs(fmask) - 1;
+    st.c[0] = __shfl_sync(0xffffffffu, my.c[0], first);
+    st.c[1] = __shfl_sync(0xffffffffu, my.c[1], first);
+    st.c[2] = __shfl_sync(0xffffffffu, my.c[2], first);
+    st.t = __shfl_sync(0xffffffffu, my.t, first);
+    st.armed = 1;
+    st.resume = 0;
+    if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
+      hit = t >= A.min_r && t <= A.max_r;
+      break;
+    }
+  }
+  if (lane == 0) storeEnd(A, acc, e.ray, ds, o, d, hit, t, n);
+  countHits(A.o, hit && lane == 0);
+}
+
 // ---- two-pass cast (Tuning::passes = 2): the march to each ray's first candidate in a kernel with
 // the march's registers only (kWaveThreads, capped for 8 blocks per SM), parked in the ray's own
 // slot, then the fused cast from there for every ray in the same slot order (no queue: the rays keep
@@ -638,6 +714,9 @@ struct Tuning {
   /// the auto default against overlap=0: hdl_map 4 / 8 poses 221.4-221.6 / 381.0-384.3 against
   /// 211.4-212.1 / 374.4-375.7, balm 230.3-232.1 / 341.9-343.0 against 200.8-202.8 / 322.0-322.6.
   int overlap = -1;
+  /// warp_finish=1: the wavefront's finish pass with a warp per ray (waveWarpFinishKernel). Off
+  /// until measured.
+  bool warp_finish = false;
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
@@ -681,6 +760,7 @@ Tuning readTuning() {
   num("exit_batch=", t.exit_batch);
   flag("exit_sync=", t.exit_sync);
   num("overlap=", t.overlap);
+  flag("warp_finish=", t.warp_finish);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -909,7 +989,10 @@ public:
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
-        waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
+        if (tuning_.warp_finish)
+          waveWarpFinishKernel<<<blocks(nm * 32), kWaveThreads>>>(A, to_march, nm);
+        else
+          waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
         mark("finish");
         break;
