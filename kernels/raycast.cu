@@ -457,7 +457,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
 
 /// Tuning::warp_finish: the finish pass with a warp per ray. Its slow rays run a few lanes of each
 /// warp (Nsight Compute, session 17: 3.66 of 32 in the finish pass), so here the 32 lanes march
-/// consecutive segments of kWarpSegment voxels of one ray to its next candidate. Lane 0 goes on from
+/// consecutive segments of seg voxels (Tuning::warp_seg, default kWarpSegment) of one ray to its next candidate. Lane 0 goes on from
 /// the ray's state, lane k from kern::marchStateAt a segment further; the lowest lane with a
 /// candidate has the ray's next one. All lanes then resolve it together (the same inputs, no
 /// divergence), and the outcome's t_skip and brush count carry over. Segments list the march's
@@ -465,7 +465,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
 /// (RaycastCpu.MarchRestartsAlongTheRay*), so the results are the fused cast's.
 constexpr float kWarpSegment = 16.0f;
 __global__ void __launch_bounds__(kWaveThreads) waveWarpFinishKernel(WaveArgs A, const kern::ParkedRay* in,
-                                                                     std::uint64_t count) {
+                                                                     std::uint64_t count, float seg) {
   const std::uint64_t w = (std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x) >> 5;
   const int lane = int(threadIdx.x & 31u);
   if (w >= count) return;  // the whole warp
@@ -491,12 +491,12 @@ __global__ void __launch_bounds__(kWaveThreads) waveWarpFinishKernel(WaveArgs A,
     kern::MarchState my = st;
     bool valid = lane == 0;
     if (lane > 0) {
-      valid = stateAt(st.t + kWarpSegment * float(lane), my) && my.t > st.t;
+      valid = stateAt(st.t + seg * float(lane), my) && my.t > st.t;
       my.t_skip = fmaxf(my.t, st.t_skip);
       my.brushes = st.brushes;
     }
     kern::MarchState nx;
-    const bool more = stateAt(st.t + kWarpSegment * 32.f, nx) && nx.t > st.t;
+    const bool more = stateAt(st.t + seg * 32.f, nx) && nx.t > st.t;
     const unsigned vmask = __ballot_sync(0xffffffffu, valid);
     const unsigned above = vmask & ~((2u << lane) - 1u);  // the valid lanes after this one
     const float next_t = __shfl_sync(0xffffffffu, my.t, above ? __ffs(above) - 1 : lane);
@@ -717,6 +717,7 @@ struct Tuning {
   /// warp_finish=1: the wavefront's finish pass with a warp per ray (waveWarpFinishKernel). Off
   /// until measured.
   bool warp_finish = false;
+  int warp_seg = int(kWarpSegment);  ///< warp_seg=N: its segments' length in voxels (>= 2)
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
@@ -761,6 +762,8 @@ Tuning readTuning() {
   flag("exit_sync=", t.exit_sync);
   num("overlap=", t.overlap);
   flag("warp_finish=", t.warp_finish);
+  num("warp_seg=", t.warp_seg);
+  if (t.warp_seg < 2) t.warp_seg = 2;
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -990,7 +993,7 @@ public:
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
         if (tuning_.warp_finish)
-          waveWarpFinishKernel<<<blocks(nm * 32), kWaveThreads>>>(A, to_march, nm);
+          waveWarpFinishKernel<<<blocks(nm * 32), kWaveThreads>>>(A, to_march, nm, float(tuning_.warp_seg));
         else
           waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
