@@ -455,50 +455,6 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
   countHits(A.o, hit);
 }
 
-/// Tuning::finish_budget: the finish pass that casts each ray for at most `budget` more candidates
-/// and parks the rays still going then in slow (counter *n_slow) for waveWarpFinishKernel, so that
-/// the fused pass ends with its short rays and the few long ones get a warp each. The same steps as
-/// waveFinishKernel up to the budget (a parked ray goes on where it stopped, as between rounds).
-__global__ void __launch_bounds__(kWaveThreads) waveFinishBudgetKernel(WaveArgs A, const kern::ParkedRay* in,
-                                                                       std::uint64_t count, int budget,
-                                                                       kern::ParkedRay* slow, unsigned* n_slow) {
-  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
-  bool hit = false, park = false;
-  kern::ParkedRay out;
-  if (j < count) {
-    const kern::ParkedRay e = in[j];
-    float ds[3];
-    nanovdb::Vec3f o, d;
-    kern::RaySetup S;
-    kern::MarchState st;
-    setupWaveRay(A, e.ray, ds, o, d, S, st);
-    kern::unparkRay(e, true, st);
-    auto acc = A.grid->getAccessor();
-    kern::MarchCursor<decltype(acc)> cur(&acc.root(), A.mm.leaf_neg ? &A.mm : nullptr);
-    float t = 0.f;
-    nanovdb::Vec3f n(0.f);
-    bool ended = false;
-    for (int k = 0; k < budget; ++k) {
-      if (!kern::marchRay(acc, S, st, cur)) {
-        ended = true;
-        break;
-      }
-      if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
-        hit = t >= A.min_r && t <= A.max_r;
-        ended = true;
-        break;
-      }
-    }
-    if (ended) storeEnd(A, acc, e.ray, ds, o, d, hit, t, n);
-    else {
-      park = true;
-      out = kern::parkRay(e.ray, st);
-    }
-  }
-  pushWave(park, out, slow, n_slow);
-  countHits(A.o, hit);
-}
-
 /// Tuning::warp_finish: the finish pass with a warp per ray. Its slow rays run a few lanes of each
 /// warp (Nsight Compute, session 17: 3.66 of 32 in the finish pass), so here the 32 lanes march
 /// consecutive segments of seg voxels (Tuning::warp_seg, default kWarpSegment) of one ray to its next candidate. Lane 0 goes on from
@@ -762,10 +718,6 @@ struct Tuning {
   /// until measured.
   bool warp_finish = false;
   int warp_seg = int(kWarpSegment);  ///< warp_seg=N: its segments' length in voxels (>= 2)
-  /// finish_budget=N (with warp_finish=1): the fused finish pass first, each ray for at most N more
-  /// candidates (waveFinishBudgetKernel), then a warp per ray for the rest; 0: every finishing ray
-  /// a warp.
-  int finish_budget = 0;
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
@@ -811,7 +763,6 @@ Tuning readTuning() {
   num("overlap=", t.overlap);
   flag("warp_finish=", t.warp_finish);
   num("warp_seg=", t.warp_seg);
-  num("finish_budget=", t.finish_budget);
   if (t.warp_seg < 2) t.warp_seg = 2;
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
@@ -1041,17 +992,7 @@ public:
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
-        if (tuning_.warp_finish && tuning_.finish_budget > 0) {
-          // the short rays in the fused pass, the long ones (into the free refinement queue) a warp each
-          check(cudaMemsetAsync(cnt + 3, 0, sizeof(unsigned)), "cudaMemset");
-          waveFinishBudgetKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm, tuning_.finish_budget, to_refine, cnt + 3);
-          check(cudaGetLastError(), "waveFinishBudgetKernel launch");
-          mark("finish");
-          const std::uint64_t ns = read(3);
-          if (tuning_.stats) log += " (" + std::to_string(ns) + " to the warp finish)";
-          if (ns > 0)
-            waveWarpFinishKernel<<<blocks(ns * 32), kWaveThreads>>>(A, to_refine, ns, float(tuning_.warp_seg));
-        } else if (tuning_.warp_finish)
+        if (tuning_.warp_finish)
           waveWarpFinishKernel<<<blocks(nm * 32), kWaveThreads>>>(A, to_march, nm, float(tuning_.warp_seg));
         else
           waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);

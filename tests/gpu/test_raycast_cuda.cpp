@@ -196,8 +196,7 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
                           "wave=1,exit_sync=1,overlap=0", "wave=1,exit_sync=0,exit_batch=2,tail=0,overlap=0",
                           "wave=1,exitq=1,overlap=1", "wave=1,exitq=1,overlap=1,tail=0", "wave=1,exitq=1",
                           "wave=1,overlap=0,warp_finish=1", "wave=1,overlap=0,exitq=0,warp_finish=1,tail=100000",
-                          "wave=1,overlap=0,warp_finish=1,warp_seg=2,tail=20000",
-                          "wave=1,overlap=0,warp_finish=1,finish_budget=2,tail=20000"}) {
+                          "wave=1,overlap=0,warp_finish=1,warp_seg=2,tail=20000"}) {
       auto other = scanner(v);
       test::castOtherPosesFirst(*other);
       const ScanResult b = other->castBatch(poses);
