@@ -463,7 +463,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
 /// divergence), and the outcome's t_skip and brush count carry over. Segments list the march's
 /// negative voxels bit for bit and a candidate's outcome does not depend on the ones before it
 /// (RaycastCpu.MarchRestartsAlongTheRay*), so the results are the fused cast's.
-constexpr float kWarpSegment = 16.0f;
+constexpr float kWarpSegment = 2.0f;
 __global__ void __launch_bounds__(kWaveThreads) waveWarpFinishKernel(WaveArgs A, const kern::ParkedRay* in,
                                                                      std::uint64_t count, float seg) {
   const std::uint64_t w = (std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x) >> 5;
@@ -714,10 +714,19 @@ struct Tuning {
   /// the auto default against overlap=0: hdl_map 4 / 8 poses 221.4-221.6 / 381.0-384.3 against
   /// 211.4-212.1 / 374.4-375.7, balm 230.3-232.1 / 341.9-343.0 against 200.8-202.8 / 322.0-322.6.
   int overlap = -1;
-  /// warp_finish=1: the wavefront's finish pass with a warp per ray (waveWarpFinishKernel). Off
-  /// until measured.
+  /// warp_finish=1: the wavefront's finish pass with a warp per ray (waveWarpFinishKernel). Off: the
+  /// same results, but slower (H100, session 17, 64 hdl_map poses, stats=1 finish-pass ms):
+  /// - every finishing ray a warp (92,470 rays, 156 registers: 12 warps per SM, 58 waves): 9.89
+  ///   against 2.76 (485 against 830-847 M rays/s);
+  /// - the last 12,035 rays (tail=16384): 1.32 / 1.55 / 1.51 with 2- / 4- / 8-voxel segments
+  ///   against 1.63 fused; the last 2,856 (tail=4096): 1.15 against 1.36. The extra rounds to get
+  ///   there cost more (730-782 against 839);
+  /// - a fused finish of at most N candidates a ray, then a warp for the rest (N = 1 / 2 / 4 / 8:
+  ///   604-800 against 825-845; removed).
+  /// What is left of a slow ray is its chain of resolutions (exit searches), which every lane
+  /// runs together here; spreading an exit search's samples over the lanes is the next step.
   bool warp_finish = false;
-  int warp_seg = int(kWarpSegment);  ///< warp_seg=N: its segments' length in voxels (>= 2)
+  int warp_seg = int(kWarpSegment);  ///< warp_seg=N: its segments' length in voxels (>= 2; 2 was the best measured)
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
