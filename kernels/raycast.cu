@@ -463,7 +463,10 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
 /// divergence), and the outcome's t_skip and brush count carry over. Segments list the march's
 /// negative voxels bit for bit and a candidate's outcome does not depend on the ones before it
 /// (RaycastCpu.MarchRestartsAlongTheRay*), so the results are the fused cast's.
+/// WarpExit (Tuning::warp_exit): the candidates' exit searches spread over the lanes too
+/// (kern::findExitWarp: lane q takes sample q), not run by every lane alike.
 constexpr float kWarpSegment = 2.0f;
+template <bool WarpExit>
 __global__ void __launch_bounds__(kWaveThreads) waveWarpFinishKernel(WaveArgs A, const kern::ParkedRay* in,
                                                                      std::uint64_t count, float seg) {
   const std::uint64_t w = (std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x) >> 5;
@@ -522,7 +525,7 @@ __global__ void __launch_bounds__(kWaveThreads) waveWarpFinishKernel(WaveArgs A,
     st.t = __shfl_sync(0xffffffffu, my.t, first);
     st.armed = 1;
     st.resume = 0;
-    if (kern::resolveCandidate(acc, A.P, S, st, t, n)) {
+    if (kern::resolveCandidate<WarpExit ? kern::kExitWarp : 1>(acc, A.P, S, st, t, n)) {
       hit = t >= A.min_r && t <= A.max_r;
       break;
     }
@@ -727,6 +730,9 @@ struct Tuning {
   /// runs together here; spreading an exit search's samples over the lanes is the next step.
   bool warp_finish = false;
   int warp_seg = int(kWarpSegment);  ///< warp_seg=N: its segments' length in voxels (>= 2; 2 was the best measured)
+  /// warp_exit=1 (with warp_finish=1): the exit searches on the lanes too (kern::findExitWarp).
+  /// Written in session 17 without device time left: not yet run on a GPU.
+  bool warp_exit = false;
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
@@ -772,6 +778,7 @@ Tuning readTuning() {
   num("overlap=", t.overlap);
   flag("warp_finish=", t.warp_finish);
   num("warp_seg=", t.warp_seg);
+  flag("warp_exit=", t.warp_exit);
   if (t.warp_seg < 2) t.warp_seg = 2;
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
@@ -1002,7 +1009,8 @@ public:
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
         if (tuning_.warp_finish)
-          waveWarpFinishKernel<<<blocks(nm * 32), kWaveThreads>>>(A, to_march, nm, float(tuning_.warp_seg));
+          (tuning_.warp_exit ? waveWarpFinishKernel<true> : waveWarpFinishKernel<false>)<<<blocks(nm * 32), kWaveThreads>>>(
+              A, to_march, nm, float(tuning_.warp_seg));
         else
           waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
