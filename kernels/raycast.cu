@@ -457,9 +457,9 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
 
 /// Tuning::warp_finish: the finish pass with a warp per ray. Its slow rays run a few lanes of each
 /// warp (Nsight Compute, session 17: 3.66 of 32 in the finish pass), so here the 32 lanes march
-/// consecutive segments of seg voxels (Tuning::warp_seg, default kWarpSegment) of one ray to its next candidate. Lane 0 goes on from
-/// the ray's state, lane k from kern::marchStateAt a segment further; the lowest lane with a
-/// candidate has the ray's next one. All lanes then resolve it together (the same inputs, no
+/// consecutive segments of seg voxels (Tuning::warp_seg, default kWarpSegment) of one ray to its
+/// next candidate. Lane 0 goes on from the ray's state, lane k from kern::marchStateAt a segment
+/// further; the lowest lane with a candidate has the ray's next one. All lanes then resolve it together (the same inputs, no
 /// divergence), and the outcome's t_skip and brush count carry over. Segments list the march's
 /// negative voxels bit for bit and a candidate's outcome does not depend on the ones before it
 /// (RaycastCpu.MarchRestartsAlongTheRay*), so the results are the fused cast's.
@@ -717,7 +717,8 @@ struct Tuning {
   /// the auto default against overlap=0: hdl_map 4 / 8 poses 221.4-221.6 / 381.0-384.3 against
   /// 211.4-212.1 / 374.4-375.7, balm 230.3-232.1 / 341.9-343.0 against 200.8-202.8 / 322.0-322.6.
   int overlap = -1;
-  /// warp_finish=1: the wavefront's finish pass with a warp per ray (waveWarpFinishKernel). Off: the
+  /// warp_finish=1: the wavefront's finish pass with a warp per ray (waveWarpFinishKernel; in the
+  /// rounds without overlap: overlappedRounds keeps the fused finish). Off: the
   /// same results, but slower (H100, session 17, 64 hdl_map poses, stats=1 finish-pass ms):
   /// - every finishing ray a warp (92,470 rays, 156 registers: 12 warps per SM, 58 waves): 9.89
   ///   against 2.76 (485 against 830-847 M rays/s);

@@ -682,7 +682,6 @@ TEST(RaycastCpu, LowerBrushLimitOnlyEndsRaysSooner) {
   test::expectLowerBrushLimitOnlyEndsRaysSooner(Backend::Cpu);
 }
 
-
 // The march restarts along the ray (kern::marchStateAt): cut each ray's window into segments of at
 // least kSegment voxels, march each from the voxel at its start to the next one's, and the
 // segments list the negative voxels (armed, no skip) of the march from the origin, the same voxels
@@ -757,13 +756,8 @@ void expectMarchRestartsAlongTheRay(const LevelSetMap& m, const SensorModel& s, 
         ++passed_over;
         continue;
       }
-      kern::MarchState x;
-      for (int a = 0; a < 3; ++a) x.c[a] = v.c[a];
-      x.t = v.t;
-      x.t_skip = t_skip;
-      x.armed = 1;
-      x.resume = 0;
-      x.brushes = brushes;
+      kern::MarchState x;  // the ray stopped at v, as the march would leave it there
+      kern::unparkRay(kern::ParkedRay{0, {v.c[0], v.c[1], v.c[2]}, v.t, t_skip, brushes}, false, x);
       float t_m = 0.f;
       nanovdb::Vec3f nrm(0.f);
       ++resolved;

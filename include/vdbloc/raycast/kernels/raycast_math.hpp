@@ -970,7 +970,6 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool resolveGrazing(const AccT& acc, const CastPara
   return false;
 }
 
-
 /// Casts one ray. o_w: origin [m]; d_w: direction (normalised here; zero/NaN never hits);
 /// [tmin_m, tmax_m]: range window. On a hit returns true with t_m = range along the unit ray [m]
 /// and n = unit normal (map frame) facing the ray origin. March and refinement alternate until a
