@@ -734,6 +734,12 @@ struct Tuning {
   /// warp_exit=1 (with warp_finish=1): the exit searches on the lanes too (kern::findExitWarp).
   /// Written in session 17 without device time left: not yet run on a GPU.
   bool warp_exit = false;
+  /// carve=P: cudaFuncAttributePreferredSharedMemoryCarveout P (percent of the unified L1 / shared
+  /// memory given to shared memory; 0 = the most L1) for the refined cast's kernels, none of which
+  /// uses shared memory; -1 (the default): no preference, the driver's choice. naive_carve=P: the
+  /// same for the naive baseline's kernel. Session 18's experiment: not yet measured.
+  int carve = -1;
+  int naive_carve = -1;
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
@@ -780,6 +786,8 @@ Tuning readTuning() {
   flag("warp_finish=", t.warp_finish);
   num("warp_seg=", t.warp_seg);
   flag("warp_exit=", t.warp_exit);
+  num("carve=", t.carve);
+  num("naive_carve=", t.naive_carve);
   if (t.warp_seg < 2) t.warp_seg = 2;
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
@@ -853,6 +861,32 @@ public:
     check(cudaGetLastError(), "iotaKernel launch");
     check(cudaEventCreate(&ev0_), "cudaEventCreate");
     check(cudaEventCreate(&ev1_), "cudaEventCreate");
+    if (tuning_.carve >= 0 || tuning_.naive_carve >= 0) setCarveouts();
+  }
+  /// Tuning::carve / naive_carve: the carveout preference of every kernel a cast may launch.
+  void setCarveouts() {
+    auto set = [](auto fn, int pct) {
+      if (pct >= 0)
+        check(cudaFuncSetAttribute(fn, cudaFuncAttributePreferredSharedMemoryCarveout, std::min(pct, 100)),
+              "cudaFuncSetAttribute carveout");
+    };
+    const int c = tuning_.carve;
+    for (auto fn : castKernels<kern::kCastShell, false>(std::make_index_sequence<kNumShapes>())) set(fn, c);
+    for (auto fn : castKernels<kern::kCastShell, true>(std::make_index_sequence<kNumShapes>())) set(fn, c);
+    for (auto fn : castKernels<kern::kCastNaive, false>(std::make_index_sequence<kNumShapes>())) set(fn, tuning_.naive_carve);
+    set(waveMarchKernel<true, 8, false>, c);
+    set(waveMarchKernel<false, 8, false>, c);
+    set(waveMarchKernel<true, 8, true>, c);
+    set(waveMarchKernel<false, 8, true>, c);
+    set(waveMarchKernel<true, 1, false>, c);
+    set(waveMarchKernel<false, 1, false>, c);
+    set(waveRefineKernel<true>, c);
+    set(waveRefineKernel<false>, c);
+    for (int b : {1, 2, 4})
+      for (bool d : {false, true}) set(exitKernelFor(b, d), c);
+    set(waveFinishKernel, c);
+    set(waveWarpFinishKernel<false>, c);
+    set(waveWarpFinishKernel<true>, c);
   }
   ~CudaRaycast() override {
     cudaEventDestroy(ev0_);
