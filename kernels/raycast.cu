@@ -735,9 +735,16 @@ struct Tuning {
   /// Written in session 17 without device time left: not yet run on a GPU.
   bool warp_exit = false;
   /// carve=P: cudaFuncAttributePreferredSharedMemoryCarveout P (percent of the unified L1 / shared
-  /// memory given to shared memory; 0 = the most L1) for the refined cast's kernels, none of which
-  /// uses shared memory; -1 (the default): no preference, the driver's choice. naive_carve=P: the
-  /// same for the naive baseline's kernel. Session 18's experiment: not yet measured.
+  /// memory given to shared memory; 0 = the most L1) for all of the refined cast's kernels, none of
+  /// which uses shared memory. -1 (the default since session 18): 0 for the wavefront's kernels,
+  /// the driver's choice for the fused kernel; -2: the driver's choice everywhere (the default
+  /// before). H100, session 18, OS0-128, kernel M rays/s, three repetitions in one call (call 3):
+  /// carve=0 / the driver's choice / carve=100: the sphere 64 poses 2,339-2,355 / 2,213-2,217 /
+  /// 1,726-1,734 (call 1: 2,340-2,342 against 2,205-2,226); balm 64 poses 588.6-589.5 / 577.3-582.6
+  /// / 423.7-424.4; hdl_map 64 poses 832.0-837.9 / 826.2-842.5 / 605-617; one sphere pose
+  /// 1,261.6-1,264.6 / 1,269.7-1,273.1 (so the fused kernel keeps the driver's choice); one hdl_map
+  /// pose and the submap level. naive_carve=P: the same for the naive baseline's kernel (level:
+  /// the sphere 64 poses 1,157-1,158 either way).
   int carve = -1;
   int naive_carve = -1;
 };
@@ -861,7 +868,7 @@ public:
     check(cudaGetLastError(), "iotaKernel launch");
     check(cudaEventCreate(&ev0_), "cudaEventCreate");
     check(cudaEventCreate(&ev1_), "cudaEventCreate");
-    if (tuning_.carve >= 0 || tuning_.naive_carve >= 0) setCarveouts();
+    if (tuning_.carve != -2 || tuning_.naive_carve >= 0) setCarveouts();
   }
   /// Tuning::carve / naive_carve: the carveout preference of every kernel a cast may launch.
   void setCarveouts() {
@@ -870,9 +877,12 @@ public:
         check(cudaFuncSetAttribute(fn, cudaFuncAttributePreferredSharedMemoryCarveout, std::min(pct, 100)),
               "cudaFuncSetAttribute carveout");
     };
-    const int c = tuning_.carve;
-    for (auto fn : castKernels<kern::kCastShell, false>(std::make_index_sequence<kNumShapes>())) set(fn, c);
-    for (auto fn : castKernels<kern::kCastShell, true>(std::make_index_sequence<kNumShapes>())) set(fn, c);
+    const int c = tuning_.carve < 0 ? (tuning_.carve == -1 ? 0 : -1) : tuning_.carve;  // the wavefront's
+    const int fused = tuning_.carve;  // -1 / -2: the driver's choice
+    for (auto fn : castKernels<kern::kCastShell, false>(std::make_index_sequence<kNumShapes>())) set(fn, fused);
+    for (auto fn : castKernels<kern::kCastShell, true>(std::make_index_sequence<kNumShapes>())) set(fn, fused);
+    set(slotMarchKernel, fused);
+    set(slotFinishKernel<256, 2>, fused);
     for (auto fn : castKernels<kern::kCastNaive, false>(std::make_index_sequence<kNumShapes>())) set(fn, tuning_.naive_carve);
     set(waveMarchKernel<true, 8, false>, c);
     set(waveMarchKernel<false, 8, false>, c);
