@@ -455,85 +455,6 @@ __global__ void __launch_bounds__(kWaveThreads) waveFinishKernel(WaveArgs A, con
   countHits(A.o, hit);
 }
 
-/// Tuning::warp_finish: the finish pass with a warp per ray. Its slow rays run a few lanes of each
-/// warp (Nsight Compute, session 17: 3.66 of 32 in the finish pass), so here the 32 lanes march
-/// consecutive segments of seg voxels (Tuning::warp_seg, default kWarpSegment) of one ray to its
-/// next candidate. Lane 0 goes on from the ray's state, lane k from kern::marchStateAt a segment
-/// further; the lowest lane with a candidate has the ray's next one. All lanes then resolve it together (the same inputs, no
-/// divergence), and the outcome's t_skip and brush count carry over. Segments list the march's
-/// negative voxels bit for bit and a candidate's outcome does not depend on the ones before it
-/// (RaycastCpu.MarchRestartsAlongTheRay*), so the results are the fused cast's.
-/// WarpExit (Tuning::warp_exit): the candidates' exit searches spread over the lanes too
-/// (kern::findExitWarp: lane q takes sample q), not run by every lane alike.
-constexpr float kWarpSegment = 2.0f;
-template <bool WarpExit>
-__global__ void __launch_bounds__(kWaveThreads) waveWarpFinishKernel(WaveArgs A, const kern::ParkedRay* in,
-                                                                     std::uint64_t count, float seg) {
-  const std::uint64_t w = (std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x) >> 5;
-  const int lane = int(threadIdx.x & 31u);
-  if (w >= count) return;  // the whole warp
-  const kern::ParkedRay e = in[w];
-  float ds[3];
-  nanovdb::Vec3f o, d;
-  kern::RaySetup S;
-  kern::MarchState st;
-  setupWaveRay(A, e.ray, ds, o, d, S, st);
-  kern::unparkRay(e, true, st);
-  auto acc = A.grid->getAccessor();
-  kern::MarchCursor<decltype(acc)> cur(&acc.root(), A.mm.leaf_neg ? &A.mm : nullptr);
-  bool hit = false;
-  float t = 0.f;
-  nanovdb::Vec3f n(0.f);
-  // the state where the segments after the current ones start (the same on every lane)
-  auto stateAt = [&](float tk, kern::MarchState& b) {
-    for (int k = 0; k < 4; ++k, tk += 0.25f)
-      if (kern::marchStateAt(S, tk, b)) return true;
-    return false;
-  };
-  while (st.t_skip <= S.t1) {
-    kern::MarchState my = st;
-    bool valid = lane == 0;
-    if (lane > 0) {
-      valid = stateAt(st.t + seg * float(lane), my) && my.t > st.t;
-      my.t_skip = fmaxf(my.t, st.t_skip);
-      my.brushes = st.brushes;
-    }
-    kern::MarchState nx;
-    const bool more = stateAt(st.t + seg * 32.f, nx) && nx.t > st.t;
-    const unsigned vmask = __ballot_sync(0xffffffffu, valid);
-    const unsigned above = vmask & ~((2u << lane) - 1u);  // the valid lanes after this one
-    const float next_t = __shfl_sync(0xffffffffu, my.t, above ? __ffs(above) - 1 : lane);
-    const float end = above ? next_t : (more ? nx.t : 3.0e38f);
-    bool found = false;
-    if (valid) {
-      kern::RaySetup Sk = S;
-      Sk.t1 = fminf(S.t1, end);
-      found = kern::marchRay(acc, Sk, my, cur) && my.t < end;
-    }
-    const unsigned fmask = __ballot_sync(0xffffffffu, found);
-    if (!fmask) {
-      if (!more) break;  // the ray leaves its window without a candidate
-      nx.t_skip = fmaxf(nx.t, st.t_skip);
-      nx.brushes = st.brushes;
-      st = nx;
-      continue;
-    }
-    const int first = __ffs(fmask) - 1;
-    st.c[0] = __shfl_sync(0xffffffffu, my.c[0], first);
-    st.c[1] = __shfl_sync(0xffffffffu, my.c[1], first);
-    st.c[2] = __shfl_sync(0xffffffffu, my.c[2], first);
-    st.t = __shfl_sync(0xffffffffu, my.t, first);
-    st.armed = 1;
-    st.resume = 0;
-    if (kern::resolveCandidate<WarpExit ? kern::kExitWarp : 1>(acc, A.P, S, st, t, n)) {
-      hit = t >= A.min_r && t <= A.max_r;
-      break;
-    }
-  }
-  if (lane == 0) storeEnd(A, acc, e.ray, ds, o, d, hit, t, n);
-  countHits(A.o, hit && lane == 0);
-}
-
 // ---- two-pass cast (Tuning::passes = 2): the march to each ray's first candidate in a kernel with
 // the march's registers only (kWaveThreads, capped for 8 blocks per SM), parked in the ray's own
 // slot, then the fused cast from there for every ray in the same slot order (no queue: the rays keep
@@ -717,23 +638,6 @@ struct Tuning {
   /// the auto default against overlap=0: hdl_map 4 / 8 poses 221.4-221.6 / 381.0-384.3 against
   /// 211.4-212.1 / 374.4-375.7, balm 230.3-232.1 / 341.9-343.0 against 200.8-202.8 / 322.0-322.6.
   int overlap = -1;
-  /// warp_finish=1: the wavefront's finish pass with a warp per ray (waveWarpFinishKernel; in the
-  /// rounds without overlap: overlappedRounds keeps the fused finish). Off: the
-  /// same results, but slower (H100, session 17, 64 hdl_map poses, stats=1 finish-pass ms):
-  /// - every finishing ray a warp (92,470 rays, 156 registers: 12 warps per SM, 58 waves): 9.89
-  ///   against 2.76 (485 against 830-847 M rays/s);
-  /// - the last 12,035 rays (tail=16384): 1.32 / 1.55 / 1.51 with 2- / 4- / 8-voxel segments
-  ///   against 1.63 fused; the last 2,856 (tail=4096): 1.15 against 1.36. The extra rounds to get
-  ///   there cost more (730-782 against 839);
-  /// - a fused finish of at most N candidates a ray, then a warp for the rest (N = 1 / 2 / 4 / 8:
-  ///   604-800 against 825-845; removed).
-  /// What is left of a slow ray is its chain of resolutions (exit searches), which every lane
-  /// runs together here; spreading an exit search's samples over the lanes is the next step.
-  bool warp_finish = false;
-  int warp_seg = int(kWarpSegment);  ///< warp_seg=N: its segments' length in voxels (>= 2; 2 was the best measured)
-  /// warp_exit=1 (with warp_finish=1): the exit searches on the lanes too (kern::findExitWarp).
-  /// Written in session 17 without device time left: not yet run on a GPU.
-  bool warp_exit = false;
   /// carve=P: cudaFuncAttributePreferredSharedMemoryCarveout P (percent of the unified L1 / shared
   /// memory given to shared memory; 0 = the most L1) for all of the refined cast's kernels, none of
   /// which uses shared memory. -1 (the default since session 18): 0 for the wavefront's kernels,
@@ -790,12 +694,8 @@ Tuning readTuning() {
   num("exit_batch=", t.exit_batch);
   flag("exit_sync=", t.exit_sync);
   num("overlap=", t.overlap);
-  flag("warp_finish=", t.warp_finish);
-  num("warp_seg=", t.warp_seg);
-  flag("warp_exit=", t.warp_exit);
   num("carve=", t.carve);
   num("naive_carve=", t.naive_carve);
-  if (t.warp_seg < 2) t.warp_seg = 2;
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -895,8 +795,6 @@ public:
     for (int b : {1, 2, 4})
       for (bool d : {false, true}) set(exitKernelFor(b, d), c);
     set(waveFinishKernel, c);
-    set(waveWarpFinishKernel<false>, c);
-    set(waveWarpFinishKernel<true>, c);
   }
   ~CudaRaycast() override {
     cudaEventDestroy(ev0_);
@@ -1053,11 +951,7 @@ public:
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
         if (tuning_.stats) log += " (finish)";
-        if (tuning_.warp_finish)
-          (tuning_.warp_exit ? waveWarpFinishKernel<true> : waveWarpFinishKernel<false>)<<<blocks(nm * 32), kWaveThreads>>>(
-              A, to_march, nm, float(tuning_.warp_seg));
-        else
-          waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
+        waveFinishKernel<<<blocks(nm), kWaveThreads>>>(A, to_march, nm);
         check(cudaGetLastError(), "waveFinishKernel launch");
         mark("finish");
         break;

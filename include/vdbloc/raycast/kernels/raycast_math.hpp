@@ -318,62 +318,11 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool findExitBatched(const AccT& acc, const IndexRa
   return false;
 }
 
-/// exitSearch's B for the warp-cooperative search (findExitWarp: CUDA, all 32 lanes of a warp on one ray).
-constexpr int kExitWarp = -32;
-
-#if defined(__CUDA_ARCH__)
-/// findExit with its samples spread over the 32 lanes of a warp, which all call it for the same ray
-/// with the same arguments (the CUDA warp-per-ray finish, Tuning::warp_exit). Lane q takes sample q
-/// at findExit's time for it (t_in plus step, added q + 1 times) if findExit would take it (the
-/// time before it is below t_in + kExitSteps); the lowest lane whose sample is outside the shell
-/// gives the bracket, and every lane runs falsiSampled on it. The same samples, tests and result as
-/// findExit; past the 32nd sample (never with kExitStep 1 and kExitSteps 16) it goes on as
-/// findExit does.
-template <typename AccT>
-__device__ __forceinline__ bool findExitWarp(const AccT& acc, const IndexRay& R, float t_in, float step, float& t_out) {
-  const unsigned all = 0xffffffffu;
-  const int lane = int(threadIdx.x & 31u);
-  const float t_end = t_in + float(kExitSteps);
-  float ta = t_in, fa = -1e-6f;  // as findExit
-  while (ta < t_end) {
-    float tq = ta;
-    for (int i = 0; i <= lane; ++i) tq = tq + step;  // findExit's tb, sample by sample
-    float tp = __shfl_up_sync(all, tq, 1);
-    if (lane == 0) tp = ta;
-    const bool taken = tp < t_end;  // findExit reaches this sample
-    const float fq = taken ? phiAt(acc, R.o, R.d, tq) : -1.0f;
-    const unsigned out = __ballot_sync(all, taken && fq >= 0.0f);
-    if (out) {
-      const int r = __ffs(out) - 1;
-      const float fp = __shfl_up_sync(all, fq, 1);
-      const float a_t = __shfl_sync(all, tp, r), a_f = __shfl_sync(all, lane == 0 ? fa : fp, r);
-      const float b_t = __shfl_sync(all, tq, r), b_f = __shfl_sync(all, fq, r);
-      t_out = falsiSampled(acc, R, a_t, a_f, b_t, b_f);
-      return true;
-    }
-    if (!__shfl_sync(all, taken, 31)) return false;  // findExit stopped before the 32nd sample
-    ta = __shfl_sync(all, tq, 31);
-    fa = __shfl_sync(all, fq, 31);
-  }
-  return false;
-}
-#endif
-
-/// The shell exit search, one sample at a time (B = 1: findExit), B at a time (findExitBatched) or
-/// (B = kExitWarp, CUDA) over a warp's lanes (findExitWarp; findExit on the host).
+/// The shell exit search, one sample at a time (B = 1: findExit) or B at a time (findExitBatched).
 template <int B, typename AccT>
 VDBLOC_HOSTDEV VDBLOC_INLINE bool exitSearch(const AccT& acc, const IndexRay& R, float t_in, float step, float& t_out) {
-  if constexpr (B == kExitWarp) {
-#if defined(__CUDA_ARCH__)
-    return findExitWarp(acc, R, t_in, step, t_out);
-#else
-    return findExit(acc, R, t_in, step, t_out);
-#endif
-  } else if constexpr (B > 1) {
-    return findExitBatched<B>(acc, R, t_in, step, t_out);
-  } else {
-    return findExit(acc, R, t_in, step, t_out);
-  }
+  if constexpr (B > 1) return findExitBatched<B>(acc, R, t_in, step, t_out);
+  else return findExit(acc, R, t_in, step, t_out);
 }
 
 /// Turns a refined shell crossing (index time tc in cell K, gradient g there) into a surface hit.
@@ -614,7 +563,9 @@ VDBLOC_HOSTDEV VDBLOC_INLINE bool setupRay(const CastParams& P, const nanovdb::V
 /// A march started there lists the negative voxels that the march from the origin lists from that
 /// voxel on, bit for bit (RaycastCpu.MarchRestartsAlongTheRay*). A candidate's outcome does not
 /// depend on the candidates before it (only t_skip and the brush count carry over), so the lanes
-/// of a warp could march consecutive segments of one slow ray (docs/raycast.md, session 17).
+/// of a warp can march consecutive segments of one slow ray. That was measured in sessions 17-18
+/// (a warp per ray in the finish pass, its exit searches over the lanes too): exact on the GPU,
+/// the slowest rays 16-30 % shorter, every cast slower; removed (docs/raycast.md).
 /// Armed assumes the ray has passed a non-negative voxel (or a coarse step) before t; a ray from
 /// inside the shell that is still unarmed there would list negative voxels the march does not.
 VDBLOC_HOSTDEV VDBLOC_INLINE bool marchStateAt(const RaySetup& S, float t, MarchState& st) {
