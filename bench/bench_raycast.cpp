@@ -228,16 +228,18 @@ void BM_Submap(benchmark::State& st, std::string map_name, Backend backend, bool
   rs.max_brushes = max_brushes;
   VirtualScanner vs(bm.map, s, backend, rs);
   Submap sub = radius_crop ? radiusCropSubmap(bm.map, bm.poses[0], 20.f) : vs.extractSubmap(bm.poses[0]);
-  double kernel_ms = 0.0;
+  double kernel_ms = 0.0, points = 0.0;
   std::size_t k = 0;
   const std::clock_t c0 = std::clock();  // process CPU time, all threads
   for (auto _ : st) {
     const Pose3& T = bm.poses[k++ % bm.poses.size()];
     sub = radius_crop ? radiusCropSubmap(bm.map, T, 20.f) : vs.extractSubmap(T);
     kernel_ms += sub.kernel_ms;
+    points += double(sub.indices.size());
     benchmark::DoNotOptimize(sub.indices.data());
   }
-  st.counters["points"] = double(sub.indices.size());
+  // the mean over the iterations' poses (the poses cycle: the last one alone varies with the count)
+  st.counters["points"] = points / double(st.iterations());
   st.counters["cpu_ms"] = 1e3 * double(std::clock() - c0) / CLOCKS_PER_SEC / double(st.iterations());
   st.counters["kernel_ms"] = kernel_ms / double(st.iterations());
 }
