@@ -158,6 +158,19 @@ const BenchMap& benchMap(const std::string& name) {
   return *slot;
 }
 
+/// Warm-up before a GPU row's timed loop: f repeated for at least kGpuWarmUp of wall time (at
+/// least once). One call absorbs uploads and pipeline compilation but not the clocks: an H100
+/// idles down to 345-1,140 MHz while the host builds a map, and a row timed right after ran at
+/// half speed (session 18: Vulkan, one sphere scan 516-732 against 1,460 M rays/s, 64 scans
+/// 825-1,424 against 2,635; nvidia-smi's throttle reason "idle" in those gaps). CPU rows warm up once.
+constexpr double kGpuWarmUp = 0.3;  // seconds
+template <typename F>
+void warmUp(Backend b, F&& f) {
+  const auto t0 = std::chrono::steady_clock::now();
+  do f();
+  while (b != Backend::Cpu && std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() < kGpuWarmUp);
+}
+
 bool backendRunnable(Backend b, std::string* why) {
   if (b == Backend::Cuda) {
     const auto s = cudaStatus();
@@ -197,7 +210,8 @@ void BM_Raycast(benchmark::State& st, std::string map_name, std::string sensor, 
   rs.want_map_points = false;
   VirtualScanner vs(bm.map, SensorModel::preset(sensor), backend, rs);
   const std::vector<Pose3> poses(bm.poses.begin(), bm.poses.begin() + batch);
-  ScanResult r = vs.castBatch(poses);  // warm-up (uploads, pipeline JIT)
+  ScanResult r;
+  warmUp(backend, [&] { r = vs.castBatch(poses); });  // uploads, pipeline JIT, clocks
   double kernel_ms = 0.0;
   std::size_t hits = 0;
   const std::clock_t c0 = std::clock();  // process CPU time, all threads
@@ -227,7 +241,8 @@ void BM_Submap(benchmark::State& st, std::string map_name, Backend backend, bool
   RaycastSettings rs;
   rs.max_brushes = max_brushes;
   VirtualScanner vs(bm.map, s, backend, rs);
-  Submap sub = radius_crop ? radiusCropSubmap(bm.map, bm.poses[0], 20.f) : vs.extractSubmap(bm.poses[0]);
+  Submap sub;
+  warmUp(backend, [&] { sub = radius_crop ? radiusCropSubmap(bm.map, bm.poses[0], 20.f) : vs.extractSubmap(bm.poses[0]); });
   double kernel_ms = 0.0, points = 0.0;
   std::size_t k = 0;
   const std::clock_t c0 = std::clock();  // process CPU time, all threads
