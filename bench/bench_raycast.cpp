@@ -159,10 +159,11 @@ const BenchMap& benchMap(const std::string& name) {
 }
 
 /// Warm-up before a GPU row's timed loop: f repeated for at least kGpuWarmUp of wall time (at
-/// least once). One call absorbs uploads and pipeline compilation but not the clocks: an H100
-/// idles down to 345-1,140 MHz while the host builds a map, and a row timed right after ran at
-/// half speed (session 18: Vulkan, one sphere scan 516-732 against 1,460 M rays/s, 64 scans
-/// 825-1,424 against 2,635; nvidia-smi's throttle reason "idle" in those gaps). CPU rows warm up once.
+/// least once). One call absorbs uploads and pipeline compilation; the rest gives the clocks time
+/// to rise, since the H100 idles at 345 MHz and drops to 800-1,100 MHz between processes and while
+/// the host builds a map (nvidia-smi, session 18). It does not keep the Vulkan driver's clocks up
+/// over a long process of mostly idle rows: tools/gpu_raycast_variants.sh runs each map's Vulkan
+/// rows in a process of their own (docs/benchmarks.md, session 18). CPU rows warm up once.
 constexpr double kGpuWarmUp = 0.3;  // seconds
 template <typename F>
 void warmUp(Backend b, F&& f) {

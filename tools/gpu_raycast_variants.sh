@@ -24,7 +24,7 @@
 # wavefront: -p - -k waveRefineKernel -f 'BM_Raycast/hdl/os0-128/poses:64/cuda/refined/real_time'
 # (the 4th launch matching KERNEL_REGEX is profiled). e.g.
 #   bash tools/gpu_raycast_variants.sh -o liboldd -v "old - ORDER=32 SLICE=1048576" old order=1 order=32
-# Everything also lands in $OUT/all.txt.
+# Everything also lands in $OUT/all.txt, the clocks in $OUT/clocks.csv.
 source "$(dirname "$0")/gpu_env.sh"
 ROWS='BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/cuda/(refined|naive)|BM_Submap/(hdl|sphere)/os0-128/raycast/cuda'
 VK=""
@@ -51,6 +51,11 @@ while getopts "c:f:k:n:o:p:r:s:v:" o; do
 done
 shift $((OPTIND - 1))
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv
+# the clocks every 200 ms, to match against the rows' start times: $OUT/clocks.csv
+nvidia-smi --query-gpu=timestamp,clocks.sm,clocks.mem,clocks_throttle_reasons.active --format=csv,noheader -lms 200 \
+  > "$OUT/clocks.csv" 2>&1 &
+CLOCKS_PID=$!
+trap 'kill $CLOCKS_PID 2>/dev/null' EXIT
 echo "== CUDA tests (label cuda)"
 timeout 90 "$BIN/vdbloc_gpu_tests" 2>&1 | grep -E '^\[  (FAILED|PASSED|SKIPPED) |Failure|rays differ|^\[==========\]' | head -100
 echo "== Vulkan raycast tests (NVIDIA driver)"
@@ -89,15 +94,19 @@ for v in $PROFILE; do
     "$BIN/vdbloc_bench" --benchmark_filter="$PBENCH" --benchmark_min_time=0.01 2>&1 |
     grep -vE '^(BM_|\s*$)' | cut -c1-300 | head -150
 done
+# Each map's Vulkan rows in a process of their own: over a long process of mostly idle GPU time
+# (downloads, unpacking) the NVIDIA driver lowers the SM clock for Vulkan (1,980 -> 1,590 MHz in
+# session 18), and the rows timed last (the sphere's) ran at half speed.
+VB() { for m in ${VDBLOC_BENCH_MAPS//,/ }; do VDBLOC_BENCH_MAPS=$m B 60 "$1"; done; }
 VR=${VK_ROWS:-'BM_Raycast/(hdl|sphere)/os0-128/poses:(1|64)/vulkan/refined|BM_Submap/hdl/os0-128/raycast/vulkan'}
 for rep in $REPS; do
   for g in $VK; do
     if [ "$g" = old ]; then
-      [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD B 60 "$VR"
+      [ -n "$OLD" ] && LD_LIBRARY_PATH=$OLD VB "$VR"
     elif [ "$g" = - ]; then
-      B 60 "$VR"
+      VB "$VR"
     else
-      (export $(echo "$g" | tr ',' ' ' | sed 's/\([A-Z]*\)=/VDBLOC_VK_RAYCAST_\1=/g'); B 60 "$VR")
+      (export $(echo "$g" | tr ',' ' ' | sed 's/\([A-Z]*\)=/VDBLOC_VK_RAYCAST_\1=/g'); VB "$VR")
     fi
   done
 done
