@@ -13,7 +13,6 @@
 #include <utility>
 #include <stdexcept>
 #include <string>
-#include <type_traits>
 #include <vector>
 
 #include "cuda_buffers.cuh"
@@ -330,9 +329,10 @@ using kern::ExitRay;
 /// 2.8 grid reads, a grazing one 21-26, and one candidate in 12 is grazing: almost every warp holds
 /// one). The same functions in the same order: the results do not change.
 template <bool ExitQ>
-__device__ __forceinline__ void refineWaveRay(const WaveArgs& A, const kern::ParkedRay* in, std::uint64_t j,
-                                              std::uint64_t count, kern::ParkedRay* out, unsigned* n_out,
-                                              ExitRay* exits, unsigned* n_exit) {
+__global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, const kern::ParkedRay* in,
+                                                                 std::uint64_t count, kern::ParkedRay* out,
+                                                                 unsigned* n_out, ExitRay* exits, unsigned* n_exit) {
+  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
   bool again = false, hit = false, graze = false;
   kern::ParkedRay e;
   ExitRay x;
@@ -365,25 +365,6 @@ __device__ __forceinline__ void refineWaveRay(const WaveArgs& A, const kern::Par
   pushWave(again, e, out, n_out);
   if constexpr (ExitQ) pushWave(graze, x, exits, n_exit);
   countHits(A.o, hit);
-}
-/// One thread per candidate (count read by the host).
-template <bool ExitQ>
-__global__ void __launch_bounds__(kWaveThreads) waveRefineKernel(WaveArgs A, const kern::ParkedRay* in,
-                                                                 std::uint64_t count, kern::ParkedRay* out,
-                                                                 unsigned* n_out, ExitRay* exits, unsigned* n_exit) {
-  const std::uint64_t j = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x;
-  refineWaveRay<ExitQ>(A, in, j, count, out, n_out, exits, n_exit);
-}
-/// Tuning::refine_sync=0: the count *dcount that the march pass left on the device, walked by a
-/// grid of resident blocks, as the exit pass does with exit_sync=0, so that the host need not read
-/// it before the launch.
-template <bool ExitQ>
-__global__ void __launch_bounds__(kWaveThreads) waveRefineCountKernel(WaveArgs A, const kern::ParkedRay* in,
-                                                                      const unsigned* dcount, kern::ParkedRay* out,
-                                                                      unsigned* n_out, ExitRay* exits, unsigned* n_exit) {
-  const std::uint64_t count = *dcount, lane = threadIdx.x & 31u, stride = std::uint64_t(gridDim.x) * kWaveThreads;
-  for (std::uint64_t k = std::uint64_t(blockIdx.x) * kWaveThreads + threadIdx.x; k - lane < count; k += stride)
-    refineWaveRay<ExitQ>(A, in, k, count, out, n_out, exits, n_exit);  // the same trip count for a warp's lanes
 }
 
 /// Exit pass (exitq=1) over the grazing crossings of in: the shell's exit, the midpoint and its
@@ -670,10 +651,6 @@ struct Tuning {
   /// the sphere 64 poses 1,157-1,158 either way).
   int carve = -1;
   int naive_carve = -1;
-  /// refine_sync=0: the wavefront's refinement passes walk the march pass's count on the device
-  /// (waveRefineCountKernel, resident blocks) instead of the host reading it first: one host round
-  /// trip less per round (rounds without overlap). Session 18's experiment: not yet measured.
-  bool refine_sync = true;
 };
 /// Tuning::overlap=-1: the exit passes overlap the next march for batches up to this many rays.
 constexpr std::uint64_t kOverlapMaxRays = std::uint64_t(1) << 20;
@@ -719,7 +696,6 @@ Tuning readTuning() {
   num("overlap=", t.overlap);
   num("carve=", t.carve);
   num("naive_carve=", t.naive_carve);
-  flag("refine_sync=", t.refine_sync);
   if (t.exit_batch != 1 && t.exit_batch != 2 && t.exit_batch != 4) {
     std::fprintf(stderr, "vdbloc: VDBLOC_CUDA_RAYCAST exit_batch=%d: not 1, 2 or 4; using 1\n", t.exit_batch);
     t.exit_batch = 1;
@@ -816,8 +792,6 @@ public:
     set(waveMarchKernel<false, 1, false>, c);
     set(waveRefineKernel<true>, c);
     set(waveRefineKernel<false>, c);
-    set(waveRefineCountKernel<true>, c);
-    set(waveRefineCountKernel<false>, c);
     for (int b : {1, 2, 4})
       for (bool d : {false, true}) set(exitKernelFor(b, d), c);
     set(waveFinishKernel, c);
@@ -928,33 +902,11 @@ public:
       check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, exit_fn, kWaveThreads, 0), "occupancy");
       exit_resident = std::uint64_t(std::max(per_sm, 1)) * std::uint64_t(sms_);
     }
-    // refine_sync=0: the refinement pass walks the march pass's count on the device; the host
-    // knows only a bound (the rays the march pass took) and reads the count with the others
-    const bool dev_nr = !tuning_.refine_sync;
-    std::uint64_t bound = n, refine_resident[2] = {0, 0};
-    if (dev_nr) {
-      int per_sm[2] = {0, 0};
-      check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm[0], waveRefineCountKernel<false>, kWaveThreads, 0),
-            "occupancy");
-      check(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm[1], waveRefineCountKernel<true>, kWaveThreads, 0),
-            "occupancy");
-      for (int q = 0; q < 2; ++q) refine_resident[q] = std::uint64_t(std::max(per_sm[q], 1)) * std::uint64_t(sms_);
-    }
     for (int round = 0;; ++round) {
-      const std::uint64_t nr = dev_nr ? bound : read(0);  // with dev_nr an upper bound
-      if (tuning_.stats && !dev_nr) log += " refine " + std::to_string(nr);
+      const std::uint64_t nr = read(0);
+      if (tuning_.stats) log += " refine " + std::to_string(nr);
       if (nr == 0) break;
       check(cudaMemsetAsync(cnt + 1, 0, 2 * sizeof(unsigned)), "cudaMemset");
-      auto refine = [&](auto exit_q, ExitRay* exits, unsigned* n_exit) {
-        constexpr bool kq = decltype(exit_q)::value;
-        if (dev_nr)
-          waveRefineCountKernel<kq><<<unsigned(std::min<std::uint64_t>(blocks(nr), refine_resident[kq ? 1 : 0])),
-                                      kWaveThreads>>>(A, to_refine, cnt, to_march, cnt + 1, exits, n_exit);
-        else
-          waveRefineKernel<kq><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, n_exit);
-        check(cudaGetLastError(), "waveRefineKernel launch");
-      };
-      std::uint64_t nr_read = nr;  // the refinement pass's count (dev_nr: read with the others)
       std::uint64_t nm = 0;    // rays parked for the march after this round
       bool nm_known = false;   // read with the exit count (no exit pass ran)
       if (exitq) {
@@ -962,22 +914,14 @@ public:
         // largest, so the buffer rarely grows after it)
         exits_.alloc(std::size_t(nr) * sizeof(ExitRay));
         ExitRay* exits = exits_.as<ExitRay>();
-        refine(std::true_type{}, exits, cnt + 2);
+        waveRefineKernel<true><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, exits, cnt + 2);
+        check(cudaGetLastError(), "waveRefineKernel launch");
         mark("refine");
         unsigned v[2] = {0, 0};  // the march queue's and the exit queue's lengths, in one read
-        // with dev_nr the refinement pass's count comes in the same read ([0], still this round's)
-        auto readRound = [&] {
-          if (!dev_nr) return readCounts(1, v, 2);
-          unsigned w[3] = {0, 0, 0};
-          readCounts(0, w, 3);
-          nr_read = w[0];
-          v[0] = w[1];
-          v[1] = w[2];
-        };
         if (tuning_.exit_sync) {
           // read before the exit pass: without grazing crossings (the sphere) the round needs no
           // other read than before the exit pass existed
-          readRound();
+          readCounts(1, v, 2);
           nm_known = v[1] == 0;
           if (v[1] > 0) {
             exit_fn<<<blocks(v[1]), kWaveThreads>>>(A, exits, v[1], nullptr, to_march, cnt + 1);
@@ -991,28 +935,18 @@ public:
                                                                                                  to_march, cnt + 1);
           check(cudaGetLastError(), "waveExitKernel launch");
           mark("exit");
-          readRound();
+          readCounts(1, v, 2);
           nm_known = true;
         }
         nm = v[0];
-        if (round == 0) noteGrazing(v[1], nr_read);
-        if (tuning_.stats && dev_nr) log += " refine " + std::to_string(nr_read);
+        if (round == 0) noteGrazing(v[1], nr);
         if (tuning_.stats) log += " exit " + std::to_string(v[1]);
       } else {
-        refine(std::false_type{}, nullptr, nullptr);
+        waveRefineKernel<false><<<blocks(nr), kWaveThreads>>>(A, to_refine, nr, to_march, cnt + 1, nullptr, nullptr);
+        check(cudaGetLastError(), "waveRefineKernel launch");
         mark("refine");
       }
-      if (!nm_known) {
-        if (dev_nr) {
-          unsigned w[2] = {0, 0};
-          readCounts(0, w, 2);
-          nr_read = w[0];
-          nm = w[1];
-          if (tuning_.stats) log += " refine " + std::to_string(nr_read);
-        } else {
-          nm = read(1);
-        }
-      }
+      if (!nm_known) nm = read(1);
       if (tuning_.stats) log += " march " + std::to_string(nm);
       if (nm == 0) break;
       if (nm <= tail || round >= 63) {
@@ -1026,7 +960,6 @@ public:
       march_again<<<marchBlocks(march_again, nm), kWaveThreads>>>(A, nm, to_march, to_refine, cnt, next);
       check(cudaGetLastError(), "waveMarchKernel launch");
       mark("march");
-      bound = nm;  // the next refinement pass takes at most the rays this march pass took
     }
     if (tuning_.stats) {
       std::string times;

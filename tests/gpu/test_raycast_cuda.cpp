@@ -169,8 +169,7 @@ TEST(RaycastCuda, WavefrontMatchesFusedKernel) {
 // exit_sync=1: the host reads it first; overlap=1: each exit pass on a second stream alongside the
 // next march, as the default does for these two scans; overlap=0 keeps the exit passes in the
 // rounds; carve: the kernels' L1 / shared memory split, -2 the driver's choice, 0 the most L1, as
-// the default gives the wavefront's kernels; refine_sync=0: the refinement passes walk the march
-// pass's count on the device).
+// the default gives the wavefront's kernels).
 TEST(RaycastCuda, RayOrderChangesNothing) {
   if (!haveCuda()) GTEST_SKIP() << "no CUDA device: " << cudaStatus().reason;
   std::vector<const LevelSetMap*> maps = {&test::sphereTestMap()};
@@ -197,9 +196,7 @@ TEST(RaycastCuda, RayOrderChangesNothing) {
                           "wave=1,exitq=1,exit_batch=2,tail=0,overlap=0", "wave=0,exit_batch=4", "wave=0,exit_batch=2,order=7",
                           "wave=1,exit_sync=1,overlap=0", "wave=1,exit_sync=0,exit_batch=2,tail=0,overlap=0",
                           "wave=1,exitq=1,overlap=1", "wave=1,exitq=1,overlap=1,tail=0", "wave=1,exitq=1",
-                          "wave=1,carve=-2", "wave=0,carve=0", "wave=1,carve=100,overlap=0",
-                          "wave=1,refine_sync=0,overlap=0", "wave=1,refine_sync=0,exitq=0,overlap=0",
-                          "wave=1,refine_sync=0,exit_sync=1,tail=0,overlap=0"}) {
+                          "wave=1,carve=-2", "wave=0,carve=0", "wave=1,carve=100,overlap=0"}) {
       auto other = scanner(v);
       test::castOtherPosesFirst(*other);
       const ScanResult b = other->castBatch(poses);
