@@ -417,6 +417,17 @@ __global__ void __launch_bounds__(kWaveThreads) waveExitKernel(WaveArgs A, const
   }
 }
 
+/// waveMarchKernel for the pass (fresh: every ray from its origin), Tuning::march_blocks (8: capped
+/// for 8 blocks per SM, else unbounded) and Tuning::wfetch (persistent lanes).
+using MarchKernelFn = decltype(&waveMarchKernel<true, 8, false>);
+MarchKernelFn marchKernelFor(bool fresh, bool capped, bool persistent) {
+  if (fresh)
+    return capped ? (persistent ? waveMarchKernel<true, 8, true> : waveMarchKernel<true, 8, false>)
+                  : (persistent ? waveMarchKernel<true, 1, true> : waveMarchKernel<true, 1, false>);
+  return capped ? (persistent ? waveMarchKernel<false, 8, true> : waveMarchKernel<false, 8, false>)
+                : (persistent ? waveMarchKernel<false, 1, true> : waveMarchKernel<false, 1, false>);
+}
+
 /// waveExitKernel for Tuning::exit_batch (1, 2 or 4) and the count's place (DeviceCount).
 using ExitKernelFn = decltype(&waveExitKernel<1, false>);
 ExitKernelFn exitKernelFor(int exit_batch, bool device_count) {
@@ -784,12 +795,9 @@ public:
     set(slotMarchKernel, fused);
     set(slotFinishKernel<256, 2>, fused);
     for (auto fn : castKernels<kern::kCastNaive, false>(std::make_index_sequence<kNumShapes>())) set(fn, tuning_.naive_carve);
-    set(waveMarchKernel<true, 8, false>, c);
-    set(waveMarchKernel<false, 8, false>, c);
-    set(waveMarchKernel<true, 8, true>, c);
-    set(waveMarchKernel<false, 8, true>, c);
-    set(waveMarchKernel<true, 1, false>, c);
-    set(waveMarchKernel<false, 1, false>, c);
+    for (bool fresh : {false, true})
+      for (bool capped : {false, true})
+        for (bool persistent : {false, true}) set(marchKernelFor(fresh, capped, persistent), c);
     set(waveRefineKernel<true>, c);
     set(waveRefineKernel<false>, c);
     for (int b : {1, 2, 4})
@@ -866,10 +874,7 @@ public:
     // march passes: registers capped for 8 blocks per SM (march_blocks=8, the default) or unbounded
     // (march_blocks=0: 90-92 on sm_90 since the flat march, 5 blocks per SM)
     const bool mb8 = tuning_.march_blocks == 8, pm = tuning_.wfetch;
-    const auto march_fresh = mb8 ? (pm ? waveMarchKernel<true, 8, true> : waveMarchKernel<true, 8, false>)
-                                 : (pm ? waveMarchKernel<true, 1, true> : waveMarchKernel<true, 1, false>);
-    const auto march_again = mb8 ? (pm ? waveMarchKernel<false, 8, true> : waveMarchKernel<false, 8, false>)
-                                 : (pm ? waveMarchKernel<false, 1, true> : waveMarchKernel<false, 1, false>);
+    const MarchKernelFn march_fresh = marchKernelFor(true, mb8, pm), march_again = marchKernelFor(false, mb8, pm);
     // wfetch=1: as many blocks as are resident at once, the lanes taking rays from next_
     auto marchBlocks = [&](decltype(march_fresh) fn, std::uint64_t k) -> unsigned {
       if (!tuning_.wfetch) return blocks(k);
